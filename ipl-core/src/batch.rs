@@ -1,0 +1,223 @@
+//! What one update step consumes: a batch of transitions (from D_o) and a batch of segment pairs
+//! with preference labels (from D_p).
+//!
+//! Arrays are `ndarray` in row-major layout; the learners copy them into tensors once per step.
+
+use crate::error::{IplError, Result};
+use ndarray::{Array1, Array2, Array3};
+
+/// A batch of transitions `(s, a, s', γ·(1 − terminal))`, optionally with rewards.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transitions {
+    /// Observations, `[N, obs_dim]`.
+    pub obs: Array2<f32>,
+    /// Actions, `[N, act_dim]`.
+    pub action: Array2<f32>,
+    /// Next observations, `[N, obs_dim]`.
+    pub next_obs: Array2<f32>,
+    /// Per-transition discount γ·(1 − terminal), `[N]`.
+    pub discount: Array1<f32>,
+    /// Rewards `[N]`, when the data has them (oracle baselines); IPL never reads them.
+    pub reward: Option<Array1<f32>>,
+}
+
+/// A batch of segment pairs with soft labels `y = P(segment 2 preferred)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreferenceBatch {
+    /// Observations of the first segments, `[B, S, obs_dim]`.
+    pub obs_1: Array3<f32>,
+    /// Actions of the first segments, `[B, S, act_dim]`.
+    pub action_1: Array3<f32>,
+    /// Observations of the second segments, `[B, S, obs_dim]`.
+    pub obs_2: Array3<f32>,
+    /// Actions of the second segments, `[B, S, act_dim]`.
+    pub action_2: Array3<f32>,
+    /// `y = P(segment 2 preferred)` in `[0, 1]`, `[B]`; ties are 0.5.
+    pub label: Array1<f32>,
+    /// The constant discount γ used inside segments (no terminal masking, DECISIONS.md 5).
+    pub discount: f32,
+}
+
+/// One update's input: replay transitions from D_o and/or a preference batch from D_p.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Batch {
+    /// Transitions from the unlabelled data D_o (may be absent: D_o = D_p).
+    pub replay: Option<Transitions>,
+    /// Segment pairs from D_p (absent for reward-supervised learners such as oracle IQL).
+    pub preference: Option<PreferenceBatch>,
+}
+
+fn check_finite<'a>(what: &str, values: impl IntoIterator<Item = &'a f32>) -> Result<()> {
+    match values.into_iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(IplError::InvalidValue {
+            what: what.to_string(),
+            index,
+            reason: "expected a finite number".to_string(),
+        }),
+    }
+}
+
+impl Transitions {
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.obs.nrows()
+    }
+
+    /// True when the batch holds no transition.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs.ncols()
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.action.ncols()
+    }
+
+    /// Checks that every array has `N` rows, widths agree with `obs`/`action`, and all values
+    /// are finite.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.len();
+        let rows = |what: &str, got: usize, want: usize| {
+            if got == want {
+                Ok(())
+            } else {
+                Err(IplError::shape(
+                    format!("transitions {what}"),
+                    format!("{want} rows"),
+                    got,
+                ))
+            }
+        };
+        rows("action", self.action.nrows(), n)?;
+        rows("next_obs", self.next_obs.nrows(), n)?;
+        rows("discount", self.discount.len(), n)?;
+        if self.next_obs.ncols() != self.obs_dim() {
+            return Err(IplError::shape(
+                "transitions next_obs",
+                format!("[{n}, {}]", self.obs_dim()),
+                self.next_obs.shape(),
+            ));
+        }
+        check_finite("transitions obs", &self.obs)?;
+        check_finite("transitions action", &self.action)?;
+        check_finite("transitions next_obs", &self.next_obs)?;
+        check_finite("transitions discount", &self.discount)?;
+        if let Some(r) = &self.reward {
+            rows("reward", r.len(), n)?;
+            check_finite("transitions reward", r)?;
+        }
+        Ok(())
+    }
+}
+
+impl PreferenceBatch {
+    /// Number of pairs `B`.
+    pub fn pairs(&self) -> usize {
+        self.obs_1.shape()[0]
+    }
+
+    /// Segment length `S` (observations per segment).
+    pub fn segment_len(&self) -> usize {
+        self.obs_1.shape()[1]
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_1.shape()[2]
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.action_1.shape()[2]
+    }
+
+    /// Checks that both segments share `[B, S, ·]`, the labels are `[B]` in `[0, 1]`, the
+    /// discount is in `[0, 1]`, and every value is finite.
+    pub fn validate(&self) -> Result<()> {
+        let (b, s, o, a) = (
+            self.pairs(),
+            self.segment_len(),
+            self.obs_dim(),
+            self.act_dim(),
+        );
+        let want_obs = [b, s, o];
+        let want_act = [b, s, a];
+        for (what, got, want) in [
+            ("obs_2", self.obs_2.shape(), &want_obs),
+            ("action_1", self.action_1.shape(), &want_act),
+            ("action_2", self.action_2.shape(), &want_act),
+        ] {
+            if got != want {
+                return Err(IplError::shape(
+                    format!("preference batch {what}"),
+                    format!("{want:?}"),
+                    got,
+                ));
+            }
+        }
+        if self.label.len() != b {
+            return Err(IplError::shape(
+                "preference batch label",
+                format!("[{b}]"),
+                self.label.shape(),
+            ));
+        }
+        if s < 2 {
+            return Err(IplError::shape(
+                "preference batch segments",
+                "at least 2 steps (one transition)",
+                s,
+            ));
+        }
+        check_finite("preference batch obs_1", &self.obs_1)?;
+        check_finite("preference batch obs_2", &self.obs_2)?;
+        check_finite("preference batch action_1", &self.action_1)?;
+        check_finite("preference batch action_2", &self.action_2)?;
+        if let Some(index) = self.label.iter().position(|y| !(0.0..=1.0).contains(y)) {
+            return Err(IplError::InvalidValue {
+                what: "preference batch label".into(),
+                index,
+                reason: format!(
+                    "expected a probability in [0, 1], got {}",
+                    self.label[index]
+                ),
+            });
+        }
+        if !(0.0..=1.0).contains(&self.discount) {
+            return Err(IplError::InvalidValue {
+                what: "preference batch discount".into(),
+                index: 0,
+                reason: format!("expected γ in [0, 1], got {}", self.discount),
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Batch {
+    /// Validates both parts and checks that they agree on observation and action widths.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(r) = &self.replay {
+            r.validate()?;
+        }
+        if let Some(p) = &self.preference {
+            p.validate()?;
+        }
+        if let (Some(r), Some(p)) = (&self.replay, &self.preference) {
+            if r.obs_dim() != p.obs_dim() || r.act_dim() != p.act_dim() {
+                return Err(IplError::shape(
+                    "replay vs preference batch",
+                    format!("obs/act widths {}/{}", p.obs_dim(), p.act_dim()),
+                    (r.obs_dim(), r.act_dim()),
+                ));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,251 @@
+//! Checkpoints in safetensors: every parameter, optimiser moment and RNG state of an agent.
+//!
+//! Tensor names follow PyTorch `state_dict` style (`critic.0.weight`); scalars (step counters,
+//! RNG state, the config) go in the header metadata as strings.
+
+use super::adam::Adam;
+use super::mlp::Mlp;
+use super::tensor::T3;
+use crate::error::{IplError, Result};
+use dfdx::shapes::HasShape;
+use rand::SeedableRng;
+use safetensors::tensor::{Dtype, TensorView};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// The random generator every ipl component uses: ChaCha8, seeded, portable, serialisable.
+pub type Rng = rand_chacha::ChaCha8Rng;
+
+/// Collects named tensors and metadata, then writes them in one safetensors file.
+#[derive(Debug, Default)]
+pub struct CheckpointWriter {
+    tensors: BTreeMap<String, (Vec<usize>, Vec<u8>)>,
+    metadata: HashMap<String, String>,
+}
+
+impl CheckpointWriter {
+    /// An empty checkpoint.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one tensor under `name`.
+    pub fn tensor(&mut self, name: impl Into<String>, shape: &[usize], values: &[f32]) {
+        let bytes = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.tensors.insert(name.into(), (shape.to_vec(), bytes));
+    }
+
+    /// Adds a metadata string.
+    pub fn meta(&mut self, key: impl Into<String>, value: impl ToString) {
+        self.metadata.insert(key.into(), value.to_string());
+    }
+
+    /// Adds every parameter of `net` as `{prefix}.{i}`.
+    pub fn mlp(&mut self, prefix: &str, net: &Mlp) {
+        for (i, p) in net.params().iter().enumerate() {
+            self.param(&format!("{prefix}.{i}"), p);
+        }
+    }
+
+    /// Adds one parameter tensor.
+    pub fn param(&mut self, name: &str, p: &T3) {
+        let (a, b, c) = *p.shape();
+        self.tensor(name, &[a, b, c], &p.as_vec());
+    }
+
+    /// Adds an optimiser's moments as `{prefix}.m1.{i}`, `{prefix}.m2.{i}` and its step counter.
+    pub fn adam(&mut self, prefix: &str, opt: &Adam) {
+        let (step, m1, m2) = opt.state();
+        for (i, m) in m1.iter().enumerate() {
+            self.tensor(format!("{prefix}.m1.{i}"), &[m.len()], m);
+        }
+        for (i, m) in m2.iter().enumerate() {
+            self.tensor(format!("{prefix}.m2.{i}"), &[m.len()], m);
+        }
+        self.meta(format!("{prefix}.step"), step);
+    }
+
+    /// Records an RNG's exact position under `key`.
+    pub fn rng(&mut self, key: &str, rng: &Rng) {
+        let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+        self.meta(
+            key,
+            format!("{seed}:{}:{}", rng.get_stream(), rng.get_word_pos()),
+        );
+    }
+
+    /// Writes the file atomically: a temporary file beside `path`, then a rename, so an existing
+    /// checkpoint is never left half-written.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let views: Vec<(String, TensorView<'_>)> = self
+            .tensors
+            .iter()
+            .map(|(name, (shape, bytes))| {
+                TensorView::new(Dtype::F32, shape.clone(), bytes)
+                    .map(|v| (name.clone(), v))
+                    .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
+            })
+            .collect::<Result<_>>()?;
+        let bytes = safetensors::serialize(views, Some(self.metadata.clone()))
+            .map_err(|e| ckpt_err(path, e.to_string()))?;
+        let tmp = tmp_path(path);
+        std::fs::write(&tmp, bytes).map_err(|source| IplError::Io {
+            path: tmp.clone(),
+            source,
+        })?;
+        std::fs::rename(&tmp, path).map_err(|source| IplError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+}
+
+fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(".tmp");
+    path.with_file_name(name)
+}
+
+fn ckpt_err(path: &Path, reason: impl Into<String>) -> IplError {
+    IplError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// A loaded checkpoint: look tensors up by name with the shape the agent expects.
+#[derive(Debug)]
+pub struct CheckpointReader {
+    path: PathBuf,
+    tensors: HashMap<String, (Vec<usize>, Vec<f32>)>,
+    metadata: HashMap<String, String>,
+}
+
+impl CheckpointReader {
+    /// Reads and parses a safetensors file.
+    pub fn open(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|source| IplError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let st = safetensors::SafeTensors::deserialize(&bytes)
+            .map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| ckpt_err(path, e.to_string()))?;
+        let mut tensors = HashMap::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(ckpt_err(
+                    path,
+                    format!("tensor {name}: expected F32, got {:?}", view.dtype()),
+                ));
+            }
+            let values = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            tensors.insert(name, (view.shape().to_vec(), values));
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            tensors,
+            metadata: header.metadata().clone().unwrap_or_default(),
+        })
+    }
+
+    /// The tensor `name`, which must have exactly `shape`.
+    pub fn tensor(&self, name: &str, shape: &[usize]) -> Result<&[f32]> {
+        let (got, values) = self
+            .tensors
+            .get(name)
+            .ok_or_else(|| ckpt_err(&self.path, format!("missing tensor {name}")))?;
+        if got != shape {
+            return Err(ckpt_err(
+                &self.path,
+                format!("tensor {name}: expected shape {shape:?}, found {got:?}"),
+            ));
+        }
+        Ok(values)
+    }
+
+    /// A metadata string.
+    pub fn meta(&self, key: &str) -> Result<&str> {
+        self.metadata
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| ckpt_err(&self.path, format!("missing metadata {key}")))
+    }
+
+    /// A metadata value parsed as `T`.
+    pub fn meta_parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
+        let s = self.meta(key)?;
+        s.parse()
+            .map_err(|_| ckpt_err(&self.path, format!("metadata {key}: cannot parse {s:?}")))
+    }
+
+    /// Copies `{prefix}.{i}` into every parameter of `net`.
+    pub fn mlp(&self, prefix: &str, net: &mut Mlp) -> Result<()> {
+        for (i, p) in net.params_mut().into_iter().enumerate() {
+            self.param(&format!("{prefix}.{i}"), p)?;
+        }
+        Ok(())
+    }
+
+    /// Copies a tensor into a parameter of the same shape.
+    pub fn param(&self, name: &str, p: &mut T3) -> Result<()> {
+        let (a, b, c) = *p.shape();
+        let values = self.tensor(name, &[a, b, c])?;
+        p.copy_from(values);
+        Ok(())
+    }
+
+    /// Restores an optimiser written by [`CheckpointWriter::adam`].
+    pub fn adam(&self, prefix: &str, opt: &mut Adam) -> Result<()> {
+        let (_, m1, m2) = opt.state();
+        let load = |kind: &str, ms: &[&[f32]]| -> Result<Vec<Vec<f32>>> {
+            ms.iter()
+                .enumerate()
+                .map(|(i, m)| {
+                    Ok(self
+                        .tensor(&format!("{prefix}.{kind}.{i}"), &[m.len()])?
+                        .to_vec())
+                })
+                .collect()
+        };
+        let (m1, m2) = (load("m1", &m1)?, load("m2", &m2)?);
+        let step = self.meta_parse(&format!("{prefix}.step"))?;
+        opt.set_state(step, &m1, &m2)
+    }
+
+    /// Restores an RNG written by [`CheckpointWriter::rng`].
+    pub fn rng(&self, key: &str) -> Result<Rng> {
+        let s = self.meta(key)?;
+        let bad = || {
+            ckpt_err(
+                &self.path,
+                format!("metadata {key}: malformed RNG state {s:?}"),
+            )
+        };
+        let mut parts = s.split(':');
+        let (seed_hex, stream, pos) = (
+            parts.next().ok_or_else(bad)?,
+            parts.next().ok_or_else(bad)?,
+            parts.next().ok_or_else(bad)?,
+        );
+        if seed_hex.len() != 64 {
+            return Err(bad());
+        }
+        let mut seed = [0u8; 32];
+        for (i, b) in seed.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&seed_hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+        }
+        let mut rng = Rng::from_seed(seed);
+        rng.set_stream(stream.parse().map_err(|_| bad())?);
+        rng.set_word_pos(pos.parse().map_err(|_| bad())?);
+        Ok(rng)
+    }
+}

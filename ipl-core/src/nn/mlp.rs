@@ -1,0 +1,147 @@
+//! Runtime-sized ensemble MLP: `E` independent networks evaluated as one batched matmul.
+
+use super::init::orthogonal;
+use super::tensor::{backend, t3, zeros3, Cpu, Tensor, T3};
+use crate::error::{IplError, Result};
+use dfdx::prelude::*;
+use rand::Rng;
+
+/// What the last layer's output goes through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputActivation {
+    /// Nothing (critics, values, rewards).
+    Identity,
+    /// `tanh` (the actor's mean).
+    Tanh,
+}
+
+/// An ensemble of `E` MLPs with ReLU hidden layers, weights `[E, in, out]`, biases `[E, 1, out]`.
+///
+/// Initialised as the reference does with `ortho_init`: every member's every layer orthogonal
+/// (gain 1) on its own, biases 0.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    params: Vec<T3>,
+    dims: Vec<usize>,
+    ensemble: usize,
+    output: OutputActivation,
+}
+
+impl Mlp {
+    /// Builds `ensemble` networks `dims[0] → dims[1] → … → dims[last]`.
+    pub fn new(
+        dev: &Cpu,
+        ensemble: usize,
+        dims: &[usize],
+        output: OutputActivation,
+        rng: &mut impl Rng,
+    ) -> Result<Self> {
+        if ensemble == 0 || dims.len() < 2 || dims.contains(&0) {
+            return Err(IplError::config(
+                "network",
+                format!(
+                    "needs ensemble ≥ 1 and ≥ 2 positive layer sizes, got {ensemble} × {dims:?}"
+                ),
+            ));
+        }
+        let mut params = Vec::with_capacity(2 * (dims.len() - 1));
+        for w in dims.windows(2) {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let mut weight = Vec::with_capacity(ensemble * fan_in * fan_out);
+            for _ in 0..ensemble {
+                // orthogonal() gives the (out, in) matrix PyTorch stores; we store (in, out).
+                let m = orthogonal(fan_out, fan_in, rng);
+                for i in 0..fan_in {
+                    weight.extend((0..fan_out).map(|o| m[o * fan_in + i]));
+                }
+            }
+            params.push(t3(dev, weight, (ensemble, fan_in, fan_out))?);
+            params.push(zeros3(dev, (ensemble, 1, fan_out)));
+        }
+        Ok(Self {
+            params,
+            dims: dims.to_vec(),
+            ensemble,
+            output,
+        })
+    }
+
+    /// Number of ensemble members.
+    pub fn ensemble(&self) -> usize {
+        self.ensemble
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.dims[0]
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.dims[self.dims.len() - 1]
+    }
+
+    /// Number of scalar parameters (all members).
+    pub fn num_params(&self) -> usize {
+        self.params.iter().map(|p| p.shape().num_elements()).sum()
+    }
+
+    /// The parameter tensors, in layer order (weight, bias, weight, bias, …).
+    pub fn params(&self) -> &[T3] {
+        &self.params
+    }
+
+    /// Mutable parameter tensors, in the order of [`Mlp::params`].
+    pub fn params_mut(&mut self) -> Vec<&mut T3> {
+        self.params.iter_mut().collect()
+    }
+
+    /// Forward pass on `x: [E, B, in]` → `[E, B, out]`, recording on `x`'s tape if it has one.
+    ///
+    /// Parameters enter through `retaped`, so they keep their ids and their gradients land in
+    /// the gradients of whatever tape `x` carries.
+    pub fn forward<T: Tape<f32, Cpu>>(
+        &self,
+        x: Tensor<(usize, usize, usize), f32, Cpu, T>,
+    ) -> Result<Tensor<(usize, usize, usize), f32, Cpu, T>> {
+        let (e, b, d) = *x.shape();
+        if e != self.ensemble || d != self.in_dim() {
+            return Err(IplError::shape(
+                "network input",
+                format!("[{}, B, {}]", self.ensemble, self.in_dim()),
+                (e, b, d),
+            ));
+        }
+        let layers = self.params.len() / 2;
+        let mut h = x;
+        for l in 0..layers {
+            let out = self.dims[l + 1];
+            let y = h
+                .try_matmul(self.params[2 * l].retaped::<T>())
+                .map_err(backend)?;
+            let bias = self.params[2 * l + 1]
+                .retaped::<T>()
+                .try_reshape_like(&(e, out))
+                .map_err(backend)?
+                .try_broadcast_like::<_, Axis<1>>(&(e, b, out))
+                .map_err(backend)?;
+            h = y.try_add(bias).map_err(backend)?;
+            if l + 1 < layers {
+                h = h.try_relu().map_err(backend)?;
+            }
+        }
+        match self.output {
+            OutputActivation::Identity => Ok(h),
+            OutputActivation::Tanh => h.try_tanh().map_err(backend),
+        }
+    }
+
+    /// Replicates a shared input `[B, in]` (row-major values) as `[E, B, in]` for [`Mlp::forward`].
+    pub fn shared_input(&self, dev: &Cpu, rows: &[f32], batch: usize) -> Result<T3> {
+        let mut v = Vec::with_capacity(self.ensemble * rows.len());
+        for _ in 0..self.ensemble {
+            v.extend_from_slice(rows);
+        }
+        t3(dev, v, (self.ensemble, batch, self.in_dim()))
+    }
+}

@@ -1,0 +1,32 @@
+//! The neural-network layer: the only module of ipl that touches dfdx.
+//!
+//! Everything the algorithms need from a deep-learning library sits behind this narrow interface:
+//! runtime-sized ensemble MLPs ([`Mlp`]), the Gaussian actor ([`GaussianActor`]), Adam
+//! ([`Adam`]), Polyak averaging ([`polyak`]), orthogonal initialisation and safetensors
+//! checkpoints ([`CheckpointWriter`], [`CheckpointReader`]). Ensembles are a leading dimension, so
+//! the twin critics run as one batched matmul. A faster kernel source can replace dfdx here
+//! without touching the algorithms (DECISIONS.md, "Performance facts").
+
+mod actor;
+mod adam;
+mod checkpoint;
+mod init;
+mod mlp;
+mod tensor;
+
+pub use actor::{GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
+pub use adam::Adam;
+pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
+pub use init::orthogonal;
+pub use mlp::{Mlp, OutputActivation};
+pub use tensor::*;
+
+/// Exponential moving average `target ← (1 − τ)·target + τ·online`, parameter by parameter.
+pub fn polyak(target: &mut Mlp, online: &Mlp, tau: f64) {
+    for (t, o) in target.params_mut().into_iter().zip(online.params()) {
+        t.axpy(1.0 - tau, o, tau);
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,215 @@
+//! The seeded sampler that yields one [`Batch`] per update step: a preference batch drawn in
+//! epochs from D_p (with subsample augmentation) and a replay batch drawn with replacement from
+//! D_o (IPL-REFERENCE §7.1, §7.3; DECISIONS.md 4).
+
+use crate::preference::PreferenceDataset;
+use crate::transitions::TransitionDataset;
+use ipl_core::{Batch, IplError, Result};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Sampler settings (the `sampler` section of a run config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerConfig {
+    /// Segment pairs per preference batch (≥ 1 when there is preference data).
+    pub pref_batch: usize,
+    /// Transitions per replay batch (≥ 1 when there is replay data).
+    pub replay_batch: usize,
+    /// Window length `s` cut from every segment, `2 ≤ s ≤ L`; `None` or `L` keeps the whole
+    /// segment.
+    #[serde(default)]
+    pub subsample: Option<usize>,
+    /// Constant discount γ inside preference segments, in `[0, 1]`.
+    pub discount: f32,
+}
+
+/// Epoch iteration over D_p.
+#[derive(Debug, Clone)]
+struct PreferenceStream {
+    data: PreferenceDataset,
+    /// The current epoch's order of pair indices.
+    order: Vec<usize>,
+    /// Position in `order` of the next batch; `order.len()` means "epoch finished".
+    cursor: usize,
+    /// Window length actually cut (L when not subsampling).
+    window: usize,
+    epochs: u64,
+    rng: ChaCha8Rng,
+}
+
+/// Uniform with-replacement sampling from D_o.
+#[derive(Debug, Clone)]
+struct ReplayStream {
+    data: TransitionDataset,
+    indices: Vec<usize>,
+    rng: ChaCha8Rng,
+}
+
+/// Draws batches from D_p and/or D_o, deterministically from a seed.
+///
+/// The preference and replay parts use separate ChaCha8 streams of the same seed, so adding or
+/// removing replay data does not change the sequence of preference batches (and vice versa).
+#[derive(Debug, Clone)]
+pub struct Sampler {
+    cfg: SamplerConfig,
+    preferences: Option<PreferenceStream>,
+    replay: Option<ReplayStream>,
+}
+
+/// ChaCha stream ids for the two parts of a batch.
+const PREFERENCE_STREAM: u64 = 0;
+const REPLAY_STREAM: u64 = 1;
+
+fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+impl Sampler {
+    /// Validates `cfg` against the data, then builds the sampler.
+    ///
+    /// With no replay data (D_o = D_p) the batches carry no replay part, and the learners use
+    /// the segment transitions only.
+    ///
+    /// Errors: [`IplError::InvalidConfig`] naming the field (`sampler.pref_batch`,
+    /// `sampler.replay_batch`, `sampler.subsample`, `sampler.discount`, or `sampler` when no
+    /// data source is given); [`IplError::Shape`] when the two sources' observation or action
+    /// widths differ.
+    pub fn new(
+        preferences: Option<PreferenceDataset>,
+        replay: Option<TransitionDataset>,
+        cfg: SamplerConfig,
+        seed: u64,
+    ) -> Result<Sampler> {
+        if preferences.is_none() && replay.is_none() {
+            return Err(IplError::config(
+                "sampler",
+                "needs preference data, replay data or both; got neither",
+            ));
+        }
+        if !(0.0..=1.0).contains(&cfg.discount) {
+            return Err(IplError::config(
+                "sampler.discount",
+                format!("must be in [0, 1], got {}", cfg.discount),
+            ));
+        }
+        if preferences.is_some() && cfg.pref_batch == 0 {
+            return Err(IplError::config(
+                "sampler.pref_batch",
+                "must be at least 1 when preference data is given, got 0",
+            ));
+        }
+        if replay.is_some() && cfg.replay_batch == 0 {
+            return Err(IplError::config(
+                "sampler.replay_batch",
+                "must be at least 1 when replay data is given, got 0",
+            ));
+        }
+        if let Some(s) = cfg.subsample {
+            // 2 is the shortest window that still holds a transition.
+            let upper = preferences.as_ref().map(PreferenceDataset::segment_len);
+            if s < 2 || upper.is_some_and(|l| s > l) {
+                let range = upper.map_or("at least 2".to_string(), |l| {
+                    format!("in 2..={l} (the segment length)")
+                });
+                return Err(IplError::config(
+                    "sampler.subsample",
+                    format!("must be {range}, got {s}"),
+                ));
+            }
+        }
+        if let (Some(p), Some(r)) = (&preferences, &replay) {
+            if p.obs_dim() != r.obs_dim() || p.act_dim() != r.act_dim() {
+                return Err(IplError::shape(
+                    "replay vs preference data obs/act widths",
+                    format!("{}/{} (the preference data's)", p.obs_dim(), p.act_dim()),
+                    (r.obs_dim(), r.act_dim()),
+                ));
+            }
+        }
+
+        let preferences = preferences.map(|data| {
+            let n = data.len();
+            PreferenceStream {
+                window: cfg.subsample.unwrap_or(data.segment_len()),
+                order: (0..n).collect(),
+                // Start "at the end of an epoch" so the first batch shuffles.
+                cursor: n,
+                epochs: 0,
+                data,
+                rng: rng_for(seed, PREFERENCE_STREAM),
+            }
+        });
+        let replay = replay.map(|data| ReplayStream {
+            data,
+            indices: Vec::with_capacity(cfg.replay_batch),
+            rng: rng_for(seed, REPLAY_STREAM),
+        });
+        Ok(Sampler {
+            cfg,
+            preferences,
+            replay,
+        })
+    }
+
+    /// The next batch. Never fails: every check was made in [`Sampler::new`].
+    pub fn next_batch(&mut self) -> Batch {
+        let discount = self.cfg.discount;
+        let pref_batch = self.cfg.pref_batch;
+        let preference = self.preferences.as_mut().map(|p| {
+            if p.cursor >= p.order.len() {
+                // A new epoch: shuffling the previous order in place is as uniform as shuffling
+                // the identity, and allocates nothing.
+                p.order.shuffle(&mut p.rng);
+                p.cursor = 0;
+                p.epochs += 1;
+            }
+            let end = (p.cursor + pref_batch).min(p.order.len());
+            let indices = &p.order[p.cursor..end];
+            p.cursor = end;
+            let l = p.data.segment_len();
+            // One start for the whole batch, uniform over all L − s + 1 windows (DECISIONS 4).
+            let start = if p.window == l {
+                0
+            } else {
+                p.rng.gen_range(0..=l - p.window)
+            };
+            p.data
+                .segments_unchecked(indices, start, p.window, discount)
+        });
+        let replay_batch = self.cfg.replay_batch;
+        let replay = self.replay.as_mut().map(|r| {
+            let n = r.data.len();
+            r.indices.clear();
+            r.indices
+                .extend((0..replay_batch).map(|_| r.rng.gen_range(0..n)));
+            r.data.gather_unchecked(&r.indices)
+        });
+        Batch { replay, preference }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &SamplerConfig {
+        &self.cfg
+    }
+
+    /// The preference data, if any.
+    pub fn preferences(&self) -> Option<&PreferenceDataset> {
+        self.preferences.as_ref().map(|p| &p.data)
+    }
+
+    /// The replay data, if any.
+    pub fn replay(&self) -> Option<&TransitionDataset> {
+        self.replay.as_ref().map(|r| &r.data)
+    }
+
+    /// Number of preference epochs begun so far (0 before the first batch or without
+    /// preference data).
+    pub fn epochs(&self) -> u64 {
+        self.preferences.as_ref().map_or(0, |p| p.epochs)
+    }
+}

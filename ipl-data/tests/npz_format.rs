@@ -1,0 +1,323 @@
+//! The npz reader accepts float32 and float64 files, round-trips what the writer produces, and
+//! turns every malformed file into a specific `IplError` that names the file and the field.
+
+use ipl_core::IplError;
+use ipl_data::{read_preferences_npz, write_preferences_npz, PreferenceDataset, ACTION_CLIP};
+use ndarray::{Array, Array1, Array3, ArrayD, IxDyn};
+use ndarray_npy::NpzWriter;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+const N: usize = 3;
+const L: usize = 4;
+
+/// Valid arrays with distinct, exactly representable values; actions stay inside the clip.
+fn valid_arrays() -> Vec<(&'static str, ArrayD<f32>)> {
+    let obs = |seg: f32| {
+        Array::from_shape_fn((N, L, 2), move |(i, t, k)| {
+            seg * 100.0 + (i * 10 + t) as f32 + 0.25 * k as f32
+        })
+        .into_dyn()
+    };
+    let act = |seg: f32| {
+        Array::from_shape_fn((N, L, 1), move |(i, t, _)| {
+            seg * 0.25 - 0.0625 * (i + t) as f32
+        })
+        .into_dyn()
+    };
+    vec![
+        ("obs_1", obs(1.0)),
+        ("obs_2", obs(2.0)),
+        ("action_1", act(1.0)),
+        ("action_2", act(2.0)),
+        ("label", Array1::from(vec![0.0f32, 0.5, 1.0]).into_dyn()),
+    ]
+}
+
+fn write_f32(path: &Path, arrays: &[(&str, ArrayD<f32>)]) {
+    let mut npz = NpzWriter::new_compressed(File::create(path).unwrap());
+    for (name, a) in arrays {
+        npz.add_array(*name, a).unwrap();
+    }
+    npz.finish().unwrap();
+}
+
+fn write_f64(path: &Path, arrays: &[(&str, ArrayD<f32>)]) {
+    let mut npz = NpzWriter::new_compressed(File::create(path).unwrap());
+    for (name, a) in arrays {
+        npz.add_array(*name, &a.mapv(f64::from)).unwrap();
+    }
+    npz.finish().unwrap();
+}
+
+fn replace(
+    mut arrays: Vec<(&'static str, ArrayD<f32>)>,
+    name: &str,
+    new: ArrayD<f32>,
+) -> Vec<(&'static str, ArrayD<f32>)> {
+    let slot = arrays.iter_mut().find(|(n, _)| *n == name).unwrap();
+    slot.1 = new;
+    arrays
+}
+
+/// Writes `arrays`, reads them back, and returns the Format error's field and message.
+fn format_error(
+    dir: &Path,
+    file: &str,
+    arrays: &[(&str, ArrayD<f32>)],
+) -> (String, String, PathBuf) {
+    let path = dir.join(file);
+    write_f32(&path, arrays);
+    expect_format_error(&path)
+}
+
+fn expect_format_error(path: &Path) -> (String, String, PathBuf) {
+    let err = read_preferences_npz(path).expect_err("malformed file must be rejected");
+    let msg = err.to_string();
+    match err {
+        IplError::Format { path: p, field, .. } => {
+            assert!(
+                msg.contains(&path.display().to_string()),
+                "message must name the file: {msg}"
+            );
+            (field, msg, p)
+        }
+        other => panic!("expected IplError::Format, got {other:?}"),
+    }
+}
+
+#[test]
+fn float32_and_float64_files_load_and_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let (p32, p64) = (dir.path().join("a32.npz"), dir.path().join("a64.npz"));
+    write_f32(&p32, &valid_arrays());
+    write_f64(&p64, &valid_arrays());
+    let a = read_preferences_npz(&p32).unwrap();
+    let b = read_preferences_npz(&p64).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(
+        (a.len(), a.segment_len(), a.obs_dim(), a.act_dim()),
+        (N, L, 2, 1)
+    );
+    assert_eq!(
+        a.obs_2().as_slice().unwrap(),
+        valid_arrays()[1].1.as_slice().unwrap()
+    );
+}
+
+#[test]
+fn write_then_read_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("src.npz");
+    write_f32(&src, &valid_arrays());
+    let d = read_preferences_npz(&src).unwrap();
+    let out = dir.path().join("out.npz");
+    write_preferences_npz(&out, &d).unwrap();
+    let back = read_preferences_npz(&out).unwrap();
+    assert_eq!(back, d);
+    assert_eq!(back.label_counts(), d.label_counts());
+}
+
+#[test]
+fn write_to_a_missing_directory_is_an_io_error_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = PreferenceDataset::new(
+        Array3::zeros((1, 2, 1)),
+        Array3::zeros((1, 2, 1)),
+        Array3::zeros((1, 2, 1)),
+        Array3::zeros((1, 2, 1)),
+        Array1::zeros(1),
+    )
+    .unwrap();
+    let path = dir.path().join("no/such/dir.npz");
+    let err = write_preferences_npz(&path, &d).unwrap_err();
+    assert!(matches!(err, IplError::Io { .. }), "{err:?}");
+    assert!(err.to_string().contains("dir.npz"));
+}
+
+#[test]
+fn actions_are_clipped_on_load_after_the_finiteness_check() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut act = Array3::<f32>::zeros((N, L, 1));
+    act[[0, 0, 0]] = 1.0;
+    act[[1, 1, 0]] = -3.0;
+    act[[2, 2, 0]] = 0.5;
+    let arrays = replace(valid_arrays(), "action_2", act.into_dyn());
+    let path = dir.path().join("clip.npz");
+    write_f32(&path, &arrays);
+    let d = read_preferences_npz(&path).unwrap();
+    assert_eq!(d.action_2()[[0, 0, 0]], ACTION_CLIP);
+    assert_eq!(d.action_2()[[1, 1, 0]], -ACTION_CLIP);
+    assert_eq!(d.action_2()[[2, 2, 0]], 0.5);
+
+    // An infinite action must be reported, not clamped into range.
+    let mut inf = Array3::<f32>::zeros((N, L, 1));
+    inf[[0, 1, 0]] = f32::INFINITY;
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "inf.npz",
+        &replace(valid_arrays(), "action_1", inf.into_dyn()),
+    );
+    assert_eq!(field, "action_1");
+    assert!(msg.contains("flat index 1"), "{msg}");
+}
+
+#[test]
+fn wrong_key_name_lists_the_keys_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut arrays = valid_arrays();
+    arrays[4].0 = "labels";
+    let (field, msg, path) = format_error(dir.path(), "key.npz", &arrays);
+    assert_eq!(field, "label");
+    assert_eq!(path, dir.path().join("key.npz"));
+    assert!(
+        msg.contains("missing") && msg.contains("\"labels\""),
+        "{msg}"
+    );
+}
+
+#[test]
+fn obs_2_with_another_segment_length_names_the_expected_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    let short = Array3::<f32>::zeros((N, L - 1, 2)).into_dyn();
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "l.npz",
+        &replace(valid_arrays(), "obs_2", short),
+    );
+    assert_eq!(field, "obs_2");
+    assert!(
+        msg.contains("[N, L, obs_dim]") && msg.contains("[3, 3, 2]"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn wrong_ranks_are_reported_with_the_expected_rank() {
+    let dir = tempfile::tempdir().unwrap();
+    let label_2d = Array::<f32, _>::zeros((N, 1)).into_dyn();
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "label2d.npz",
+        &replace(valid_arrays(), "label", label_2d),
+    );
+    assert_eq!(field, "label");
+    assert!(
+        msg.contains("1-D array [N]") && msg.contains("[3, 1]"),
+        "{msg}"
+    );
+
+    let obs_2d = Array::<f32, _>::zeros((N, L)).into_dyn();
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "obs2d.npz",
+        &replace(valid_arrays(), "obs_1", obs_2d),
+    );
+    assert_eq!(field, "obs_1");
+    assert!(msg.contains("3-D array [N, L, obs_dim]"), "{msg}");
+
+    let wrong_n = Array1::<f32>::zeros(N + 1).into_dyn();
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "labeln.npz",
+        &replace(valid_arrays(), "label", wrong_n),
+    );
+    assert_eq!(field, "label");
+    assert!(msg.contains("[N] = [3]"), "{msg}");
+}
+
+#[test]
+fn nan_in_obs_1_is_reported_with_its_flat_index() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut obs = valid_arrays()[0].1.clone();
+    obs[IxDyn(&[1, 2, 0])] = f32::NAN;
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "nan.npz",
+        &replace(valid_arrays(), "obs_1", obs),
+    );
+    assert_eq!(field, "obs_1");
+    // [1, 2, 0] in [3, 4, 2] is 1·8 + 2·2 = 12.
+    assert!(
+        msg.contains("flat index 12") && msg.contains("finite"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn label_outside_unit_interval_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let label = Array1::from(vec![0.0f32, 2.0, 1.0]).into_dyn();
+    let (field, msg, _) = format_error(
+        dir.path(),
+        "y.npz",
+        &replace(valid_arrays(), "label", label),
+    );
+    assert_eq!(field, "label");
+    assert!(
+        msg.contains("[0, 1]") && msg.contains("flat index 1"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn empty_dataset_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let arrays = vec![
+        ("obs_1", Array3::<f32>::zeros((0, L, 2)).into_dyn()),
+        ("obs_2", Array3::<f32>::zeros((0, L, 2)).into_dyn()),
+        ("action_1", Array3::<f32>::zeros((0, L, 1)).into_dyn()),
+        ("action_2", Array3::<f32>::zeros((0, L, 1)).into_dyn()),
+        ("label", Array1::<f32>::zeros(0).into_dyn()),
+    ];
+    let (field, msg, _) = format_error(dir.path(), "empty.npz", &arrays);
+    assert_eq!(field, "obs_1");
+    assert!(msg.contains("N ≥ 1"), "{msg}");
+}
+
+#[test]
+fn truncated_zip_is_a_whole_file_format_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut.npz");
+    write_f32(&path, &valid_arrays());
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let (field, msg, _) = expect_format_error(&path);
+    assert_eq!(field, "-");
+    assert!(msg.contains("zip"), "{msg}");
+
+    // Not a zip at all.
+    std::fs::write(&path, b"obs_1,obs_2\n1,2\n").unwrap();
+    assert_eq!(expect_format_error(&path).0, "-");
+}
+
+#[test]
+fn integer_arrays_are_rejected_naming_the_dtype() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("int.npz");
+    let mut npz = NpzWriter::new(File::create(&path).unwrap());
+    for (name, a) in valid_arrays() {
+        if name == "label" {
+            npz.add_array(name, &Array1::from(vec![0i64, 1, 1]))
+                .unwrap();
+        } else {
+            npz.add_array(name, &a).unwrap();
+        }
+    }
+    npz.finish().unwrap();
+    let (field, msg, _) = expect_format_error(&path);
+    assert_eq!(field, "label");
+    assert!(msg.contains("float32 or float64"), "{msg}");
+}
+
+#[test]
+fn missing_file_is_an_io_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("absent.npz");
+    let err = read_preferences_npz(&path).unwrap_err();
+    assert!(
+        matches!(&err, IplError::Io { path: p, .. } if *p == path),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("absent.npz"));
+}
