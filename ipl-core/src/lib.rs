@@ -1,10 +1,24 @@
 //! Core of ipl: batch types, the traits that let backends plug into the generic inverse
 //! preference learner, and the neural-network layer (the only module that touches dfdx).
+//!
+//! - [`OfflineRL`]: the agent interface (update, act, save/load).
+//! - [`ValueUpdate`]: what an off-policy backend (IQL, …) contributes.
+//! - [`PreferenceModel`]: how rewards explain preference labels ([`BradleyTerry`]).
+//! - [`Regularizer`]: ψ over implicit rewards ([`L2`]).
 #![warn(missing_docs)]
 
+pub mod agent;
 pub mod batch;
 pub mod error;
+pub mod layout;
+pub mod losses;
 pub mod nn;
+pub mod preference;
+pub mod regularizer;
 
+pub use agent::{Metrics, Nets, OfflineRL, StepData, ValueStep, ValueUpdate};
 pub use batch::{Batch, PreferenceBatch, Transitions};
 pub use error::{IplError, Result};
+pub use layout::Layout;
+pub use preference::{BradleyTerry, PreferenceModel};
+pub use regularizer::{Regularizer, L2};

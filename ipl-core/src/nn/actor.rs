@@ -2,7 +2,7 @@
 //! state-independent `log_std` (initialised to 0) clamped to `[LOG_STD_MIN, LOG_STD_MAX]`.
 
 use super::mlp::{Mlp, OutputActivation};
-use super::tensor::{backend, t2, zeros3, Cpu, GradTape, T0, T1, T3};
+use super::tensor::{backend_err, t2, zeros3, Cpu, GradTape, T0, T1, T3};
 use crate::error::Result;
 use dfdx::prelude::*;
 use rand::Rng;
@@ -109,27 +109,27 @@ impl GaussianActor {
             .mean
             .forward(x)?
             .try_reshape_like(&(b, a_dim))
-            .map_err(backend)?;
+            .map_err(backend_err)?;
         let ls = self
             .log_std
             .retaped::<GradTape>()
             .try_reshape_like(&(a_dim,))
-            .map_err(backend)?
+            .map_err(backend_err)?
             .try_clamp(LOG_STD_MIN, LOG_STD_MAX)
-            .map_err(backend)?;
+            .map_err(backend_err)?;
         let ls_b = ls
             .with_empty_tape()
             .try_broadcast_like::<_, Axis<0>>(&(b, a_dim))
-            .map_err(backend)?;
+            .map_err(backend_err)?;
         let inv_std = ls
             .try_negate()
             .and_then(|t| t.try_exp())
             .and_then(|t| t.try_broadcast_like::<_, Axis<0>>(&(b, a_dim)))
-            .map_err(backend)?;
+            .map_err(backend_err)?;
         let z = mu
             .try_sub(t2(dev, actions.to_vec(), b, a_dim)?)
             .and_then(|d| d.try_mul(inv_std))
-            .map_err(backend)?;
+            .map_err(backend_err)?;
         // −log N(a; μ, σ) per dimension = ½z² + log σ + ½ log 2π
         let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
         let nll_dims = z
@@ -137,9 +137,9 @@ impl GaussianActor {
             .and_then(|t| t.try_mul(0.5))
             .and_then(|t| t.try_add(ls_b))
             .and_then(|t| t.try_add(half_log_2pi))
-            .map_err(backend)?;
-        let nll: T1<GradTape> = nll_dims.try_sum::<_, Axis<1>>().map_err(backend)?;
+            .map_err(backend_err)?;
+        let nll: T1<GradTape> = nll_dims.try_sum::<_, Axis<1>>().map_err(backend_err)?;
         let c = super::tensor::t1(dev, coeffs);
-        nll.try_mul(c).and_then(|t| t.try_sum()).map_err(backend)
+        nll.try_mul(c).and_then(|t| t.try_sum()).map_err(backend_err)
     }
 }

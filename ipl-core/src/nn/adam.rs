@@ -1,6 +1,6 @@
 //! Adam (PyTorch defaults) on dfdx's public Adam kernel, one instance per module.
 
-use super::tensor::{backend, Cpu, Gradients, T3};
+use super::tensor::{backend_err, Cpu, Gradients, T3};
 use crate::error::{IplError, Result};
 use dfdx::prelude::*;
 use dfdx::tensor_ops::AdamConfig;
@@ -19,7 +19,7 @@ pub struct Adam {
 impl Adam {
     /// Adam with learning rate `lr`, β = (0.9, 0.999), ε = 1e-8, no weight decay, for `params`.
     pub fn new(dev: &Cpu, lr: f64, params: &[&T3]) -> Result<Self> {
-        let alloc = |p: &&T3| dev.try_alloc_len(p.shape().num_elements()).map_err(backend);
+        let alloc = |p: &&T3| dev.try_alloc_len(p.shape().num_elements()).map_err(backend_err);
         Ok(Self {
             cfg: AdamConfig {
                 lr,
@@ -60,10 +60,10 @@ impl Adam {
         }
         self.step += 1;
         for (i, p) in params.into_iter().enumerate() {
-            let g = grads.get_or_alloc_mut(&*p).map_err(backend)?;
+            let g = grads.get_or_alloc_mut(&*p).map_err(backend_err)?;
             self.cfg
                 .try_update(self.step, p, &mut self.m1[i], &mut self.m2[i], g)
-                .map_err(backend)?;
+                .map_err(backend_err)?;
         }
         Ok(())
     }

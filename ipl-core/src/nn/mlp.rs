@@ -1,7 +1,7 @@
 //! Runtime-sized ensemble MLP: `E` independent networks evaluated as one batched matmul.
 
 use super::init::orthogonal;
-use super::tensor::{backend, t3, zeros3, Cpu, Tensor, T3};
+use super::tensor::{backend_err, t3, zeros3, Cpu, Tensor, T3};
 use crate::error::{IplError, Result};
 use dfdx::prelude::*;
 use rand::Rng;
@@ -118,21 +118,21 @@ impl Mlp {
             let out = self.dims[l + 1];
             let y = h
                 .try_matmul(self.params[2 * l].retaped::<T>())
-                .map_err(backend)?;
+                .map_err(backend_err)?;
             let bias = self.params[2 * l + 1]
                 .retaped::<T>()
                 .try_reshape_like(&(e, out))
-                .map_err(backend)?
+                .map_err(backend_err)?
                 .try_broadcast_like::<_, Axis<1>>(&(e, b, out))
-                .map_err(backend)?;
-            h = y.try_add(bias).map_err(backend)?;
+                .map_err(backend_err)?;
+            h = y.try_add(bias).map_err(backend_err)?;
             if l + 1 < layers {
-                h = h.try_relu().map_err(backend)?;
+                h = h.try_relu().map_err(backend_err)?;
             }
         }
         match self.output {
             OutputActivation::Identity => Ok(h),
-            OutputActivation::Tanh => h.try_tanh().map_err(backend),
+            OutputActivation::Tanh => h.try_tanh().map_err(backend_err),
         }
     }
 

@@ -17,7 +17,7 @@ pub type T2<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
 pub type T3<T = NoneTape> = Tensor<(usize, usize, usize), f32, Cpu, T>;
 
 /// Maps a backend error to [`IplError::Backend`].
-pub(crate) fn backend(e: impl std::fmt::Debug) -> IplError {
+pub fn backend_err(e: impl std::fmt::Debug) -> IplError {
     IplError::Backend(format!("{e:?}"))
 }
 

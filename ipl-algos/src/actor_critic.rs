@@ -1,0 +1,188 @@
+//! The networks and optimisers every learner owns: twin critics, their Polyak targets and the
+//! Gaussian actor, with the pieces of an update that do not depend on the algorithm.
+
+use crate::config::NetworkConfig;
+use ipl_core::nn::{
+    backend_err, polyak, Adam, CheckpointReader, CheckpointWriter, Cpu, GaussianActor, GradTape,
+    Mlp, OutputActivation, Rng, T2,
+};
+use ipl_core::{IplError, Nets, Result};
+use rand::SeedableRng;
+use dfdx::prelude::*;
+
+/// Critics, targets, actor, their optimisers, the learner's RNG and its update counter.
+#[derive(Debug, Clone)]
+pub struct ActorCritic {
+    /// The device.
+    pub dev: Cpu,
+    /// Online critics `Q_e(s, a)`, ensemble-leading.
+    pub critic: Mlp,
+    /// Target critics `Q̄_e(s, a)` (Polyak averages of `critic`).
+    pub target_critic: Mlp,
+    /// The policy.
+    pub actor: GaussianActor,
+    /// Adam of the critics.
+    pub critic_opt: Adam,
+    /// Adam of the actor.
+    pub actor_opt: Adam,
+    /// Every random draw of the learner (policy samples, backends) comes from here.
+    pub rng: Rng,
+    /// Updates made.
+    pub steps: u64,
+    obs_dim: usize,
+}
+
+impl ActorCritic {
+    /// Builds actor then critics from `seed` (orthogonal init), targets as copies.
+    pub fn new(cfg: &NetworkConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        if obs_dim == 0 || act_dim == 0 {
+            return Err(IplError::config("spaces", format!("obs_dim and act_dim must be positive, got {obs_dim}/{act_dim}")));
+        }
+        let dev = Cpu::default();
+        let mut rng = Rng::seed_from_u64(seed);
+        let actor = GaussianActor::new(&dev, obs_dim, &cfg.hidden, act_dim, &mut rng)?;
+        let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
+            .chain(cfg.hidden.iter().copied())
+            .chain(std::iter::once(1))
+            .collect();
+        let critic = Mlp::new(&dev, cfg.critic_ensemble, &dims, OutputActivation::Identity, &mut rng)?;
+        let critic_opt = Adam::new(&dev, cfg.lr, &critic.params().iter().collect::<Vec<_>>())?;
+        let mut actor_params: Vec<_> = actor.mean.params().iter().collect();
+        actor_params.push(&actor.log_std);
+        let actor_opt = Adam::new(&dev, cfg.lr, &actor_params)?;
+        Ok(Self {
+            target_critic: critic.clone(),
+            dev,
+            critic,
+            actor,
+            critic_opt,
+            actor_opt,
+            rng,
+            steps: 0,
+            obs_dim,
+        })
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.actor.act_dim()
+    }
+
+    /// A view of the networks for a backend call.
+    pub fn nets(&self) -> Nets<'_> {
+        Nets {
+            dev: &self.dev,
+            critic: &self.critic,
+            target_critic: &self.target_critic,
+            actor: &self.actor,
+        }
+    }
+
+    /// The networks and the RNG at once (disjoint borrows), for backend calls that draw samples.
+    pub fn nets_rng(&mut self) -> (Nets<'_>, &mut Rng) {
+        (
+            Nets {
+                dev: &self.dev,
+                critic: &self.critic,
+                target_critic: &self.target_critic,
+                actor: &self.actor,
+            },
+            &mut self.rng,
+        )
+    }
+
+    /// Trainable parameters of critics and actor (targets excluded).
+    pub fn num_params(&self) -> usize {
+        self.critic.num_params() + self.actor.num_params()
+    }
+
+    /// `min_e Q̄_e(s, a)` for `[s, a]` rows, without gradient.
+    pub fn target_min(&self, sa: &[f32], n: usize) -> Result<Vec<f32>> {
+        let x = self.target_critic.shared_input(&self.dev, sa, n)?;
+        let q = self.target_critic.forward(x)?.as_vec();
+        Ok((0..n)
+            .map(|i| q.iter().skip(i).step_by(n).copied().fold(f32::INFINITY, f32::min))
+            .collect())
+    }
+
+    /// The online critics `[E, N]` on `[s, a]` rows, recorded on a fresh tape.
+    pub fn critic_taped(&self, sa: &[f32], n: usize) -> Result<T2<GradTape>> {
+        let x = self.critic.shared_input(&self.dev, sa, n)?.retaped::<GradTape>();
+        let e = self.critic.ensemble();
+        self.critic.forward(x)?.try_reshape_like(&(e, n)).map_err(backend_err)
+    }
+
+    /// One Adam step of the critics on a loss recorded from [`ActorCritic::critic_taped`].
+    pub fn critic_step(&mut self, loss: ipl_core::nn::T0<GradTape>) -> Result<f64> {
+        let value = loss.array() as f64;
+        let mut grads = loss.backward();
+        self.critic_opt.update(self.critic.params_mut(), &mut grads)?;
+        Ok(value)
+    }
+
+    /// One Adam step of the actor on `Σ_i c_i·(−log π(a_i|s_i))`; returns the loss.
+    pub fn actor_step(&mut self, obs: &[f32], action: &[f32], coeffs: Vec<f32>) -> Result<f64> {
+        let loss = self.actor.weighted_nll(&self.dev, obs, action, coeffs)?;
+        let value = loss.array() as f64;
+        let mut grads = loss.backward();
+        self.actor_opt.update(self.actor.params_mut(), &mut grads)?;
+        Ok(value)
+    }
+
+    /// Polyak update of the target critics (the only target the algorithms read).
+    pub fn update_targets(&mut self, tau: f64) {
+        polyak(&mut self.target_critic, &self.critic, tau);
+    }
+
+    /// Mean or sampled actions for observation rows.
+    pub fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
+        if obs.is_empty() || obs.len() % self.obs_dim != 0 {
+            return Err(IplError::shape("act observations", format!("[N, {}] with N ≥ 1", self.obs_dim), obs.len()));
+        }
+        if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
+            return Err(IplError::InvalidValue { what: "act observations".into(), index: i, reason: "expected a finite number".into() });
+        }
+        let n = obs.len() / self.obs_dim;
+        let mut a = if deterministic {
+            self.actor.mean_action(&self.dev, obs, n)?
+        } else {
+            self.actor.sample(&self.dev, obs, n, &mut self.rng)?
+        };
+        if deterministic {
+            // the reference clamps evaluation actions to the action space [-1, 1]
+            a.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
+        }
+        Ok(a)
+    }
+
+    /// Adds every network, optimiser, the RNG and the counter to `w`.
+    pub fn save(&self, w: &mut CheckpointWriter) {
+        w.mlp("critic", &self.critic);
+        w.mlp("critic_target", &self.target_critic);
+        w.mlp("actor.mean", &self.actor.mean);
+        w.param("actor.log_std", &self.actor.log_std);
+        w.adam("optim.critic", &self.critic_opt);
+        w.adam("optim.actor", &self.actor_opt);
+        w.rng("rng", &self.rng);
+        w.meta("steps", self.steps);
+    }
+
+    /// Restores what [`ActorCritic::save`] wrote.
+    pub fn load(&mut self, r: &CheckpointReader) -> Result<()> {
+        r.mlp("critic", &mut self.critic)?;
+        r.mlp("critic_target", &mut self.target_critic)?;
+        r.mlp("actor.mean", &mut self.actor.mean)?;
+        r.param("actor.log_std", &mut self.actor.log_std)?;
+        r.adam("optim.critic", &mut self.critic_opt)?;
+        r.adam("optim.actor", &mut self.actor_opt)?;
+        self.rng = r.rng("rng")?;
+        self.steps = r.meta_parse("steps")?;
+        Ok(())
+    }
+}

@@ -1,0 +1,228 @@
+//! Hyper-parameters as plain, validated data. Defaults and presets follow the paper's tables
+//! (DECISIONS.md 7); every constructor validates before building anything.
+
+use ipl_core::{IplError, Result};
+use serde::{Deserialize, Serialize};
+
+/// Networks and optimisation shared by every learner (IPL-REFERENCE §1.1, §6.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    /// Hidden layer widths of every network (actor, critics, value, reward).
+    pub hidden: Vec<usize>,
+    /// Critic ensemble size (2: the twin critics).
+    pub critic_ensemble: usize,
+    /// Adam learning rate of every module.
+    pub lr: f64,
+    /// Polyak rate of the target critics.
+    pub tau: f64,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            critic_ensemble: 2,
+            lr: 3e-4,
+            tau: 0.005,
+        }
+    }
+}
+
+pub(crate) fn check(ok: bool, field: &str, reason: impl FnOnce() -> String) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(IplError::config(field, reason()))
+    }
+}
+
+pub(crate) fn check_weight(w: Option<f32>, field: &str) -> Result<()> {
+    match w {
+        Some(w) => check((0.0..=1.0).contains(&w), field, || {
+            format!("must be in [0, 1], got {w}")
+        }),
+        None => Ok(()),
+    }
+}
+
+impl NetworkConfig {
+    /// Rejects empty or zero widths, an empty ensemble, a non-positive learning rate and a
+    /// Polyak rate outside (0, 1].
+    pub fn validate(&self) -> Result<()> {
+        check(
+            !self.hidden.is_empty() && !self.hidden.contains(&0),
+            "network.hidden",
+            || format!("needs at least one positive width, got {:?}", self.hidden),
+        )?;
+        check(self.critic_ensemble >= 1, "network.critic_ensemble", || {
+            "must be at least 1".into()
+        })?;
+        check(self.lr > 0.0 && self.lr.is_finite(), "network.lr", || {
+            format!("must be positive, got {}", self.lr)
+        })?;
+        check(self.tau > 0.0 && self.tau <= 1.0, "network.tau", || {
+            format!("must be in (0, 1], got {}", self.tau)
+        })
+    }
+}
+
+/// IQL's own hyper-parameters (used by IPL-IQL, MR and oracle IQL alike).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IqlConfig {
+    /// Expectile τ of the value loss, in (0, 1).
+    pub expectile: f32,
+    /// Inverse temperature β of the policy weights `exp(β·A)` (the paper's convention).
+    pub beta: f32,
+    /// Upper clip of the policy weights.
+    pub clip_score: f32,
+    /// Weight of D_o in the value loss average (`value_replay_weight`).
+    pub value_replay_weight: Option<f32>,
+}
+
+impl Default for IqlConfig {
+    /// The paper's locomotion values: τ 0.7, β 3.0, clip 100, D_p/D_o weight 0.5.
+    fn default() -> Self {
+        Self {
+            expectile: 0.7,
+            beta: 3.0,
+            clip_score: 100.0,
+            value_replay_weight: Some(0.5),
+        }
+    }
+}
+
+impl IqlConfig {
+    /// Rejects an expectile outside (0, 1), a non-positive β or clip, and weights outside [0, 1].
+    pub fn validate(&self) -> Result<()> {
+        check(self.expectile > 0.0 && self.expectile < 1.0, "iql.expectile", || {
+            format!("must be in (0, 1), got {}", self.expectile)
+        })?;
+        check(self.beta > 0.0 && self.beta.is_finite(), "iql.beta", || {
+            format!("must be positive, got {}", self.beta)
+        })?;
+        check(self.clip_score > 0.0, "iql.clip_score", || {
+            format!("must be positive, got {}", self.clip_score)
+        })?;
+        check_weight(self.value_replay_weight, "iql.value_replay_weight")
+    }
+}
+
+/// The inverse preference learner's own hyper-parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IplConfig {
+    /// Networks and optimisation.
+    pub network: NetworkConfig,
+    /// Regularisation strength λ: critic loss = preference loss + λ·ψ(r) (DECISIONS.md 2).
+    pub lambda: f32,
+    /// Clamp `V(s')` to `±1/(λ(1 − γ))` before forming implicit rewards.
+    pub target_clipping: bool,
+    /// Weight of D_o in the actor loss average (`policy_replay_weight`).
+    pub policy_replay_weight: Option<f32>,
+}
+
+impl Default for IplConfig {
+    /// The paper's D4RL locomotion values: [256, 256], λ 0.5, target clipping, weights 0.5.
+    fn default() -> Self {
+        Self {
+            network: NetworkConfig::default(),
+            lambda: 0.5,
+            target_clipping: true,
+            policy_replay_weight: Some(0.5),
+        }
+    }
+}
+
+impl IplConfig {
+    /// Rejects a negative or non-finite λ, target clipping with λ = 0, and bad network params.
+    pub fn validate(&self) -> Result<()> {
+        self.network.validate()?;
+        check(self.lambda >= 0.0 && self.lambda.is_finite(), "ipl.lambda", || {
+            format!("must be ≥ 0, got {}", self.lambda)
+        })?;
+        check(!self.target_clipping || self.lambda > 0.0, "ipl.target_clipping", || {
+            "needs λ > 0 (the bound is 1/(λ(1 − γ)))".into()
+        })?;
+        check_weight(self.policy_replay_weight, "ipl.policy_replay_weight")
+    }
+
+    /// MetaWorld preset (paper Table 5): [256]×3, λ 0.5, no target clipping.
+    pub fn metaworld() -> Self {
+        Self {
+            network: NetworkConfig {
+                hidden: vec![256; 3],
+                ..NetworkConfig::default()
+            },
+            target_clipping: false,
+            ..Self::default()
+        }
+    }
+}
+
+/// The reward-supervised (two-phase) learner's hyper-parameters: TD on a known or learned reward.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TdConfig {
+    /// Networks and optimisation.
+    pub network: NetworkConfig,
+    /// Cosine-anneal the actor's learning rate to 0 over this many updates (the reference's
+    /// MR and oracle schedule); `None` keeps it constant.
+    pub actor_cosine_steps: Option<u64>,
+}
+
+impl Default for TdConfig {
+    fn default() -> Self {
+        Self {
+            network: NetworkConfig::default(),
+            actor_cosine_steps: None,
+        }
+    }
+}
+
+impl TdConfig {
+    /// Validates the network and the schedule length.
+    pub fn validate(&self) -> Result<()> {
+        self.network.validate()?;
+        check(self.actor_cosine_steps != Some(0), "td.actor_cosine_steps", || {
+            "must be positive when set".into()
+        })
+    }
+}
+
+/// The Markovian reward model (MR baseline, IPL-REFERENCE §5.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardModelConfig {
+    /// Hidden widths of the reward network (the reference uses the shared widths).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// The reward network trains during the first `reward_steps` updates only.
+    pub reward_steps: u64,
+}
+
+impl Default for RewardModelConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            reward_steps: 20_000,
+        }
+    }
+}
+
+impl RewardModelConfig {
+    /// Validates widths and learning rate.
+    pub fn validate(&self) -> Result<()> {
+        check(
+            !self.hidden.is_empty() && !self.hidden.contains(&0),
+            "reward.hidden",
+            || format!("needs at least one positive width, got {:?}", self.hidden),
+        )?;
+        check(self.lr > 0.0 && self.lr.is_finite(), "reward.lr", || {
+            format!("must be positive, got {}", self.lr)
+        })
+    }
+}

@@ -1,0 +1,135 @@
+//! Turns a [`Batch`] into the flat, row-major transition arrays one update works on.
+
+use ipl_core::{Layout, PreferenceBatch, Transitions};
+use ndarray::{s, Array3};
+
+/// One update's transitions in [`Layout`] order: segment 1 of every pair, segment 2 of every
+/// pair (pair-major, step-minor), then replay.
+#[derive(Debug, Clone, Default)]
+pub struct Flat {
+    /// Observations `[N, obs_dim]`.
+    pub obs: Vec<f32>,
+    /// Actions `[N, act_dim]`.
+    pub action: Vec<f32>,
+    /// Next observations `[N, obs_dim]`.
+    pub next_obs: Vec<f32>,
+    /// Discounts `[N]`.
+    pub discount: Vec<f32>,
+    /// Rewards of the replay transitions `[R]`, when they carry them.
+    pub replay_reward: Option<Vec<f32>>,
+    /// Column layout.
+    pub layout: Layout,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+}
+
+impl Flat {
+    /// `[s, a]` rows `[N, obs_dim + act_dim]`: the critics' input.
+    pub fn obs_action(&self) -> Vec<f32> {
+        concat_rows(&self.obs, self.obs_dim, &self.action, self.act_dim)
+    }
+}
+
+/// Row-wise concatenation of two row-major matrices with the same number of rows.
+pub fn concat_rows(a: &[f32], a_dim: usize, b: &[f32], b_dim: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(a.len() + b.len());
+    for (ra, rb) in a.chunks_exact(a_dim).zip(b.chunks_exact(b_dim)) {
+        out.extend_from_slice(ra);
+        out.extend_from_slice(rb);
+    }
+    out
+}
+
+fn push_steps(dst: &mut Vec<f32>, seg: &Array3<f32>, from: usize, to: usize) {
+    // rows are (pair, step) with step in from..to; `iter` walks the slice in logical order
+    dst.extend(seg.slice(s![.., from..to, ..]).iter().copied());
+}
+
+/// Flattens the S − 1 transitions of each segment (obs = seg[:, :-1], next = seg[:, 1:]; the last
+/// action is never used, IPL-REFERENCE §2.1) followed by the replay transitions.
+pub fn flatten(pref: Option<&PreferenceBatch>, replay: Option<&Transitions>) -> Flat {
+    let mut f = Flat::default();
+    if let Some(p) = pref {
+        let (b, s) = (p.pairs(), p.segment_len());
+        f.obs_dim = p.obs_dim();
+        f.act_dim = p.act_dim();
+        for (obs, act) in [(&p.obs_1, &p.action_1), (&p.obs_2, &p.action_2)] {
+            push_steps(&mut f.obs, obs, 0, s - 1);
+            push_steps(&mut f.next_obs, obs, 1, s);
+            push_steps(&mut f.action, act, 0, s - 1);
+        }
+        f.discount = vec![p.discount; 2 * b * (s - 1)];
+        f.layout.pairs = b;
+        f.layout.steps = s - 1;
+    }
+    if let Some(r) = replay {
+        f.obs_dim = r.obs_dim();
+        f.act_dim = r.act_dim();
+        f.obs.extend(r.obs.iter().copied());
+        f.action.extend(r.action.iter().copied());
+        f.next_obs.extend(r.next_obs.iter().copied());
+        f.discount.extend(r.discount.iter().copied());
+        f.replay_reward = r.reward.as_ref().map(|v| v.to_vec());
+        f.layout.replay = r.len();
+    }
+    f
+}
+
+/// All S steps of both segments (`[seg1 (B·S), seg2 (B·S)]`) as `[s, a]` rows, with their layout:
+/// what a reward model sees (the reference's MR sums over S steps, quirk 7).
+pub fn segment_steps(p: &PreferenceBatch) -> (Vec<f32>, Layout) {
+    let (b, s) = (p.pairs(), p.segment_len());
+    let mut sa = Vec::new();
+    for (obs, act) in [(&p.obs_1, &p.action_1), (&p.obs_2, &p.action_2)] {
+        let (mut o, mut a) = (Vec::new(), Vec::new());
+        push_steps(&mut o, obs, 0, s);
+        push_steps(&mut a, act, 0, s);
+        sa.extend(concat_rows(&o, p.obs_dim(), &a, p.act_dim()));
+    }
+    (
+        sa,
+        Layout {
+            pairs: b,
+            steps: s,
+            replay: 0,
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::{Array1, Array2};
+
+    #[test]
+    fn flatten_orders_seg1_seg2_replay_and_shifts_next_obs() {
+        // obs value encodes (segment, pair, step) so every row can be checked
+        let seg = |k: f32| Array3::from_shape_fn((2, 3, 1), |(b, t, _)| k * 100.0 + b as f32 * 10.0 + t as f32);
+        let p = PreferenceBatch {
+            obs_1: seg(1.0),
+            action_1: seg(1.0),
+            obs_2: seg(2.0),
+            action_2: seg(2.0),
+            label: Array1::from(vec![0.0, 1.0]),
+            discount: 0.9,
+        };
+        let r = Transitions {
+            obs: Array2::from_elem((1, 1), 7.0),
+            action: Array2::from_elem((1, 1), 7.0),
+            next_obs: Array2::from_elem((1, 1), 8.0),
+            discount: Array1::from(vec![0.0]),
+            reward: Some(Array1::from(vec![1.5])),
+        };
+        let f = flatten(Some(&p), Some(&r));
+        assert_eq!(f.obs, vec![100., 101., 110., 111., 200., 201., 210., 211., 7.]);
+        assert_eq!(f.next_obs, vec![101., 102., 111., 112., 201., 202., 211., 212., 8.]);
+        assert_eq!(f.discount, vec![0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.0]);
+        assert_eq!(f.layout, Layout { pairs: 2, steps: 2, replay: 1 });
+        assert_eq!(f.replay_reward, Some(vec![1.5]));
+        let (sa, l) = segment_steps(&p);
+        assert_eq!(l.len(), 12);
+        assert_eq!(&sa[..4], &[100., 100., 101., 101.]);
+    }
+}

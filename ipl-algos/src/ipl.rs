@@ -1,0 +1,202 @@
+//! Inverse Preference Learning: the critic is trained so that its implicit rewards
+//! `r = Q(s, a) − γ·V_targ(s')` explain the preferences, with no reward network and no TD term.
+//! Any [`ValueUpdate`] backend supplies `V_targ` and extracts the policy.
+
+use crate::actor_critic::ActorCritic;
+use crate::config::IplConfig;
+use crate::flatten::flatten;
+use ipl_core::losses::clip_next_value;
+use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
+use ipl_core::{
+    Batch, IplError, Metrics, OfflineRL, PreferenceModel, Regularizer, Result, StepData, ValueUpdate,
+};
+use dfdx::prelude::*;
+use std::path::Path;
+
+/// The generic inverse preference learner `InversePreference<V, P, R>` (IPL-REFERENCE §2.2).
+#[derive(Debug, Clone)]
+pub struct InversePreference<V, P, R> {
+    cfg: IplConfig,
+    ac: ActorCritic,
+    backend: V,
+    preference: P,
+    regularizer: R,
+}
+
+impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P, R> {
+    /// Builds the learner; `make_backend` draws the backend's networks from the learner's RNG
+    /// (after the actor and critics), so one seed fixes every initial parameter.
+    pub fn new(
+        cfg: IplConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        make_backend: impl FnOnce(&IplConfig, usize, &mut Rng) -> Result<V>,
+        preference: P,
+        regularizer: R,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let mut ac = ActorCritic::new(&cfg.network, obs_dim, act_dim, seed)?;
+        let backend = make_backend(&cfg, obs_dim, &mut ac.rng)?;
+        Ok(Self { cfg, ac, backend, preference, regularizer })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &IplConfig {
+        &self.cfg
+    }
+
+    /// The networks (for inspection and tests).
+    pub fn actor_critic(&self) -> &ActorCritic {
+        &self.ac
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &V {
+        &self.backend
+    }
+}
+
+impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
+    for InversePreference<V, P, R>
+{
+    fn update(&mut self, batch: &Batch) -> Result<Metrics> {
+        batch.validate()?;
+        let pref = batch.preference.as_ref().ok_or_else(|| {
+            IplError::config("batch.preference", "inverse preference learning needs a preference batch every update")
+        })?;
+        let flat = flatten(Some(pref), batch.replay.as_ref());
+        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
+            return Err(IplError::shape(
+                "batch",
+                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
+                (flat.obs_dim, flat.act_dim),
+            ));
+        }
+        let (n, e, layout) = (flat.layout.len(), self.ac.critic.ensemble(), flat.layout);
+        let sa = flat.obs_action();
+        let label = pref.label.to_vec();
+
+        // 1. q̂(s, a) = min_e Q̄_e(s, a): the value target and the advantage, from the targets
+        //    before anything moves.
+        let q_target = self.ac.target_min(&sa, n)?;
+        let step = StepData {
+            obs: &flat.obs,
+            action: &flat.action,
+            next_obs: &flat.next_obs,
+            discount: &flat.discount,
+            layout,
+            q_target: &q_target,
+        };
+
+        // 2. The backend's value step (IQL: expectile regression of V on q̂).
+        let value = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.update_value(&step, &nets, rng)?
+        };
+
+        // 3. V_targ(s') from the just-updated backend, optionally clipped to ±1/(λ(1−γ)).
+        let mut v_next = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.target_value(&step, &nets, rng)?
+        };
+        if self.cfg.target_clipping {
+            clip_next_value(&mut v_next, &flat.discount, self.cfg.lambda);
+        }
+
+        // 4. Critic: implicit rewards r_e = Q_e(s, a) − γ·V_targ(s'); V_targ is a constant here,
+        //    so the gradient flows only into Q. Loss = preference loss + λ·ψ(r), no TD term.
+        let gv: Vec<f32> = (0..e).flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v)).collect();
+        let q = self.ac.critic_taped(&sa, n)?;
+        let q_mean = q.as_vec().iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
+        let r = q.try_sub(t2(&self.ac.dev, gv, e, n)?).map_err(backend_err)?;
+        let r_values = r.as_vec();
+        let (pref_loss, logits) = self.preference.loss(r.with_empty_tape(), &layout, &label)?;
+        let reg = self.regularizer.penalty(r, &layout)?;
+        let (pref_value, reg_value) = (pref_loss.array() as f64, self.cfg.lambda as f64 * reg.array() as f64);
+        let critic_loss = pref_loss.try_add(reg.try_mul(self.cfg.lambda).map_err(backend_err)?).map_err(backend_err)?;
+        self.ac.critic_step(critic_loss)?;
+
+        // 5. Actor: advantage-weighted log-likelihood on D_p ∪ D_o, with the backend's weights
+        //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6).
+        let adv = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.advantage(&step, &nets, None, rng)?
+        };
+        let w = self.backend.policy_weights(&adv);
+        let u = layout.mean_weights(self.cfg.policy_replay_weight);
+        let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();
+        let actor_loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+
+        // 6. Polyak target critics.
+        self.ac.update_targets(self.cfg.network.tau);
+        self.ac.steps += 1;
+
+        let mut m = value.metrics;
+        let correct = logits
+            .iter()
+            .enumerate()
+            .filter(|(i, l)| {
+                let y = label[i % layout.pairs];
+                y != 0.5 && ((**l > 0.0) == (y > 0.5))
+            })
+            .count();
+        let decided = label.iter().filter(|y| **y != 0.5).count() * e;
+        m.insert("q_loss".into(), pref_value);
+        m.insert("chi2_loss".into(), reg_value);
+        m.insert("actor_loss".into(), actor_loss);
+        m.insert("q".into(), q_mean);
+        m.insert("reward".into(), r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64);
+        if decided > 0 {
+            m.insert("pref_accuracy".into(), correct as f64 / decided as f64);
+        }
+        check_finite(&m, self.ac.steps)?;
+        Ok(m)
+    }
+
+    fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
+        self.ac.act(obs, deterministic)
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.ac.obs_dim()
+    }
+
+    fn act_dim(&self) -> usize {
+        self.ac.act_dim()
+    }
+
+    fn num_params(&self) -> usize {
+        self.ac.num_params() + self.backend.num_params()
+    }
+
+    fn steps(&self) -> u64 {
+        self.ac.steps
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        let mut w = CheckpointWriter::new();
+        self.ac.save(&mut w);
+        self.backend.save("backend", &mut w);
+        w.meta("algorithm", format!("ipl-{}", self.backend.name()));
+        w.write(path)
+    }
+
+    fn load(&mut self, path: &Path) -> Result<()> {
+        let r = CheckpointReader::open(path)?;
+        // restore into copies so that a failed load leaves the agent as it was
+        let (mut ac, mut backend) = (self.ac.clone(), self.backend.clone());
+        ac.load(&r)?;
+        backend.load("backend", &r)?;
+        (self.ac, self.backend) = (ac, backend);
+        Ok(())
+    }
+}
+
+/// Turns a non-finite metric into [`IplError::Diverged`] naming it and the step.
+pub(crate) fn check_finite(m: &Metrics, step: u64) -> Result<()> {
+    match m.iter().find(|(_, v)| !v.is_finite()) {
+        Some((k, v)) => Err(IplError::Diverged { metric: k.clone(), value: *v, step }),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,183 @@
+//! The two-phase path: TD learning on a known (oracle) or learned (MR) reward, with the same
+//! backends as inverse preference learning (IPL-REFERENCE §5.1, §5.2).
+
+use crate::actor_critic::ActorCritic;
+use crate::config::TdConfig;
+use crate::flatten::flatten;
+use crate::ipl::check_finite;
+use crate::reward::RewardSource;
+use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
+use ipl_core::{Batch, IplError, Metrics, OfflineRL, Result, StepData, ValueUpdate};
+use dfdx::prelude::*;
+use std::path::Path;
+
+/// Reward-supervised off-policy learning: `min_Q Σ_e mean (Q_e(s,a) − r − γ·V_targ(s'))²`.
+///
+/// The TD batch is the replay batch when there is one, else the preference segments' transitions
+/// (MetaWorld without D_o).
+#[derive(Debug, Clone)]
+pub struct TwoPhase<V, S> {
+    cfg: TdConfig,
+    ac: ActorCritic,
+    backend: V,
+    reward: S,
+}
+
+impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
+    /// Builds the learner; backend then reward source draw their networks from the learner's RNG.
+    pub fn new(
+        cfg: TdConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        make_backend: impl FnOnce(&TdConfig, usize, &mut Rng) -> Result<V>,
+        make_reward: impl FnOnce(&mut Rng) -> Result<S>,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let mut ac = ActorCritic::new(&cfg.network, obs_dim, act_dim, seed)?;
+        let backend = make_backend(&cfg, obs_dim, &mut ac.rng)?;
+        let reward = make_reward(&mut ac.rng)?;
+        Ok(Self { cfg, ac, backend, reward })
+    }
+
+    /// The reward source.
+    pub fn reward_source(&self) -> &S {
+        &self.reward
+    }
+
+    /// The networks.
+    pub fn actor_critic(&self) -> &ActorCritic {
+        &self.ac
+    }
+
+    /// Cosine annealing of the actor learning rate to 0 over `T` updates (stepped per update).
+    fn actor_lr(&self) -> f64 {
+        let lr = self.cfg.network.lr;
+        match self.cfg.actor_cosine_steps {
+            Some(t) => {
+                let frac = (self.ac.steps.min(t)) as f64 / t as f64;
+                0.5 * lr * (1.0 + (std::f64::consts::PI * frac).cos())
+            }
+            None => lr,
+        }
+    }
+}
+
+impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, S> {
+    fn update(&mut self, batch: &Batch) -> Result<Metrics> {
+        batch.validate()?;
+        // The reward model trains first, on the preference batch (MR); the TD step then reads
+        // the live reward.
+        let mut m = self.reward.update(batch, self.ac.steps)?;
+        let flat = match (&batch.replay, &batch.preference) {
+            (Some(r), _) => flatten(None, Some(r)),
+            (None, Some(p)) => flatten(Some(p), None),
+            (None, None) => return Err(IplError::config("batch", "needs replay or preference data")),
+        };
+        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
+            return Err(IplError::shape(
+                "batch",
+                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
+                (flat.obs_dim, flat.act_dim),
+            ));
+        }
+        let (n, e) = (flat.layout.len(), self.ac.critic.ensemble());
+        let sa = flat.obs_action();
+        let reward = self.reward.rewards(&flat, &sa)?;
+
+        // 1. Value step against the target-critic minimum.
+        let q_target = self.ac.target_min(&sa, n)?;
+        let step = StepData {
+            obs: &flat.obs,
+            action: &flat.action,
+            next_obs: &flat.next_obs,
+            discount: &flat.discount,
+            layout: flat.layout,
+            q_target: &q_target,
+        };
+        let value = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.update_value(&step, &nets, rng)?
+        };
+
+        // 2. Actor with the pre-update V (IPL-REFERENCE quirk 8), cosine-scheduled learning rate.
+        let adv = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.advantage(&step, &nets, value.v_before.as_deref(), rng)?
+        };
+        let w = self.backend.policy_weights(&adv);
+        let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
+        let lr = self.actor_lr();
+        self.ac.actor_opt.set_lr(lr);
+        let actor_loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+
+        // 3. Critic: TD regression of every critic on r + γ·V_targ(s') with the updated V.
+        let v_next = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.target_value(&step, &nets, rng)?
+        };
+        let y: Vec<f32> = (0..e)
+            .flat_map(|_| (0..n).map(|i| reward[i] + flat.discount[i] * v_next[i]))
+            .collect();
+        let q = self.ac.critic_taped(&sa, n)?;
+        let q_mean = q.as_vec().iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
+        let td = q
+            .try_sub(t2(&self.ac.dev, y, e, n)?)
+            .and_then(|d| d.try_square())
+            .and_then(|d| d.try_mean())
+            .map_err(backend_err)?;
+        let q_loss = self.ac.critic_step(td)?;
+
+        // 4. Polyak target critics.
+        self.ac.update_targets(self.cfg.network.tau);
+        self.ac.steps += 1;
+
+        m.extend(value.metrics);
+        m.insert("q_loss".into(), q_loss);
+        m.insert("actor_loss".into(), actor_loss);
+        m.insert("actor_lr".into(), lr);
+        m.insert("q".into(), q_mean);
+        m.insert("reward".into(), reward.iter().map(|v| *v as f64).sum::<f64>() / n as f64);
+        check_finite(&m, self.ac.steps)?;
+        Ok(m)
+    }
+
+    fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
+        self.ac.act(obs, deterministic)
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.ac.obs_dim()
+    }
+
+    fn act_dim(&self) -> usize {
+        self.ac.act_dim()
+    }
+
+    fn num_params(&self) -> usize {
+        self.ac.num_params() + self.backend.num_params() + self.reward.num_params()
+    }
+
+    fn steps(&self) -> u64 {
+        self.ac.steps
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        let mut w = CheckpointWriter::new();
+        self.ac.save(&mut w);
+        self.backend.save("backend", &mut w);
+        self.reward.save(&mut w);
+        w.meta("algorithm", format!("{}-{}", self.reward.name(), self.backend.name()));
+        w.write(path)
+    }
+
+    fn load(&mut self, path: &Path) -> Result<()> {
+        let r = CheckpointReader::open(path)?;
+        let (mut ac, mut backend, mut reward) = (self.ac.clone(), self.backend.clone(), self.reward.clone());
+        ac.load(&r)?;
+        backend.load("backend", &r)?;
+        reward.load(&r)?;
+        (self.ac, self.backend, self.reward) = (ac, backend, reward);
+        Ok(())
+    }
+}

@@ -1,0 +1,116 @@
+//! The agent interface every learner implements, and the backend interface every off-policy
+//! algorithm implements to plug into the learners.
+
+use crate::batch::Batch;
+use crate::error::Result;
+use crate::layout::Layout;
+use crate::nn::{CheckpointReader, CheckpointWriter, Cpu, GaussianActor, Mlp, Rng};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Scalar training metrics of one update, by name (`q_loss`, `chi2_loss`, `actor_loss`, …).
+pub type Metrics = BTreeMap<String, f64>;
+
+/// An agent that learns from batches and acts (the interface of every learner in ipl).
+pub trait OfflineRL {
+    /// One gradient update on `batch`; errors on malformed or non-finite input.
+    fn update(&mut self, batch: &Batch) -> Result<Metrics>;
+    /// Actions for observation rows `obs` (`[N, obs_dim]`, row-major) → `[N, act_dim]`: the mean
+    /// action when `deterministic`, else a sample from the policy (using the agent's RNG).
+    fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>>;
+    /// Observation width.
+    fn obs_dim(&self) -> usize;
+    /// Action width.
+    fn act_dim(&self) -> usize;
+    /// Number of trainable scalar parameters (targets excluded).
+    fn num_params(&self) -> usize;
+    /// Number of updates made so far.
+    fn steps(&self) -> u64;
+    /// Writes every network, optimiser state, counter and the RNG to a safetensors file.
+    fn save(&self, path: &Path) -> Result<()>;
+    /// Restores the state written by [`OfflineRL::save`] from an agent of the same shape.
+    fn load(&mut self, path: &Path) -> Result<()>;
+}
+
+/// The networks a learner owns, lent to its backend for one call.
+#[derive(Debug, Clone, Copy)]
+pub struct Nets<'a> {
+    /// The device tensors live on.
+    pub dev: &'a Cpu,
+    /// The online critic ensemble `Q_e(s, a)`.
+    pub critic: &'a Mlp,
+    /// The Polyak-averaged target critics `Q̄_e(s, a)`.
+    pub target_critic: &'a Mlp,
+    /// The policy.
+    pub actor: &'a GaussianActor,
+}
+
+/// One update's transitions, as a backend sees them (row-major host arrays, `layout` order).
+#[derive(Debug, Clone, Copy)]
+pub struct StepData<'a> {
+    /// Observations `[N, obs_dim]`.
+    pub obs: &'a [f32],
+    /// Actions `[N, act_dim]`.
+    pub action: &'a [f32],
+    /// Next observations `[N, obs_dim]`.
+    pub next_obs: &'a [f32],
+    /// Per-transition discounts `[N]`.
+    pub discount: &'a [f32],
+    /// Where the D_p and D_o transitions sit.
+    pub layout: Layout,
+    /// `min_e Q̄_e(s, a)` from the target critics, computed once per update `[N]`.
+    pub q_target: &'a [f32],
+}
+
+impl StepData<'_> {
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.layout.len()
+    }
+
+    /// True when there is no transition.
+    pub fn is_empty(&self) -> bool {
+        self.layout.is_empty()
+    }
+}
+
+/// What a value step reports back.
+#[derive(Debug, Clone, Default)]
+pub struct ValueStep {
+    /// `V(s)` computed before the step, for learners whose actor uses the pre-update value
+    /// (reward-supervised IQL, IPL-REFERENCE §5.1); `None` for backends without a V network.
+    pub v_before: Option<Vec<f32>>,
+    /// Metrics of the step (e.g. `value_loss`).
+    pub metrics: Metrics,
+}
+
+/// What an off-policy backend contributes to a learner: how `V_targ(s')` is estimated, how its
+/// value network (if any) is trained, and how the policy is extracted.
+///
+/// The learners ([`crate`]'s users in `ipl-algos`) call these in their own order; a backend
+/// never sees a tape, so no gradient can reach its networks through the implicit reward.
+pub trait ValueUpdate {
+    /// Short name for tables and logs (`iql`, `xql`, …).
+    fn name(&self) -> &'static str;
+    /// Trainable parameters the backend owns.
+    fn num_params(&self) -> usize;
+    /// Trains the backend's value function (if any) on this step's transitions.
+    fn update_value(&mut self, step: &StepData<'_>, nets: &Nets<'_>, rng: &mut Rng) -> Result<ValueStep>;
+    /// `V_targ(s')` for every transition, without gradient.
+    fn target_value(&mut self, step: &StepData<'_>, nets: &Nets<'_>, rng: &mut Rng) -> Result<Vec<f32>>;
+    /// Advantages `A(s, a)` for policy extraction; `v_before` is the pre-update `V(s)` when the
+    /// learner wants that one, else the backend uses its current estimate.
+    fn advantage(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        v_before: Option<&[f32]>,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>>;
+    /// Per-transition weights of the weighted log-likelihood that extracts the policy.
+    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32>;
+    /// Adds the backend's networks and optimiser state to a checkpoint under `prefix`.
+    fn save(&self, prefix: &str, w: &mut CheckpointWriter);
+    /// Restores what [`ValueUpdate::save`] wrote.
+    fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()>;
+}
