@@ -55,6 +55,11 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
     pub fn backend(&self) -> &V {
         &self.backend
     }
+
+    /// Mutable networks and backend, for surgery (initialisations, ablations) and tests.
+    pub fn parts_mut(&mut self) -> (&mut ActorCritic, &mut V) {
+        (&mut self.ac, &mut self.backend)
+    }
 }
 
 impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL

@@ -35,6 +35,11 @@ impl Iql {
         &self.value
     }
 
+    /// Mutable value network (surgery and tests).
+    pub fn value_mut(&mut self) -> &mut Mlp {
+        &mut self.value
+    }
+
     /// `V(s)` for observation rows, without gradient (mean over the V ensemble, which is 1).
     fn values(&self, obs: &[f32], n: usize) -> Result<Vec<f32>> {
         let x = self.value.shared_input(&self.dev, obs, n)?;

@@ -2,7 +2,7 @@
 //! state-independent `log_std` (initialised to 0) clamped to `[LOG_STD_MIN, LOG_STD_MAX]`.
 
 use super::mlp::{Mlp, OutputActivation};
-use super::tensor::{backend_err, t2, zeros3, Cpu, GradTape, T0, T1, T3};
+use super::tensor::{backend_err, t2, zeros3, Cpu, GradTape, T0, T1, T2, T3};
 use crate::error::Result;
 use dfdx::prelude::*;
 use rand::Rng;
@@ -105,41 +105,49 @@ impl GaussianActor {
         let b = coeffs.len();
         let a_dim = self.act_dim();
         let x = self.mean.shared_input(dev, obs, b)?.retaped::<GradTape>();
-        let mu = self
-            .mean
-            .forward(x)?
-            .try_reshape_like(&(b, a_dim))
-            .map_err(backend_err)?;
-        let ls = self
+        let mu = self.mean.forward(x)?.try_reshape_like(&(b, a_dim)).map_err(backend_err)?;
+        let log_std = self
             .log_std
             .retaped::<GradTape>()
             .try_reshape_like(&(a_dim,))
-            .map_err(backend_err)?
-            .try_clamp(LOG_STD_MIN, LOG_STD_MAX)
             .map_err(backend_err)?;
-        let ls_b = ls
-            .with_empty_tape()
-            .try_broadcast_like::<_, Axis<0>>(&(b, a_dim))
-            .map_err(backend_err)?;
-        let inv_std = ls
-            .try_negate()
-            .and_then(|t| t.try_exp())
-            .and_then(|t| t.try_broadcast_like::<_, Axis<0>>(&(b, a_dim)))
-            .map_err(backend_err)?;
-        let z = mu
-            .try_sub(t2(dev, actions.to_vec(), b, a_dim)?)
-            .and_then(|d| d.try_mul(inv_std))
-            .map_err(backend_err)?;
-        // −log N(a; μ, σ) per dimension = ½z² + log σ + ½ log 2π
-        let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
-        let nll_dims = z
-            .try_square()
-            .and_then(|t| t.try_mul(0.5))
-            .and_then(|t| t.try_add(ls_b))
-            .and_then(|t| t.try_add(half_log_2pi))
-            .map_err(backend_err)?;
-        let nll: T1<GradTape> = nll_dims.try_sum::<_, Axis<1>>().map_err(backend_err)?;
-        let c = super::tensor::t1(dev, coeffs);
-        nll.try_mul(c).and_then(|t| t.try_sum()).map_err(backend_err)
+        gaussian_nll(mu, log_std, actions, coeffs)
     }
+}
+
+/// `Σ_i c_i · (−Σ_j log N(a_ij; μ_ij, σ_j))` with `σ = exp(clamp(log_std, LOG_STD_MIN,
+/// LOG_STD_MAX))`: the behaviour-cloning term of advantage-weighted regression.
+pub fn gaussian_nll(
+    mu: T2<GradTape>,
+    log_std: T1<GradTape>,
+    actions: &[f32],
+    coeffs: Vec<f32>,
+) -> Result<T0<GradTape>> {
+    let dev = mu.device().clone();
+    let (b, a_dim) = *mu.shape();
+    let ls = log_std.try_clamp(LOG_STD_MIN, LOG_STD_MAX).map_err(backend_err)?;
+    let ls_b = ls
+        .with_empty_tape()
+        .try_broadcast_like::<_, Axis<0>>(&(b, a_dim))
+        .map_err(backend_err)?;
+    let inv_std = ls
+        .try_negate()
+        .and_then(|t| t.try_exp())
+        .and_then(|t| t.try_broadcast_like::<_, Axis<0>>(&(b, a_dim)))
+        .map_err(backend_err)?;
+    let z = mu
+        .try_sub(t2(&dev, actions.to_vec(), b, a_dim)?)
+        .and_then(|d| d.try_mul(inv_std))
+        .map_err(backend_err)?;
+    // −log N(a; μ, σ) per dimension = ½z² + log σ + ½ log 2π
+    let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+    let nll_dims = z
+        .try_square()
+        .and_then(|t| t.try_mul(0.5))
+        .and_then(|t| t.try_add(ls_b))
+        .and_then(|t| t.try_add(half_log_2pi))
+        .map_err(backend_err)?;
+    let nll: T1<GradTape> = nll_dims.try_sum::<_, Axis<1>>().map_err(backend_err)?;
+    let c = super::tensor::t1(&dev, coeffs);
+    nll.try_mul(c).and_then(|t| t.try_sum()).map_err(backend_err)
 }

@@ -14,7 +14,7 @@ mod init;
 mod mlp;
 mod tensor;
 
-pub use actor::{GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
+pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
 pub use adam::Adam;
 pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
 pub use init::orthogonal;
@@ -30,3 +30,7 @@ pub fn polyak(target: &mut Mlp, online: &Mlp, tau: f64) {
 
 #[cfg(test)]
 mod tests;
+
+/// The tensor library behind this module, for code that composes its own losses on [`T2`]
+/// tensors (tests, custom backends).
+pub use dfdx;

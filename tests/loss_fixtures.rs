@@ -1,0 +1,149 @@
+//! Every loss formula against values computed independently in numpy
+//! (`tests/fixtures/make_loss_fixtures.py` → `loss_fixtures.json`).
+
+use ipl::core::losses::{awr_weights, bce_with_logits_mean, clip_next_value, expectile_loss};
+use ipl::core::nn::dfdx::prelude::*;
+use ipl::core::nn::{gaussian_nll, t1, t2, Cpu, GradTape};
+use ipl::core::{BradleyTerry, Layout, PreferenceModel, Regularizer, L2};
+use serde_json::Value;
+
+fn fixtures() -> Value {
+    let text = include_str!("fixtures/loss_fixtures.json");
+    serde_json::from_str(text).expect("fixture JSON parses")
+}
+
+fn vec1(v: &Value) -> Vec<f32> {
+    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number") as f32).collect()
+}
+
+fn vec2(v: &Value) -> Vec<Vec<f32>> {
+    v.as_array().expect("array").iter().map(vec1).collect()
+}
+
+fn num(v: &Value) -> f32 {
+    v.as_f64().expect("number") as f32
+}
+
+fn weight(v: &Value) -> Option<f32> {
+    v.as_f64().map(|w| w as f32)
+}
+
+fn close(got: f32, want: f32, what: &str) {
+    assert!((got - want).abs() <= 1e-5 * (1.0 + want.abs()), "{what}: got {got}, numpy {want}");
+}
+
+/// A layout whose D_p part has exactly `n_pref` columns (one pair of `n_pref / 2` steps).
+fn layout(n_pref: usize, n_replay: usize) -> Layout {
+    assert!(n_pref % 2 == 0, "fixture n_pref must be even");
+    Layout { pairs: usize::from(n_pref > 0), steps: n_pref / 2, replay: n_replay }
+}
+
+#[test]
+fn expectile_matches_numpy() {
+    let dev = Cpu::default();
+    let f = fixtures();
+    for c in f["expectile"].as_array().unwrap() {
+        let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
+        let u = vec![1.0 / pred.len() as f32; pred.len()];
+        let loss = expectile_loss(t1(&dev, pred).retaped::<GradTape>(), &target, num(&c["tau"]), &u).unwrap();
+        close(loss.array(), num(&c["loss"]), "expectile");
+    }
+    for c in f["expectile_split"].as_array().unwrap() {
+        let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
+        let l = layout(c["n_pref"].as_u64().unwrap() as usize, c["n_replay"].as_u64().unwrap() as usize);
+        let u = l.mean_weights(weight(&c["replay_weight"]));
+        let loss = expectile_loss(t1(&dev, pred).retaped::<GradTape>(), &target, num(&c["tau"]), &u).unwrap();
+        close(loss.array(), num(&c["loss"]), "expectile_split");
+    }
+}
+
+#[test]
+fn bce_on_soft_labels_matches_numpy() {
+    let dev = Cpu::default();
+    for c in fixtures()["bce_soft"].as_array().unwrap() {
+        let logits = vec2(&c["logits"]);
+        let labels = vec1(&c["labels"]);
+        let flat: Vec<f32> = logits.concat();
+        let y: Vec<f32> = logits.iter().flat_map(|_| labels.iter().copied()).collect();
+        let loss = bce_with_logits_mean(t1(&dev, flat).retaped::<GradTape>(), &y, &dev).unwrap();
+        close(loss.array(), num(&c["loss"]), "bce_soft");
+    }
+}
+
+#[test]
+fn bradley_terry_matches_numpy() {
+    let dev = Cpu::default();
+    for c in fixtures()["bradley_terry"].as_array().unwrap() {
+        let parse3 = |v: &Value| -> Vec<Vec<Vec<f32>>> { v.as_array().unwrap().iter().map(vec2).collect() };
+        let (r1, r2) = (parse3(&c["r1"]), parse3(&c["r2"]));
+        let (e, b, t) = (r1.len(), r1[0].len(), r1[0][0].len());
+        // columns: segment 1 of every pair (pair-major, step-minor), then segment 2
+        let rows: Vec<f32> = (0..e).flat_map(|k| [r1[k].concat(), r2[k].concat()].concat()).collect();
+        let l = Layout { pairs: b, steps: t, replay: 0 };
+        let r = t2(&dev, rows, e, 2 * b * t).unwrap().retaped::<GradTape>();
+        let (loss, logits) = BradleyTerry.loss(r, &l, &vec1(&c["labels"])).unwrap();
+        close(loss.array(), num(&c["loss"]), "bradley_terry loss");
+        for (g, w) in logits.iter().zip(vec2(&c["logits"]).concat()) {
+            close(*g, w, "bradley_terry logit");
+        }
+    }
+}
+
+#[test]
+fn chi2_with_replay_weighting_matches_numpy() {
+    let dev = Cpu::default();
+    for c in fixtures()["chi2"].as_array().unwrap() {
+        let r = vec2(&c["r"]);
+        let (e, n) = (r.len(), r[0].len());
+        let l = layout(c["n_pref"].as_u64().unwrap() as usize, c["n_replay"].as_u64().unwrap() as usize);
+        let reg = L2 { replay_weight: weight(&c["replay_weight"]) };
+        let psi = reg.penalty(t2(&dev, r.concat(), e, n).unwrap().retaped::<GradTape>(), &l).unwrap();
+        close(num(&c["coeff"]) * psi.array(), num(&c["loss"]), "chi2");
+    }
+}
+
+#[test]
+fn awr_weights_match_numpy() {
+    for c in fixtures()["awr"].as_array().unwrap() {
+        let w = awr_weights(&vec1(&c["adv"]), num(&c["beta"]), num(&c["clip"]));
+        for (g, want) in w.iter().zip(vec1(&c["weights"])) {
+            close(*g, want, "awr weight");
+        }
+    }
+}
+
+#[test]
+fn gaussian_bc_matches_numpy() {
+    let dev = Cpu::default();
+    for c in fixtures()["gaussian_bc"].as_array().unwrap() {
+        let mean = vec2(&c["mean"]);
+        let (n, a) = (mean.len(), mean[0].len());
+        let l = layout(c["n_pref"].as_u64().unwrap() as usize, c["n_replay"].as_u64().unwrap() as usize);
+        let u = l.mean_weights(weight(&c["replay_weight"]));
+        let coeffs: Vec<f32> = vec1(&c["weights"]).iter().zip(&u).map(|(w, u)| w * u).collect();
+        let mu = t2(&dev, mean.concat(), n, a).unwrap().retaped::<GradTape>();
+        let log_std = t1(&dev, vec1(&c["log_std"])).retaped::<GradTape>();
+        let loss = gaussian_nll(mu, log_std, &vec2(&c["actions"]).concat(), coeffs).unwrap();
+        close(loss.array(), num(&c["loss"]), "gaussian_bc");
+    }
+}
+
+#[test]
+fn target_clipping_and_implicit_reward_match_numpy() {
+    for c in fixtures()["target_clip"].as_array().unwrap() {
+        let mut v = vec1(&c["v_next"]);
+        let discount = vec1(&c["discount"]);
+        if c["clip"].as_bool().unwrap() {
+            clip_next_value(&mut v, &discount, num(&c["coeff"]));
+        }
+        for (g, want) in v.iter().zip(vec1(&c["v_used"])) {
+            close(*g, want, "clipped V(s')");
+        }
+        // r = Q − γ·V(s'), per critic
+        for (q_row, r_row) in vec2(&c["q"]).iter().zip(vec2(&c["reward"])) {
+            for i in 0..q_row.len() {
+                close(q_row[i] - discount[i] * v[i], r_row[i], "implicit reward");
+            }
+        }
+    }
+}
