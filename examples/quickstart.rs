@@ -13,7 +13,7 @@ use ipl::algos::methods::{ipl_iql, mr_iql, oracle_iql};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
 use ipl::core::OfflineRL;
 use ipl::data::SamplerConfig;
-use ipl::envs::{expert_action, evaluate, observed_goal, EvalStats, PointReach};
+use ipl::envs::{evaluate, expert_action, observed_goal, EvalStats, PointReach};
 use std::time::Instant;
 
 /// Command-line knobs; everything else is the fixed recipe below.
@@ -25,7 +25,12 @@ struct Args {
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { steps: 4000, seed: 0, hidden: 128, eval_episodes: 50 };
+    let mut a = Args {
+        steps: 4000,
+        seed: 0,
+        hidden: 128,
+        eval_episodes: 50,
+    };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let value = it.next().with_context(|| format!("{flag} needs a value"))?;
@@ -47,12 +52,25 @@ struct Row {
     seconds: f64,
 }
 
-fn run(name: &'static str, agent: &mut dyn OfflineRL, data: &ipl::builtin::TaskData, args: &Args, env: &ipl::envs::PointReachConfig) -> Result<Row> {
-    let cfg = SamplerConfig { pref_batch: 16, replay_batch: 256, subsample: Some(16), discount: 0.99 };
+fn run(
+    name: &'static str,
+    agent: &mut dyn OfflineRL,
+    data: &ipl::builtin::TaskData,
+    args: &Args,
+    env: &ipl::envs::PointReachConfig,
+) -> Result<Row> {
+    let cfg = SamplerConfig {
+        pref_batch: 16,
+        replay_batch: 256,
+        subsample: Some(16),
+        discount: 0.99,
+    };
     let mut s = sampler(data, cfg, true, args.seed)?;
     let bar = ProgressBar::new(args.steps).with_style(
-        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {per_sec:>10} eta {eta:>4} {msg}")?
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix:>12} [{bar:30}] {pos}/{len} {per_sec:>10} eta {eta:>4} {msg}",
+        )?
+        .progress_chars("=> "),
     );
     bar.set_prefix(name);
     let start = Instant::now();
@@ -65,8 +83,17 @@ fn run(name: &'static str, agent: &mut dyn OfflineRL, data: &ipl::builtin::TaskD
     })?;
     let seconds = start.elapsed().as_secs_f64();
     let eval = evaluate_agent(agent, env, args.eval_episodes, 10_000 + args.seed)?;
-    bar.finish_with_message(format!("return {:.2}, success {:.0}%", eval.mean_return, 100.0 * eval.success_rate));
-    Ok(Row { method: name, params: Some(agent.num_params()), eval, seconds })
+    bar.finish_with_message(format!(
+        "return {:.2}, success {:.0}%",
+        eval.mean_return,
+        100.0 * eval.success_rate
+    ));
+    Ok(Row {
+        method: name,
+        params: Some(agent.num_params()),
+        eval,
+        seconds,
+    })
 }
 
 fn main() -> Result<()> {
@@ -84,13 +111,32 @@ fn main() -> Result<()> {
         t0.elapsed().as_secs_f64()
     );
     let (o, a) = (data.transitions.obs_dim(), data.transitions.act_dim());
-    let network = NetworkConfig { hidden: vec![args.hidden; 2], ..NetworkConfig::default() };
+    let network = NetworkConfig {
+        hidden: vec![args.hidden; 2],
+        ..NetworkConfig::default()
+    };
     let iql = IqlConfig::default();
-    let td = TdConfig { network: network.clone(), actor_cosine_steps: Some(args.steps) };
+    let td = TdConfig {
+        network: network.clone(),
+        actor_cosine_steps: Some(args.steps),
+    };
     let mut rows = Vec::new();
-    let mut agent = ipl_iql(IplConfig { network: network.clone(), ..IplConfig::default() }, iql.clone(), Some(0.5), o, a, args.seed)?;
+    let mut agent = ipl_iql(
+        IplConfig {
+            network: network.clone(),
+            ..IplConfig::default()
+        },
+        iql.clone(),
+        Some(0.5),
+        o,
+        a,
+        args.seed,
+    )?;
     rows.push(run("IPL-IQL", &mut agent, &data, &args, &recipe.env)?);
-    let reward = RewardModelConfig { hidden: vec![args.hidden; 2], ..RewardModelConfig::default() };
+    let reward = RewardModelConfig {
+        hidden: vec![args.hidden; 2],
+        ..RewardModelConfig::default()
+    };
     let mut agent = mr_iql(td.clone(), iql.clone(), reward, o, a, args.seed)?;
     rows.push(run("MR-IQL", &mut agent, &data, &args, &recipe.env)?);
     let mut agent = oracle_iql(td, iql, o, a, args.seed)?;
@@ -98,22 +144,54 @@ fn main() -> Result<()> {
 
     // References: the scripted expert and uniform random actions on the same evaluation seeds.
     let mut env = PointReach::new(recipe.env.clone())?;
-    let expert = evaluate(&mut env, &mut |obs| Ok(expert_action(obs, observed_goal(obs)?)?.to_vec()), args.eval_episodes, 10_000 + args.seed)?;
-    rows.push(Row { method: "expert (scripted)", params: None, eval: expert, seconds: 0.0 });
+    let expert = evaluate(
+        &mut env,
+        &mut |obs| Ok(expert_action(obs, observed_goal(obs)?)?.to_vec()),
+        args.eval_episodes,
+        10_000 + args.seed,
+    )?;
+    rows.push(Row {
+        method: "expert (scripted)",
+        params: None,
+        eval: expert,
+        seconds: 0.0,
+    });
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(args.seed);
     let space = ipl::envs::BoxSpace::symmetric_unit(a);
-    let random = evaluate(&mut env, &mut |_| Ok(space.sample(&mut rng)), args.eval_episodes, 10_000 + args.seed)?;
-    rows.push(Row { method: "random", params: None, eval: random, seconds: 0.0 });
+    let random = evaluate(
+        &mut env,
+        &mut |_| Ok(space.sample(&mut rng)),
+        args.eval_episodes,
+        10_000 + args.seed,
+    )?;
+    rows.push(Row {
+        method: "random",
+        params: None,
+        eval: random,
+        seconds: 0.0,
+    });
 
-    println!("\n{} updates per method, seed {}, {} evaluation episodes\n", args.steps, args.seed, args.eval_episodes);
+    println!(
+        "\n{} updates per method, seed {}, {} evaluation episodes\n",
+        args.steps, args.seed, args.eval_episodes
+    );
     println!("| method | parameters | return (mean ± std) | success | train wall time |");
     println!("|---|---:|---:|---:|---:|");
     for r in &rows {
         let params = r.params.map_or("–".to_string(), |p| p.to_string());
-        let wall = if r.seconds > 0.0 { format!("{:.1} s", r.seconds) } else { "–".into() };
+        let wall = if r.seconds > 0.0 {
+            format!("{:.1} s", r.seconds)
+        } else {
+            "–".into()
+        };
         println!(
             "| {} | {} | {:.2} ± {:.2} | {:.0}% | {} |",
-            r.method, params, r.eval.mean_return, r.eval.std_return, 100.0 * r.eval.success_rate, wall
+            r.method,
+            params,
+            r.eval.mean_return,
+            r.eval.std_return,
+            100.0 * r.eval.success_rate,
+            wall
         );
     }
     Ok(())

@@ -3,7 +3,10 @@
 
 use ipl_core::{Metrics, OfflineRL, Result};
 use ipl_data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
-use ipl_envs::{evaluate, generate_episodes, label_pairs, EvalStats, GeneratorConfig, PointReach, PointReachConfig};
+use ipl_envs::{
+    evaluate, generate_episodes, label_pairs, EvalStats, GeneratorConfig, PointReach,
+    PointReachConfig,
+};
 use serde::{Deserialize, Serialize};
 
 /// Everything that defines the built-in experiment's data, as plain data.
@@ -49,7 +52,13 @@ impl BuiltinData {
         let episodes = generate_episodes(&self.env, &self.generator, seed)?;
         Ok(TaskData {
             transitions: TransitionDataset::from_episodes(&episodes, self.gamma)?,
-            preferences: label_pairs(&episodes, self.pairs, self.segment_len, self.gamma, seed ^ 0x5eed)?,
+            preferences: label_pairs(
+                &episodes,
+                self.pairs,
+                self.segment_len,
+                self.gamma,
+                seed ^ 0x5eed,
+            )?,
         })
     }
 }
@@ -71,13 +80,28 @@ pub fn train(
 }
 
 /// Deterministic evaluation of `agent` on `episodes` PointReach episodes seeded from `seed`.
-pub fn evaluate_agent(agent: &mut dyn OfflineRL, env: &PointReachConfig, episodes: usize, seed: u64) -> Result<EvalStats> {
+pub fn evaluate_agent(
+    agent: &mut dyn OfflineRL,
+    env: &PointReachConfig,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalStats> {
     let mut env = PointReach::new(env.clone())?;
-    evaluate(&mut env, &mut |obs: &[f32]| agent.act(obs, true), episodes, seed)
+    evaluate(
+        &mut env,
+        &mut |obs: &[f32]| agent.act(obs, true),
+        episodes,
+        seed,
+    )
 }
 
 /// A sampler over the task data with one window start per batch.
-pub fn sampler(data: &TaskData, cfg: SamplerConfig, with_replay: bool, seed: u64) -> Result<Sampler> {
+pub fn sampler(
+    data: &TaskData,
+    cfg: SamplerConfig,
+    with_replay: bool,
+    seed: u64,
+) -> Result<Sampler> {
     let replay = with_replay.then(|| data.transitions.clone());
     Sampler::new(Some(data.preferences.clone()), replay, cfg, seed)
 }

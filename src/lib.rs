@@ -17,3 +17,8 @@ pub use ipl_algos as algos;
 pub use ipl_core as core;
 pub use ipl_data as data;
 pub use ipl_envs as envs;
+
+/// The README's code blocks, compiled as doctests so they stay true.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;

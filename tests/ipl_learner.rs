@@ -10,25 +10,55 @@ use ndarray::{Array1, Array2, Array3};
 use rand::{Rng, SeedableRng};
 
 fn net(hidden: Vec<usize>) -> NetworkConfig {
-    NetworkConfig { hidden, ..NetworkConfig::default() }
+    NetworkConfig {
+        hidden,
+        ..NetworkConfig::default()
+    }
 }
 
 fn ipl_with(hidden: Vec<usize>, obs: usize, act: usize, seed: u64) -> IplIql {
-    let cfg = IplConfig { network: net(hidden), ..IplConfig::default() };
+    let cfg = IplConfig {
+        network: net(hidden),
+        ..IplConfig::default()
+    };
     ipl_iql(cfg, IqlConfig::default(), Some(0.5), obs, act, seed).unwrap()
 }
 
 #[test]
 fn parameter_counts_equal_the_papers() {
     // IPL-REFERENCE Appendix B: twin critics + V + Gaussian actor (+ reward net for MR).
-    assert_eq!(ipl_with(vec![256, 256], 11, 3, 0).num_params(), 278_537, "IPL-IQL hopper");
-    assert_eq!(ipl_with(vec![256, 256], 17, 6, 0).num_params(), 286_991, "IPL-IQL walker2d");
-    assert_eq!(ipl_with(vec![256; 3], 39, 4, 0).num_params(), 571_147, "IPL-IQL MetaWorld");
-    assert_eq!(ipl_with(vec![64, 64], 39, 4, 0).num_params(), 27_851, "IPL-IQL [64, 64] MetaWorld");
+    assert_eq!(
+        ipl_with(vec![256, 256], 11, 3, 0).num_params(),
+        278_537,
+        "IPL-IQL hopper"
+    );
+    assert_eq!(
+        ipl_with(vec![256, 256], 17, 6, 0).num_params(),
+        286_991,
+        "IPL-IQL walker2d"
+    );
+    assert_eq!(
+        ipl_with(vec![256; 3], 39, 4, 0).num_params(),
+        571_147,
+        "IPL-IQL MetaWorld"
+    );
+    assert_eq!(
+        ipl_with(vec![64, 64], 39, 4, 0).num_params(),
+        27_851,
+        "IPL-IQL [64, 64] MetaWorld"
+    );
     let mr = |hidden: Vec<usize>, obs, act| {
-        let td = TdConfig { network: net(hidden.clone()), ..TdConfig::default() };
-        let reward = RewardModelConfig { hidden, ..RewardModelConfig::default() };
-        mr_iql(td, IqlConfig::default(), reward, obs, act, 0).unwrap().num_params()
+        let td = TdConfig {
+            network: net(hidden.clone()),
+            ..TdConfig::default()
+        };
+        let reward = RewardModelConfig {
+            hidden,
+            ..RewardModelConfig::default()
+        };
+        mr_iql(td, IqlConfig::default(), reward, obs, act, 0)
+            .unwrap()
+            .num_params()
     };
     assert_eq!(mr(vec![256, 256], 11, 3), 348_426, "MR hopper");
     assert_eq!(mr(vec![256, 256], 17, 6), 359_184, "MR walker2d");
@@ -37,7 +67,15 @@ fn parameter_counts_equal_the_papers() {
 }
 
 /// A random batch: `pairs` pairs of `seg`-step segments and `replay` transitions.
-fn batch(rng: &mut impl Rng, obs: usize, act: usize, pairs: usize, seg: usize, replay: usize, label: Option<f32>) -> Batch {
+fn batch(
+    rng: &mut impl Rng,
+    obs: usize,
+    act: usize,
+    pairs: usize,
+    seg: usize,
+    replay: usize,
+    label: Option<f32>,
+) -> Batch {
     let mut r3 = |d: usize| Array3::from_shape_fn((pairs, seg, d), |_| rng.gen_range(-1.0..1.0));
     let (o1, a1, o2, a2) = (r3(obs), r3(act), r3(obs), r3(act));
     let labels = Array1::from_shape_fn(pairs, |i| label.unwrap_or([0.0, 0.5, 1.0][i % 3]));
@@ -51,7 +89,14 @@ fn batch(rng: &mut impl Rng, obs: usize, act: usize, pairs: usize, seg: usize, r
     };
     Batch {
         replay: Some(replay),
-        preference: Some(PreferenceBatch { obs_1: o1, action_1: a1, obs_2: o2, action_2: a2, label: labels, discount: 0.99 }),
+        preference: Some(PreferenceBatch {
+            obs_1: o1,
+            action_1: a1,
+            obs_2: o2,
+            action_2: a2,
+            label: labels,
+            discount: 0.99,
+        }),
     }
 }
 
@@ -72,9 +117,18 @@ fn preference_loss_at_initialisation_on_ties_is_ln2() {
     zero_output_layer(&mut ac.target_critic);
     zero_output_layer(iql.value_mut());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-    let m = agent.update(&batch(&mut rng, 5, 2, 8, 10, 32, Some(0.5))).unwrap();
-    assert!((m["q_loss"] - std::f64::consts::LN_2).abs() < 1e-4, "q_loss {}", m["q_loss"]);
-    assert!(m["chi2_loss"].abs() < 1e-12, "zero critics and V give zero implicit rewards");
+    let m = agent
+        .update(&batch(&mut rng, 5, 2, 8, 10, 32, Some(0.5)))
+        .unwrap();
+    assert!(
+        (m["q_loss"] - std::f64::consts::LN_2).abs() < 1e-4,
+        "q_loss {}",
+        m["q_loss"]
+    );
+    assert!(
+        m["chi2_loss"].abs() < 1e-12,
+        "zero critics and V give zero implicit rewards"
+    );
 }
 
 fn params(m: &Mlp) -> Vec<Vec<f32>> {
@@ -89,18 +143,32 @@ fn one_update_moves_what_it_should_and_nothing_else() {
     let before = agent.clone();
     agent.update(&b).unwrap();
     let (old, new) = (before.actor_critic(), agent.actor_critic());
-    for (name, a, b) in [("critic", &old.critic, &new.critic), ("actor", &old.actor.mean, &new.actor.mean)] {
+    for (name, a, b) in [
+        ("critic", &old.critic, &new.critic),
+        ("actor", &old.actor.mean, &new.actor.mean),
+    ] {
         for (i, (x, y)) in params(a).iter().zip(params(b)).enumerate() {
             assert!(x != &y, "{name} param {i} did not change");
         }
     }
-    assert_ne!(old.actor.log_std.as_vec(), new.actor.log_std.as_vec(), "log_std did not change");
+    assert_ne!(
+        old.actor.log_std.as_vec(),
+        new.actor.log_std.as_vec(),
+        "log_std did not change"
+    );
     // targets move only by Polyak: Q̄' = (1 − τ)·Q̄ + τ·Q'
     let tau = agent.config().network.tau as f32;
-    for ((t0, t1), q1) in params(&old.target_critic).iter().zip(params(&new.target_critic)).zip(params(&new.critic)) {
+    for ((t0, t1), q1) in params(&old.target_critic)
+        .iter()
+        .zip(params(&new.target_critic))
+        .zip(params(&new.critic))
+    {
         for k in 0..t0.len() {
             let want = (1.0 - tau) * t0[k] + tau * q1[k];
-            assert!((t1[k] - want).abs() < 1e-6, "target moved by more than Polyak");
+            assert!(
+                (t1[k] - want).abs() < 1e-6,
+                "target moved by more than Polyak"
+            );
         }
     }
     // V moves only by its own expectile step: replaying that step alone on the same data gives
@@ -119,7 +187,11 @@ fn one_update_moves_what_it_should_and_nothing_else() {
     };
     let mut rng2 = old.rng.clone();
     iql.update_value(&step, &old.nets(), &mut rng2).unwrap();
-    assert_eq!(params(iql.value()), params(agent.backend().value()), "V changed beyond its own step");
+    assert_eq!(
+        params(iql.value()),
+        params(agent.backend().value()),
+        "V changed beyond its own step"
+    );
 }
 
 #[test]
@@ -128,10 +200,16 @@ fn same_seed_same_parameters_after_100_updates() {
         let mut agent = ipl_with(vec![16, 16], 4, 2, seed);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         for _ in 0..100 {
-            agent.update(&batch(&mut rng, 4, 2, 4, 6, 16, None)).unwrap();
+            agent
+                .update(&batch(&mut rng, 4, 2, 4, 6, 16, None))
+                .unwrap();
         }
         let ac = agent.actor_critic();
-        (params(&ac.critic), params(&ac.actor.mean), params(agent.backend().value()))
+        (
+            params(&ac.critic),
+            params(&ac.actor.mean),
+            params(agent.backend().value()),
+        )
     };
     assert_eq!(run(5), run(5), "two runs with one seed differ");
     assert_ne!(run(5).0, run(6).0, "the seed has no effect");
@@ -144,17 +222,32 @@ fn save_load_gives_identical_actions_and_next_update() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let mut agent = ipl_with(vec![16, 16], 4, 2, 7);
     for _ in 0..5 {
-        agent.update(&batch(&mut rng, 4, 2, 4, 6, 16, None)).unwrap();
+        agent
+            .update(&batch(&mut rng, 4, 2, 4, 6, 16, None))
+            .unwrap();
     }
     agent.save(&path).unwrap();
     let mut restored = ipl_with(vec![16, 16], 4, 2, 99);
     restored.load(&path).unwrap();
     let obs: Vec<f32> = (0..12).map(|i| (i as f32 * 0.3).sin()).collect();
-    assert_eq!(agent.act(&obs, true).unwrap(), restored.act(&obs, true).unwrap());
-    assert_eq!(agent.act(&obs, false).unwrap(), restored.act(&obs, false).unwrap(), "RNG state restored");
+    assert_eq!(
+        agent.act(&obs, true).unwrap(),
+        restored.act(&obs, true).unwrap()
+    );
+    assert_eq!(
+        agent.act(&obs, false).unwrap(),
+        restored.act(&obs, false).unwrap(),
+        "RNG state restored"
+    );
     let next = batch(&mut rng, 4, 2, 4, 6, 16, None);
-    assert_eq!(agent.update(&next).unwrap(), restored.update(&next).unwrap());
-    assert_eq!(params(&agent.actor_critic().critic), params(&restored.actor_critic().critic));
+    assert_eq!(
+        agent.update(&next).unwrap(),
+        restored.update(&next).unwrap()
+    );
+    assert_eq!(
+        params(&agent.actor_critic().critic),
+        params(&restored.actor_critic().critic)
+    );
     // a checkpoint of another shape is refused and leaves the agent untouched
     let mut other = ipl_with(vec![8, 8], 4, 2, 1);
     let before = params(&other.actor_critic().critic);
@@ -173,26 +266,55 @@ fn bad_batches_are_errors_not_nan() {
     assert!(err.contains("obs_2") && err.contains("finite"), "{err}");
     let wrong = batch(&mut rng, 5, 2, 2, 4, 8, None);
     assert!(matches!(agent.update(&wrong), Err(IplError::Shape { .. })));
-    let no_pref = Batch { preference: None, ..batch(&mut rng, 4, 2, 2, 4, 8, None) };
-    assert!(matches!(agent.update(&no_pref), Err(IplError::InvalidConfig { .. })));
+    let no_pref = Batch {
+        preference: None,
+        ..batch(&mut rng, 4, 2, 2, 4, 8, None)
+    };
+    assert!(matches!(
+        agent.update(&no_pref),
+        Err(IplError::InvalidConfig { .. })
+    ));
     assert_eq!(agent.steps(), 0, "a refused batch is not an update");
 }
 
 #[test]
 fn invalid_hyper_parameters_are_rejected_before_training() {
-    let bad_lambda = IplConfig { lambda: -0.1, ..IplConfig::default() };
-    let err = ipl_iql(bad_lambda, IqlConfig::default(), None, 4, 2, 0).unwrap_err().to_string();
+    let bad_lambda = IplConfig {
+        lambda: -0.1,
+        ..IplConfig::default()
+    };
+    let err = ipl_iql(bad_lambda, IqlConfig::default(), None, 4, 2, 0)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("ipl.lambda"), "{err}");
     for tau in [0.0, 1.0, 1.5] {
-        let iql = IqlConfig { expectile: tau, ..IqlConfig::default() };
-        let err = ipl_iql(IplConfig::default(), iql, None, 4, 2, 0).unwrap_err().to_string();
+        let iql = IqlConfig {
+            expectile: tau,
+            ..IqlConfig::default()
+        };
+        let err = ipl_iql(IplConfig::default(), iql, None, 4, 2, 0)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("iql.expectile"), "{err}");
     }
-    let clip_without_lambda = IplConfig { lambda: 0.0, target_clipping: true, ..IplConfig::default() };
+    let clip_without_lambda = IplConfig {
+        lambda: 0.0,
+        target_clipping: true,
+        ..IplConfig::default()
+    };
     assert!(ipl_iql(clip_without_lambda, IqlConfig::default(), None, 4, 2, 0).is_err());
-    let no_layers = IplConfig { network: net(vec![]), ..IplConfig::default() };
-    assert!(ipl_iql(no_layers, IqlConfig::default(), None, 4, 2, 0).unwrap_err().to_string().contains("network.hidden"));
-    let bad_weight = IplConfig { policy_replay_weight: Some(1.5), ..IplConfig::default() };
+    let no_layers = IplConfig {
+        network: net(vec![]),
+        ..IplConfig::default()
+    };
+    assert!(ipl_iql(no_layers, IqlConfig::default(), None, 4, 2, 0)
+        .unwrap_err()
+        .to_string()
+        .contains("network.hidden"));
+    let bad_weight = IplConfig {
+        policy_replay_weight: Some(1.5),
+        ..IplConfig::default()
+    };
     assert!(ipl_iql(bad_weight, IqlConfig::default(), None, 4, 2, 0).is_err());
     let unknown = serde_json::from_str::<IplConfig>(r#"{"lambda": 0.5, "lamda": 1.0}"#);
     assert!(unknown.unwrap_err().to_string().contains("lamda"));

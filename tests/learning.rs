@@ -15,16 +15,34 @@ const EPISODES: usize = 30;
 
 fn flipped(p: &PreferenceDataset) -> PreferenceDataset {
     let label = p.label().mapv(|y| 1.0 - y);
-    PreferenceDataset::new(p.obs_1().clone(), p.action_1().clone(), p.obs_2().clone(), p.action_2().clone(), label).unwrap()
+    PreferenceDataset::new(
+        p.obs_1().clone(),
+        p.action_1().clone(),
+        p.obs_2().clone(),
+        p.action_2().clone(),
+        label,
+    )
+    .unwrap()
 }
 
 #[test]
 fn ipl_learns_point_reach_from_preferences() {
     let recipe = BuiltinData::default();
     let mut data = recipe.generate(0).unwrap();
-    let cfg = SamplerConfig { pref_batch: 16, replay_batch: 256, subsample: Some(16), discount: recipe.gamma };
-    let network = NetworkConfig { hidden: vec![64, 64], ..NetworkConfig::default() };
-    let ipl_cfg = IplConfig { network, ..IplConfig::default() };
+    let cfg = SamplerConfig {
+        pref_batch: 16,
+        replay_batch: 256,
+        subsample: Some(16),
+        discount: recipe.gamma,
+    };
+    let network = NetworkConfig {
+        hidden: vec![64, 64],
+        ..NetworkConfig::default()
+    };
+    let ipl_cfg = IplConfig {
+        network,
+        ..IplConfig::default()
+    };
     let learn = |data: &ipl::builtin::TaskData| {
         let (o, a) = (data.transitions.obs_dim(), data.transitions.act_dim());
         let mut agent = ipl_iql(ipl_cfg.clone(), IqlConfig::default(), Some(0.5), o, a, 0).unwrap();
@@ -41,12 +59,30 @@ fn ipl_learns_point_reach_from_preferences() {
     let random = evaluate(&mut env, &mut |_| Ok(space.sample(&mut rng)), EPISODES, 500).unwrap();
     eprintln!(
         "return: IPL {:.2} (success {:.2}), flipped labels {:.2} (success {:.2}), random {:.2}",
-        ipl.mean_return, ipl.success_rate, inverted.mean_return, inverted.success_rate, random.mean_return
+        ipl.mean_return,
+        ipl.success_rate,
+        inverted.mean_return,
+        inverted.success_rate,
+        random.mean_return
     );
     // The expert scores about −12 and random about −56 on this task (ipl-envs tests). Measured
     // here (seed 0, dev profile): IPL −22.96 with 67% success, flipped labels −72.33 with 0%,
     // random −57.16 with ~4%. The bars sit between IPL and the controls, not at IPL's value.
-    assert!(ipl.mean_return > random.mean_return + 25.0, "IPL {} vs random {}", ipl.mean_return, random.mean_return);
-    assert!(ipl.mean_return > inverted.mean_return + 10.0, "IPL {} vs flipped labels {}", ipl.mean_return, inverted.mean_return);
-    assert!(ipl.success_rate >= 0.5, "IPL success rate {} (random ≈ 0.04)", ipl.success_rate);
+    assert!(
+        ipl.mean_return > random.mean_return + 25.0,
+        "IPL {} vs random {}",
+        ipl.mean_return,
+        random.mean_return
+    );
+    assert!(
+        ipl.mean_return > inverted.mean_return + 10.0,
+        "IPL {} vs flipped labels {}",
+        ipl.mean_return,
+        inverted.mean_return
+    );
+    assert!(
+        ipl.success_rate >= 0.5,
+        "IPL success rate {} (random ≈ 0.04)",
+        ipl.success_rate
+    );
 }

@@ -13,7 +13,11 @@ fn fixtures() -> Value {
 }
 
 fn vec1(v: &Value) -> Vec<f32> {
-    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number") as f32).collect()
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number") as f32)
+        .collect()
 }
 
 fn vec2(v: &Value) -> Vec<Vec<f32>> {
@@ -29,13 +33,20 @@ fn weight(v: &Value) -> Option<f32> {
 }
 
 fn close(got: f32, want: f32, what: &str) {
-    assert!((got - want).abs() <= 1e-5 * (1.0 + want.abs()), "{what}: got {got}, numpy {want}");
+    assert!(
+        (got - want).abs() <= 1e-5 * (1.0 + want.abs()),
+        "{what}: got {got}, numpy {want}"
+    );
 }
 
 /// A layout whose D_p part has exactly `n_pref` columns (one pair of `n_pref / 2` steps).
 fn layout(n_pref: usize, n_replay: usize) -> Layout {
     assert!(n_pref % 2 == 0, "fixture n_pref must be even");
-    Layout { pairs: usize::from(n_pref > 0), steps: n_pref / 2, replay: n_replay }
+    Layout {
+        pairs: usize::from(n_pref > 0),
+        steps: n_pref / 2,
+        replay: n_replay,
+    }
 }
 
 #[test]
@@ -45,14 +56,29 @@ fn expectile_matches_numpy() {
     for c in f["expectile"].as_array().unwrap() {
         let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
         let u = vec![1.0 / pred.len() as f32; pred.len()];
-        let loss = expectile_loss(t1(&dev, pred).retaped::<GradTape>(), &target, num(&c["tau"]), &u).unwrap();
+        let loss = expectile_loss(
+            t1(&dev, pred).retaped::<GradTape>(),
+            &target,
+            num(&c["tau"]),
+            &u,
+        )
+        .unwrap();
         close(loss.array(), num(&c["loss"]), "expectile");
     }
     for c in f["expectile_split"].as_array().unwrap() {
         let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
-        let l = layout(c["n_pref"].as_u64().unwrap() as usize, c["n_replay"].as_u64().unwrap() as usize);
+        let l = layout(
+            c["n_pref"].as_u64().unwrap() as usize,
+            c["n_replay"].as_u64().unwrap() as usize,
+        );
         let u = l.mean_weights(weight(&c["replay_weight"]));
-        let loss = expectile_loss(t1(&dev, pred).retaped::<GradTape>(), &target, num(&c["tau"]), &u).unwrap();
+        let loss = expectile_loss(
+            t1(&dev, pred).retaped::<GradTape>(),
+            &target,
+            num(&c["tau"]),
+            &u,
+        )
+        .unwrap();
         close(loss.array(), num(&c["loss"]), "expectile_split");
     }
 }
@@ -74,12 +100,19 @@ fn bce_on_soft_labels_matches_numpy() {
 fn bradley_terry_matches_numpy() {
     let dev = Cpu::default();
     for c in fixtures()["bradley_terry"].as_array().unwrap() {
-        let parse3 = |v: &Value| -> Vec<Vec<Vec<f32>>> { v.as_array().unwrap().iter().map(vec2).collect() };
+        let parse3 =
+            |v: &Value| -> Vec<Vec<Vec<f32>>> { v.as_array().unwrap().iter().map(vec2).collect() };
         let (r1, r2) = (parse3(&c["r1"]), parse3(&c["r2"]));
         let (e, b, t) = (r1.len(), r1[0].len(), r1[0][0].len());
         // columns: segment 1 of every pair (pair-major, step-minor), then segment 2
-        let rows: Vec<f32> = (0..e).flat_map(|k| [r1[k].concat(), r2[k].concat()].concat()).collect();
-        let l = Layout { pairs: b, steps: t, replay: 0 };
+        let rows: Vec<f32> = (0..e)
+            .flat_map(|k| [r1[k].concat(), r2[k].concat()].concat())
+            .collect();
+        let l = Layout {
+            pairs: b,
+            steps: t,
+            replay: 0,
+        };
         let r = t2(&dev, rows, e, 2 * b * t).unwrap().retaped::<GradTape>();
         let (loss, logits) = BradleyTerry.loss(r, &l, &vec1(&c["labels"])).unwrap();
         close(loss.array(), num(&c["loss"]), "bradley_terry loss");
@@ -95,9 +128,19 @@ fn chi2_with_replay_weighting_matches_numpy() {
     for c in fixtures()["chi2"].as_array().unwrap() {
         let r = vec2(&c["r"]);
         let (e, n) = (r.len(), r[0].len());
-        let l = layout(c["n_pref"].as_u64().unwrap() as usize, c["n_replay"].as_u64().unwrap() as usize);
-        let reg = L2 { replay_weight: weight(&c["replay_weight"]) };
-        let psi = reg.penalty(t2(&dev, r.concat(), e, n).unwrap().retaped::<GradTape>(), &l).unwrap();
+        let l = layout(
+            c["n_pref"].as_u64().unwrap() as usize,
+            c["n_replay"].as_u64().unwrap() as usize,
+        );
+        let reg = L2 {
+            replay_weight: weight(&c["replay_weight"]),
+        };
+        let psi = reg
+            .penalty(
+                t2(&dev, r.concat(), e, n).unwrap().retaped::<GradTape>(),
+                &l,
+            )
+            .unwrap();
         close(num(&c["coeff"]) * psi.array(), num(&c["loss"]), "chi2");
     }
 }
@@ -118,9 +161,16 @@ fn gaussian_bc_matches_numpy() {
     for c in fixtures()["gaussian_bc"].as_array().unwrap() {
         let mean = vec2(&c["mean"]);
         let (n, a) = (mean.len(), mean[0].len());
-        let l = layout(c["n_pref"].as_u64().unwrap() as usize, c["n_replay"].as_u64().unwrap() as usize);
+        let l = layout(
+            c["n_pref"].as_u64().unwrap() as usize,
+            c["n_replay"].as_u64().unwrap() as usize,
+        );
         let u = l.mean_weights(weight(&c["replay_weight"]));
-        let coeffs: Vec<f32> = vec1(&c["weights"]).iter().zip(&u).map(|(w, u)| w * u).collect();
+        let coeffs: Vec<f32> = vec1(&c["weights"])
+            .iter()
+            .zip(&u)
+            .map(|(w, u)| w * u)
+            .collect();
         let mu = t2(&dev, mean.concat(), n, a).unwrap().retaped::<GradTape>();
         let log_std = t1(&dev, vec1(&c["log_std"])).retaped::<GradTape>();
         let loss = gaussian_nll(mu, log_std, &vec2(&c["actions"]).concat(), coeffs).unwrap();

@@ -96,7 +96,7 @@ fn objective(pr: &Problem, labels: &[f64], r: &[f64]) -> (f64, Vec<f64>, Vec<f64
     let mut g = vec![0f64; SA];
     let mut h = vec![0f64; SA * SA];
     for (i, y) in labels.iter().enumerate() {
-        let mut x = vec![0f64; SA];
+        let mut x = [0f64; SA];
         for t in 0..K {
             x[pr.seg[1][i * K + t]] += 1.0;
             x[pr.seg[0][i * K + t]] -= 1.0;

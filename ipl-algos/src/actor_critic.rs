@@ -2,13 +2,13 @@
 //! Gaussian actor, with the pieces of an update that do not depend on the algorithm.
 
 use crate::config::NetworkConfig;
+use dfdx::prelude::*;
 use ipl_core::nn::{
     backend_err, polyak, Adam, CheckpointReader, CheckpointWriter, Cpu, GaussianActor, GradTape,
     Mlp, OutputActivation, Rng, T2,
 };
 use ipl_core::{IplError, Nets, Result};
 use rand::SeedableRng;
-use dfdx::prelude::*;
 
 /// Critics, targets, actor, their optimisers, the learner's RNG and its update counter.
 #[derive(Debug, Clone)]
@@ -37,7 +37,10 @@ impl ActorCritic {
     pub fn new(cfg: &NetworkConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Self> {
         cfg.validate()?;
         if obs_dim == 0 || act_dim == 0 {
-            return Err(IplError::config("spaces", format!("obs_dim and act_dim must be positive, got {obs_dim}/{act_dim}")));
+            return Err(IplError::config(
+                "spaces",
+                format!("obs_dim and act_dim must be positive, got {obs_dim}/{act_dim}"),
+            ));
         }
         let dev = Cpu::default();
         let mut rng = Rng::seed_from_u64(seed);
@@ -46,7 +49,13 @@ impl ActorCritic {
             .chain(cfg.hidden.iter().copied())
             .chain(std::iter::once(1))
             .collect();
-        let critic = Mlp::new(&dev, cfg.critic_ensemble, &dims, OutputActivation::Identity, &mut rng)?;
+        let critic = Mlp::new(
+            &dev,
+            cfg.critic_ensemble,
+            &dims,
+            OutputActivation::Identity,
+            &mut rng,
+        )?;
         let critic_opt = Adam::new(&dev, cfg.lr, &critic.params().iter().collect::<Vec<_>>())?;
         let mut actor_params: Vec<_> = actor.mean.params().iter().collect();
         actor_params.push(&actor.log_std);
@@ -107,22 +116,35 @@ impl ActorCritic {
         let x = self.target_critic.shared_input(&self.dev, sa, n)?;
         let q = self.target_critic.forward(x)?.as_vec();
         Ok((0..n)
-            .map(|i| q.iter().skip(i).step_by(n).copied().fold(f32::INFINITY, f32::min))
+            .map(|i| {
+                q.iter()
+                    .skip(i)
+                    .step_by(n)
+                    .copied()
+                    .fold(f32::INFINITY, f32::min)
+            })
             .collect())
     }
 
     /// The online critics `[E, N]` on `[s, a]` rows, recorded on a fresh tape.
     pub fn critic_taped(&self, sa: &[f32], n: usize) -> Result<T2<GradTape>> {
-        let x = self.critic.shared_input(&self.dev, sa, n)?.retaped::<GradTape>();
+        let x = self
+            .critic
+            .shared_input(&self.dev, sa, n)?
+            .retaped::<GradTape>();
         let e = self.critic.ensemble();
-        self.critic.forward(x)?.try_reshape_like(&(e, n)).map_err(backend_err)
+        self.critic
+            .forward(x)?
+            .try_reshape_like(&(e, n))
+            .map_err(backend_err)
     }
 
     /// One Adam step of the critics on a loss recorded from [`ActorCritic::critic_taped`].
     pub fn critic_step(&mut self, loss: ipl_core::nn::T0<GradTape>) -> Result<f64> {
         let value = loss.array() as f64;
         let mut grads = loss.backward();
-        self.critic_opt.update(self.critic.params_mut(), &mut grads)?;
+        self.critic_opt
+            .update(self.critic.params_mut(), &mut grads)?;
         Ok(value)
     }
 
@@ -143,10 +165,18 @@ impl ActorCritic {
     /// Mean or sampled actions for observation rows.
     pub fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
         if obs.is_empty() || obs.len() % self.obs_dim != 0 {
-            return Err(IplError::shape("act observations", format!("[N, {}] with N ≥ 1", self.obs_dim), obs.len()));
+            return Err(IplError::shape(
+                "act observations",
+                format!("[N, {}] with N ≥ 1", self.obs_dim),
+                obs.len(),
+            ));
         }
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
-            return Err(IplError::InvalidValue { what: "act observations".into(), index: i, reason: "expected a finite number".into() });
+            return Err(IplError::InvalidValue {
+                what: "act observations".into(),
+                index: i,
+                reason: "expected a finite number".into(),
+            });
         }
         let n = obs.len() / self.obs_dim;
         let mut a = if deterministic {

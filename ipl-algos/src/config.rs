@@ -96,9 +96,11 @@ impl Default for IqlConfig {
 impl IqlConfig {
     /// Rejects an expectile outside (0, 1), a non-positive β or clip, and weights outside [0, 1].
     pub fn validate(&self) -> Result<()> {
-        check(self.expectile > 0.0 && self.expectile < 1.0, "iql.expectile", || {
-            format!("must be in (0, 1), got {}", self.expectile)
-        })?;
+        check(
+            self.expectile > 0.0 && self.expectile < 1.0,
+            "iql.expectile",
+            || format!("must be in (0, 1), got {}", self.expectile),
+        )?;
         check(self.beta > 0.0 && self.beta.is_finite(), "iql.beta", || {
             format!("must be positive, got {}", self.beta)
         })?;
@@ -139,12 +141,16 @@ impl IplConfig {
     /// Rejects a negative or non-finite λ, target clipping with λ = 0, and bad network params.
     pub fn validate(&self) -> Result<()> {
         self.network.validate()?;
-        check(self.lambda >= 0.0 && self.lambda.is_finite(), "ipl.lambda", || {
-            format!("must be ≥ 0, got {}", self.lambda)
-        })?;
-        check(!self.target_clipping || self.lambda > 0.0, "ipl.target_clipping", || {
-            "needs λ > 0 (the bound is 1/(λ(1 − γ)))".into()
-        })?;
+        check(
+            self.lambda >= 0.0 && self.lambda.is_finite(),
+            "ipl.lambda",
+            || format!("must be ≥ 0, got {}", self.lambda),
+        )?;
+        check(
+            !self.target_clipping || self.lambda > 0.0,
+            "ipl.target_clipping",
+            || "needs λ > 0 (the bound is 1/(λ(1 − γ)))".into(),
+        )?;
         check_weight(self.policy_replay_weight, "ipl.policy_replay_weight")
     }
 
@@ -162,7 +168,7 @@ impl IplConfig {
 }
 
 /// The reward-supervised (two-phase) learner's hyper-parameters: TD on a known or learned reward.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TdConfig {
     /// Networks and optimisation.
@@ -172,22 +178,15 @@ pub struct TdConfig {
     pub actor_cosine_steps: Option<u64>,
 }
 
-impl Default for TdConfig {
-    fn default() -> Self {
-        Self {
-            network: NetworkConfig::default(),
-            actor_cosine_steps: None,
-        }
-    }
-}
-
 impl TdConfig {
     /// Validates the network and the schedule length.
     pub fn validate(&self) -> Result<()> {
         self.network.validate()?;
-        check(self.actor_cosine_steps != Some(0), "td.actor_cosine_steps", || {
-            "must be positive when set".into()
-        })
+        check(
+            self.actor_cosine_steps != Some(0),
+            "td.actor_cosine_steps",
+            || "must be positive when set".into(),
+        )
     }
 }
 

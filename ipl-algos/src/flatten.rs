@@ -106,7 +106,11 @@ mod tests {
     #[test]
     fn flatten_orders_seg1_seg2_replay_and_shifts_next_obs() {
         // obs value encodes (segment, pair, step) so every row can be checked
-        let seg = |k: f32| Array3::from_shape_fn((2, 3, 1), |(b, t, _)| k * 100.0 + b as f32 * 10.0 + t as f32);
+        let seg = |k: f32| {
+            Array3::from_shape_fn((2, 3, 1), |(b, t, _)| {
+                k * 100.0 + b as f32 * 10.0 + t as f32
+            })
+        };
         let p = PreferenceBatch {
             obs_1: seg(1.0),
             action_1: seg(1.0),
@@ -123,10 +127,26 @@ mod tests {
             reward: Some(Array1::from(vec![1.5])),
         };
         let f = flatten(Some(&p), Some(&r));
-        assert_eq!(f.obs, vec![100., 101., 110., 111., 200., 201., 210., 211., 7.]);
-        assert_eq!(f.next_obs, vec![101., 102., 111., 112., 201., 202., 211., 212., 8.]);
-        assert_eq!(f.discount, vec![0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.0]);
-        assert_eq!(f.layout, Layout { pairs: 2, steps: 2, replay: 1 });
+        assert_eq!(
+            f.obs,
+            vec![100., 101., 110., 111., 200., 201., 210., 211., 7.]
+        );
+        assert_eq!(
+            f.next_obs,
+            vec![101., 102., 111., 112., 201., 202., 211., 212., 8.]
+        );
+        assert_eq!(
+            f.discount,
+            vec![0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.0]
+        );
+        assert_eq!(
+            f.layout,
+            Layout {
+                pairs: 2,
+                steps: 2,
+                replay: 1
+            }
+        );
         assert_eq!(f.replay_reward, Some(vec![1.5]));
         let (sa, l) = segment_steps(&p);
         assert_eq!(l.len(), 12);

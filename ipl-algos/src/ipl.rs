@@ -5,12 +5,13 @@
 use crate::actor_critic::ActorCritic;
 use crate::config::IplConfig;
 use crate::flatten::flatten;
+use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{
-    Batch, IplError, Metrics, OfflineRL, PreferenceModel, Regularizer, Result, StepData, ValueUpdate,
+    Batch, IplError, Metrics, OfflineRL, PreferenceModel, Regularizer, Result, StepData,
+    ValueUpdate,
 };
-use dfdx::prelude::*;
 use std::path::Path;
 
 /// The generic inverse preference learner `InversePreference<V, P, R>` (IPL-REFERENCE §2.2).
@@ -38,7 +39,13 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
         cfg.validate()?;
         let mut ac = ActorCritic::new(&cfg.network, obs_dim, act_dim, seed)?;
         let backend = make_backend(&cfg, obs_dim, &mut ac.rng)?;
-        Ok(Self { cfg, ac, backend, preference, regularizer })
+        Ok(Self {
+            cfg,
+            ac,
+            backend,
+            preference,
+            regularizer,
+        })
     }
 
     /// The configuration.
@@ -68,7 +75,10 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
     fn update(&mut self, batch: &Batch) -> Result<Metrics> {
         batch.validate()?;
         let pref = batch.preference.as_ref().ok_or_else(|| {
-            IplError::config("batch.preference", "inverse preference learning needs a preference batch every update")
+            IplError::config(
+                "batch.preference",
+                "inverse preference learning needs a preference batch every update",
+            )
         })?;
         let flat = flatten(Some(pref), batch.replay.as_ref());
         if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
@@ -111,15 +121,24 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
 
         // 4. Critic: implicit rewards r_e = Q_e(s, a) − γ·V_targ(s'); V_targ is a constant here,
         //    so the gradient flows only into Q. Loss = preference loss + λ·ψ(r), no TD term.
-        let gv: Vec<f32> = (0..e).flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v)).collect();
+        let gv: Vec<f32> = (0..e)
+            .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
+            .collect();
         let q = self.ac.critic_taped(&sa, n)?;
         let q_mean = q.as_vec().iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
-        let r = q.try_sub(t2(&self.ac.dev, gv, e, n)?).map_err(backend_err)?;
+        let r = q
+            .try_sub(t2(&self.ac.dev, gv, e, n)?)
+            .map_err(backend_err)?;
         let r_values = r.as_vec();
         let (pref_loss, logits) = self.preference.loss(r.with_empty_tape(), &layout, &label)?;
         let reg = self.regularizer.penalty(r, &layout)?;
-        let (pref_value, reg_value) = (pref_loss.array() as f64, self.cfg.lambda as f64 * reg.array() as f64);
-        let critic_loss = pref_loss.try_add(reg.try_mul(self.cfg.lambda).map_err(backend_err)?).map_err(backend_err)?;
+        let (pref_value, reg_value) = (
+            pref_loss.array() as f64,
+            self.cfg.lambda as f64 * reg.array() as f64,
+        );
+        let critic_loss = pref_loss
+            .try_add(reg.try_mul(self.cfg.lambda).map_err(backend_err)?)
+            .map_err(backend_err)?;
         self.ac.critic_step(critic_loss)?;
 
         // 5. Actor: advantage-weighted log-likelihood on D_p ∪ D_o, with the backend's weights
@@ -151,7 +170,10 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
         m.insert("chi2_loss".into(), reg_value);
         m.insert("actor_loss".into(), actor_loss);
         m.insert("q".into(), q_mean);
-        m.insert("reward".into(), r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64);
+        m.insert(
+            "reward".into(),
+            r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64,
+        );
         if decided > 0 {
             m.insert("pref_accuracy".into(), correct as f64 / decided as f64);
         }
@@ -201,7 +223,11 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
 /// Turns a non-finite metric into [`IplError::Diverged`] naming it and the step.
 pub(crate) fn check_finite(m: &Metrics, step: u64) -> Result<()> {
     match m.iter().find(|(_, v)| !v.is_finite()) {
-        Some((k, v)) => Err(IplError::Diverged { metric: k.clone(), value: *v, step }),
+        Some((k, v)) => Err(IplError::Diverged {
+            metric: k.clone(),
+            value: *v,
+            step,
+        }),
         None => Ok(()),
     }
 }

@@ -2,10 +2,13 @@
 //! network gives `V_targ(s')` and the advantages `Q̄ − V` of advantage-weighted regression.
 
 use crate::config::IqlConfig;
-use ipl_core::losses::{awr_weights, expectile_loss};
-use ipl_core::nn::{backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation, Rng};
-use ipl_core::{Metrics, Nets, Result, StepData, ValueStep, ValueUpdate};
 use dfdx::prelude::*;
+use ipl_core::losses::{awr_weights, expectile_loss};
+use ipl_core::nn::{
+    backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation,
+    Rng,
+};
+use ipl_core::{Metrics, Nets, Result, StepData, ValueStep, ValueUpdate};
 
 /// IQL: `V` fit by expectile regression to `min_e Q̄_e(s, a)`; `V_targ(s') = V(s')`.
 #[derive(Debug, Clone)]
@@ -18,7 +21,13 @@ pub struct Iql {
 
 impl Iql {
     /// A value network `obs_dim → hidden → 1` and its Adam, drawn from `rng`.
-    pub fn new(cfg: IqlConfig, obs_dim: usize, hidden: &[usize], lr: f64, rng: &mut Rng) -> Result<Self> {
+    pub fn new(
+        cfg: IqlConfig,
+        obs_dim: usize,
+        hidden: &[usize],
+        lr: f64,
+        rng: &mut Rng,
+    ) -> Result<Self> {
         cfg.validate()?;
         let dev = Cpu::default();
         let dims: Vec<usize> = std::iter::once(obs_dim)
@@ -27,7 +36,12 @@ impl Iql {
             .collect();
         let value = Mlp::new(&dev, 1, &dims, OutputActivation::Identity, rng)?;
         let opt = Adam::new(&dev, lr, &value.params().iter().collect::<Vec<_>>())?;
-        Ok(Self { cfg, value, opt, dev })
+        Ok(Self {
+            cfg,
+            value,
+            opt,
+            dev,
+        })
     }
 
     /// The value network.
@@ -56,10 +70,22 @@ impl ValueUpdate for Iql {
         self.value.num_params()
     }
 
-    fn update_value(&mut self, step: &StepData<'_>, _nets: &Nets<'_>, _rng: &mut Rng) -> Result<ValueStep> {
+    fn update_value(
+        &mut self,
+        step: &StepData<'_>,
+        _nets: &Nets<'_>,
+        _rng: &mut Rng,
+    ) -> Result<ValueStep> {
         let n = step.len();
-        let x = self.value.shared_input(&self.dev, step.obs, n)?.retaped::<GradTape>();
-        let v = self.value.forward(x)?.try_reshape_like(&(n,)).map_err(backend_err)?;
+        let x = self
+            .value
+            .shared_input(&self.dev, step.obs, n)?
+            .retaped::<GradTape>();
+        let v = self
+            .value
+            .forward(x)?
+            .try_reshape_like(&(n,))
+            .map_err(backend_err)?;
         let v_before = v.as_vec();
         let u = step.layout.mean_weights(self.cfg.value_replay_weight);
         let loss = expectile_loss(v, step.q_target, self.cfg.expectile, &u)?;
@@ -68,18 +94,32 @@ impl ValueUpdate for Iql {
         self.opt.update(self.value.params_mut(), &mut grads)?;
         let mut metrics = Metrics::new();
         metrics.insert("value_loss".into(), value_loss);
-        metrics.insert("v".into(), v_before.iter().map(|v| *v as f64).sum::<f64>() / n as f64);
+        metrics.insert(
+            "v".into(),
+            v_before.iter().map(|v| *v as f64).sum::<f64>() / n as f64,
+        );
         Ok(ValueStep {
             v_before: Some(v_before),
             metrics,
         })
     }
 
-    fn target_value(&mut self, step: &StepData<'_>, _nets: &Nets<'_>, _rng: &mut Rng) -> Result<Vec<f32>> {
+    fn target_value(
+        &mut self,
+        step: &StepData<'_>,
+        _nets: &Nets<'_>,
+        _rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
         self.values(step.next_obs, step.len())
     }
 
-    fn advantage(&mut self, step: &StepData<'_>, _nets: &Nets<'_>, v_before: Option<&[f32]>, _rng: &mut Rng) -> Result<Vec<f32>> {
+    fn advantage(
+        &mut self,
+        step: &StepData<'_>,
+        _nets: &Nets<'_>,
+        v_before: Option<&[f32]>,
+        _rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
         let v = match v_before {
             Some(v) => v.to_vec(),
             None => self.values(step.obs, step.len())?,

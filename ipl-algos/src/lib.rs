@@ -10,15 +10,15 @@
 pub mod actor_critic;
 pub mod config;
 pub mod flatten;
-pub mod iql;
 pub mod ipl;
+pub mod iql;
 pub mod methods;
 pub mod reward;
 pub mod td;
 
 pub use actor_critic::ActorCritic;
 pub use config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig};
-pub use iql::Iql;
 pub use ipl::InversePreference;
+pub use iql::Iql;
 pub use reward::{MarkovianReward, OracleReward, RewardSource};
 pub use td::TwoPhase;

@@ -1,8 +1,8 @@
 //! The three methods of the paper's Table 1, each built from plain config data.
 
 use crate::config::{IplConfig, IqlConfig, RewardModelConfig, TdConfig};
-use crate::iql::Iql;
 use crate::ipl::InversePreference;
+use crate::iql::Iql;
 use crate::reward::{MarkovianReward, OracleReward};
 use crate::td::TwoPhase;
 use ipl_core::{BradleyTerry, Result, L2};
@@ -30,7 +30,9 @@ pub fn ipl_iql(
         seed,
         |c, o, rng| Iql::new(iql, o, &c.network.hidden, c.network.lr, rng),
         BradleyTerry,
-        L2 { replay_weight: chi2_replay_weight },
+        L2 {
+            replay_weight: chi2_replay_weight,
+        },
     )
 }
 
@@ -54,7 +56,13 @@ pub fn mr_iql(
 }
 
 /// Oracle IQL on the dataset reward.
-pub fn oracle_iql(cfg: TdConfig, iql: IqlConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Result<OracleIql> {
+pub fn oracle_iql(
+    cfg: TdConfig,
+    iql: IqlConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+) -> Result<OracleIql> {
     TwoPhase::new(
         cfg,
         obs_dim,

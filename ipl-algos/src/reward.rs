@@ -3,9 +3,12 @@
 
 use crate::config::RewardModelConfig;
 use crate::flatten::{segment_steps, Flat};
-use ipl_core::nn::{backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation, Rng};
-use ipl_core::{BradleyTerry, Batch, IplError, Metrics, PreferenceModel, Result};
 use dfdx::prelude::*;
+use ipl_core::nn::{
+    backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation,
+    Rng,
+};
+use ipl_core::{Batch, BradleyTerry, IplError, Metrics, PreferenceModel, Result};
 
 /// Supplies `r(s, a)` for the TD target of a reward-supervised learner.
 pub trait RewardSource {
@@ -70,7 +73,12 @@ pub struct MarkovianReward {
 
 impl MarkovianReward {
     /// A reward network `obs_dim + act_dim → hidden → 1`.
-    pub fn new(cfg: RewardModelConfig, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<Self> {
+    pub fn new(
+        cfg: RewardModelConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        rng: &mut Rng,
+    ) -> Result<Self> {
         cfg.validate()?;
         let dev = Cpu::default();
         let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
@@ -103,12 +111,22 @@ impl RewardSource for MarkovianReward {
             return Ok(m);
         }
         let pref = batch.preference.as_ref().ok_or_else(|| {
-            IplError::config("batch.preference", "the MR reward model needs preference batches")
+            IplError::config(
+                "batch.preference",
+                "the MR reward model needs preference batches",
+            )
         })?;
         let (sa, layout) = segment_steps(pref);
         let n = layout.len();
-        let x = self.net.shared_input(&self.dev, &sa, n)?.retaped::<GradTape>();
-        let r = self.net.forward(x)?.try_reshape_like(&(1, n)).map_err(backend_err)?;
+        let x = self
+            .net
+            .shared_input(&self.dev, &sa, n)?
+            .retaped::<GradTape>();
+        let r = self
+            .net
+            .forward(x)?
+            .try_reshape_like(&(1, n))
+            .map_err(backend_err)?;
         let (loss, _) = BradleyTerry.loss(r, &layout, &pref.label.to_vec())?;
         m.insert("reward_loss".into(), loss.array() as f64);
         let mut grads = loss.backward();

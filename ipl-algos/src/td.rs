@@ -6,9 +6,9 @@ use crate::config::TdConfig;
 use crate::flatten::flatten;
 use crate::ipl::check_finite;
 use crate::reward::RewardSource;
+use dfdx::prelude::*;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{Batch, IplError, Metrics, OfflineRL, Result, StepData, ValueUpdate};
-use dfdx::prelude::*;
 use std::path::Path;
 
 /// Reward-supervised off-policy learning: `min_Q Σ_e mean (Q_e(s,a) − r − γ·V_targ(s'))²`.
@@ -37,7 +37,12 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         let mut ac = ActorCritic::new(&cfg.network, obs_dim, act_dim, seed)?;
         let backend = make_backend(&cfg, obs_dim, &mut ac.rng)?;
         let reward = make_reward(&mut ac.rng)?;
-        Ok(Self { cfg, ac, backend, reward })
+        Ok(Self {
+            cfg,
+            ac,
+            backend,
+            reward,
+        })
     }
 
     /// The reward source.
@@ -72,7 +77,9 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         let flat = match (&batch.replay, &batch.preference) {
             (Some(r), _) => flatten(None, Some(r)),
             (None, Some(p)) => flatten(Some(p), None),
-            (None, None) => return Err(IplError::config("batch", "needs replay or preference data")),
+            (None, None) => {
+                return Err(IplError::config("batch", "needs replay or preference data"))
+            }
         };
         if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
             return Err(IplError::shape(
@@ -103,7 +110,8 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         // 2. Actor with the pre-update V (IPL-REFERENCE quirk 8), cosine-scheduled learning rate.
         let adv = {
             let (nets, rng) = self.ac.nets_rng();
-            self.backend.advantage(&step, &nets, value.v_before.as_deref(), rng)?
+            self.backend
+                .advantage(&step, &nets, value.v_before.as_deref(), rng)?
         };
         let w = self.backend.policy_weights(&adv);
         let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
@@ -137,7 +145,10 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         m.insert("actor_loss".into(), actor_loss);
         m.insert("actor_lr".into(), lr);
         m.insert("q".into(), q_mean);
-        m.insert("reward".into(), reward.iter().map(|v| *v as f64).sum::<f64>() / n as f64);
+        m.insert(
+            "reward".into(),
+            reward.iter().map(|v| *v as f64).sum::<f64>() / n as f64,
+        );
         check_finite(&m, self.ac.steps)?;
         Ok(m)
     }
@@ -167,13 +178,17 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         self.ac.save(&mut w);
         self.backend.save("backend", &mut w);
         self.reward.save(&mut w);
-        w.meta("algorithm", format!("{}-{}", self.reward.name(), self.backend.name()));
+        w.meta(
+            "algorithm",
+            format!("{}-{}", self.reward.name(), self.backend.name()),
+        );
         w.write(path)
     }
 
     fn load(&mut self, path: &Path) -> Result<()> {
         let r = CheckpointReader::open(path)?;
-        let (mut ac, mut backend, mut reward) = (self.ac.clone(), self.backend.clone(), self.reward.clone());
+        let (mut ac, mut backend, mut reward) =
+            (self.ac.clone(), self.backend.clone(), self.reward.clone());
         ac.load(&r)?;
         backend.load("backend", &r)?;
         reward.load(&r)?;

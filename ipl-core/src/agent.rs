@@ -95,9 +95,19 @@ pub trait ValueUpdate {
     /// Trainable parameters the backend owns.
     fn num_params(&self) -> usize;
     /// Trains the backend's value function (if any) on this step's transitions.
-    fn update_value(&mut self, step: &StepData<'_>, nets: &Nets<'_>, rng: &mut Rng) -> Result<ValueStep>;
+    fn update_value(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        rng: &mut Rng,
+    ) -> Result<ValueStep>;
     /// `V_targ(s')` for every transition, without gradient.
-    fn target_value(&mut self, step: &StepData<'_>, nets: &Nets<'_>, rng: &mut Rng) -> Result<Vec<f32>>;
+    fn target_value(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>>;
     /// Advantages `A(s, a)` for policy extraction; `v_before` is the pre-update `V(s)` when the
     /// learner wants that one, else the backend uses its current estimate.
     fn advantage(

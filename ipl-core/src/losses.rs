@@ -15,7 +15,12 @@ pub fn expectile_weights(pred: &[f32], target: &[f32], tau: f32) -> Vec<f32> {
 
 /// `Σ_i u_i · |τ − 1[t_i − v_i < 0]| · (t_i − v_i)²` for a taped prediction `v` `[N]`, where `u`
 /// holds the averaging coefficients ([`crate::Layout::mean_weights`]).
-pub fn expectile_loss(pred: T1<GradTape>, target: &[f32], tau: f32, u: &[f32]) -> Result<T0<GradTape>> {
+pub fn expectile_loss(
+    pred: T1<GradTape>,
+    target: &[f32],
+    tau: f32,
+    u: &[f32],
+) -> Result<T0<GradTape>> {
     let dev = pred.device().clone();
     let values = pred.as_vec();
     let coeff: Vec<f32> = expectile_weights(&values, target, tau)
@@ -33,7 +38,10 @@ pub fn expectile_loss(pred: T1<GradTape>, target: &[f32], tau: f32, u: &[f32]) -
 /// Advantage-weighted-regression weights `min(exp(β·A), clip)` (β the paper's inverse
 /// temperature, DECISIONS.md 7).
 pub fn awr_weights(advantages: &[f32], beta: f32, clip: f32) -> Vec<f32> {
-    advantages.iter().map(|a| (beta * a).exp().min(clip)).collect()
+    advantages
+        .iter()
+        .map(|a| (beta * a).exp().min(clip))
+        .collect()
 }
 
 /// Clamps `V(s')` to `±1/(c·(1 − γ_i))` element-wise (the reference's target clipping; `c` is the
@@ -46,7 +54,11 @@ pub fn clip_next_value(v_next: &mut [f32], discount: &[f32], coeff: f32) {
 }
 
 /// Binary cross-entropy with logits against soft labels, averaged over every element.
-pub fn bce_with_logits_mean(logits: T1<GradTape>, labels: &[f32], dev: &Cpu) -> Result<T0<GradTape>> {
+pub fn bce_with_logits_mean(
+    logits: T1<GradTape>,
+    labels: &[f32],
+    dev: &Cpu,
+) -> Result<T0<GradTape>> {
     logits
         .try_bce_with_logits(t1(dev, labels.to_vec()))
         .and_then(|l| l.try_mean())

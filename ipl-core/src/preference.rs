@@ -11,7 +11,12 @@ pub trait PreferenceModel {
     /// Loss of `rewards` `[E, N]` (one row per critic, columns as in `layout`) against the labels
     /// `y = P(segment 2 preferred)` `[B]`. Returns the taped mean loss and the per-critic logits
     /// `[E·B]` (row-major) for metrics.
-    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> Result<(T0<GradTape>, Vec<f32>)>;
+    fn loss(
+        &self,
+        rewards: T2<GradTape>,
+        layout: &Layout,
+        labels: &[f32],
+    ) -> Result<(T0<GradTape>, Vec<f32>)>;
 }
 
 /// Bradley-Terry over undiscounted segment sums: `logit = Σ_t r(seg2) − Σ_t r(seg1)`, BCE with
@@ -36,7 +41,12 @@ impl BradleyTerry {
 }
 
 impl PreferenceModel for BradleyTerry {
-    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> Result<(T0<GradTape>, Vec<f32>)> {
+    fn loss(
+        &self,
+        rewards: T2<GradTape>,
+        layout: &Layout,
+        labels: &[f32],
+    ) -> Result<(T0<GradTape>, Vec<f32>)> {
         let (e, n) = *rewards.shape();
         if n != layout.len() || labels.len() != layout.pairs {
             return Err(IplError::shape(

@@ -26,7 +26,9 @@ impl Regularizer for L2 {
         let (e, n) = *rewards.shape();
         let dev = rewards.device().clone();
         let u = layout.mean_weights(self.replay_weight);
-        let coeff: Vec<f32> = (0..e).flat_map(|_| u.iter().map(|v| v / e as f32)).collect();
+        let coeff: Vec<f32> = (0..e)
+            .flat_map(|_| u.iter().map(|v| v / e as f32))
+            .collect();
         let coeff = t2(&dev, coeff, e, n)?;
         rewards
             .try_square()

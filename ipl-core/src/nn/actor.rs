@@ -105,7 +105,11 @@ impl GaussianActor {
         let b = coeffs.len();
         let a_dim = self.act_dim();
         let x = self.mean.shared_input(dev, obs, b)?.retaped::<GradTape>();
-        let mu = self.mean.forward(x)?.try_reshape_like(&(b, a_dim)).map_err(backend_err)?;
+        let mu = self
+            .mean
+            .forward(x)?
+            .try_reshape_like(&(b, a_dim))
+            .map_err(backend_err)?;
         let log_std = self
             .log_std
             .retaped::<GradTape>()
@@ -125,7 +129,9 @@ pub fn gaussian_nll(
 ) -> Result<T0<GradTape>> {
     let dev = mu.device().clone();
     let (b, a_dim) = *mu.shape();
-    let ls = log_std.try_clamp(LOG_STD_MIN, LOG_STD_MAX).map_err(backend_err)?;
+    let ls = log_std
+        .try_clamp(LOG_STD_MIN, LOG_STD_MAX)
+        .map_err(backend_err)?;
     let ls_b = ls
         .with_empty_tape()
         .try_broadcast_like::<_, Axis<0>>(&(b, a_dim))
@@ -149,5 +155,7 @@ pub fn gaussian_nll(
         .map_err(backend_err)?;
     let nll: T1<GradTape> = nll_dims.try_sum::<_, Axis<1>>().map_err(backend_err)?;
     let c = super::tensor::t1(&dev, coeffs);
-    nll.try_mul(c).and_then(|t| t.try_sum()).map_err(backend_err)
+    nll.try_mul(c)
+        .and_then(|t| t.try_sum())
+        .map_err(backend_err)
 }

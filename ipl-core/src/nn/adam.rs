@@ -19,7 +19,10 @@ pub struct Adam {
 impl Adam {
     /// Adam with learning rate `lr`, β = (0.9, 0.999), ε = 1e-8, no weight decay, for `params`.
     pub fn new(dev: &Cpu, lr: f64, params: &[&T3]) -> Result<Self> {
-        let alloc = |p: &&T3| dev.try_alloc_len(p.shape().num_elements()).map_err(backend_err);
+        let alloc = |p: &&T3| {
+            dev.try_alloc_len(p.shape().num_elements())
+                .map_err(backend_err)
+        };
         Ok(Self {
             cfg: AdamConfig {
                 lr,

@@ -1,7 +1,7 @@
 //! Runtime-sized ensemble MLP: `E` independent networks evaluated as one batched matmul.
 
 use super::init::orthogonal;
-use super::tensor::{backend_err, t3, zeros3, Cpu, Tensor, T3};
+use super::tensor::{backend_err, t3, zeros3, Cpu, T3};
 use crate::error::{IplError, Result};
 use dfdx::prelude::*;
 use rand::Rng;
@@ -100,10 +100,7 @@ impl Mlp {
     ///
     /// Parameters enter through `retaped`, so they keep their ids and their gradients land in
     /// the gradients of whatever tape `x` carries.
-    pub fn forward<T: Tape<f32, Cpu>>(
-        &self,
-        x: Tensor<(usize, usize, usize), f32, Cpu, T>,
-    ) -> Result<Tensor<(usize, usize, usize), f32, Cpu, T>> {
+    pub fn forward<T: Tape<f32, Cpu>>(&self, x: T3<T>) -> Result<T3<T>> {
         let (e, b, d) = *x.shape();
         if e != self.ensemble || d != self.in_dim() {
             return Err(IplError::shape(
