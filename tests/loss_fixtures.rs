@@ -1,7 +1,9 @@
 //! Every loss formula against values computed independently in numpy
 //! (`tests/fixtures/make_loss_fixtures.py` → `loss_fixtures.json`).
 
-use ipl::core::losses::{awr_weights, bce_with_logits_mean, clip_next_value, expectile_loss};
+use ipl::core::losses::{
+    awr_weights, bce_with_logits_mean, clip_next_value, expectile_loss, linex_loss,
+};
 use ipl::core::nn::dfdx::prelude::*;
 use ipl::core::nn::{gaussian_nll, t1, t2, Cpu, GradTape};
 use ipl::core::{BradleyTerry, Layout, PreferenceModel, Regularizer, L2};
@@ -195,5 +197,17 @@ fn target_clipping_and_implicit_reward_match_numpy() {
                 close(q_row[i] - discount[i] * v[i], r_row[i], "implicit reward");
             }
         }
+    }
+}
+
+#[test]
+fn linex_matches_numpy() {
+    let dev = Cpu::default();
+    for c in fixtures()["linex"].as_array().unwrap() {
+        let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
+        let u = vec![1.0 / pred.len() as f32; pred.len()];
+        let v = t1(&dev, pred).retaped::<GradTape>();
+        let loss = linex_loss(v, &target, num(&c["alpha"]), num(&c["max_z"]), &u).unwrap();
+        close(loss.array(), num(&c["loss"]), "linex");
     }
 }

@@ -225,3 +225,83 @@ impl RewardModelConfig {
         })
     }
 }
+
+/// XQL's hyper-parameters (paper Table 4 caption: α = 2 for locomotion, 5 for robomimic).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct XqlConfig {
+    /// Temperature α of the Gumbel regression and of the policy weights `exp(A/α)`.
+    pub alpha: f32,
+    /// Upper clip of `z = (q̂ − V)/α` inside the exponential.
+    pub max_z: f32,
+    /// Upper clip of the policy weights.
+    pub clip_score: f32,
+    /// Weight of D_o in the value loss average.
+    pub value_replay_weight: Option<f32>,
+}
+
+impl Default for XqlConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 2.0,
+            max_z: 7.0,
+            clip_score: 100.0,
+            value_replay_weight: Some(0.5),
+        }
+    }
+}
+
+impl XqlConfig {
+    /// Rejects a non-positive α, max_z or clip, and weights outside [0, 1].
+    pub fn validate(&self) -> Result<()> {
+        check(
+            self.alpha > 0.0 && self.alpha.is_finite(),
+            "xql.alpha",
+            || format!("must be positive, got {}", self.alpha),
+        )?;
+        check(self.max_z > 0.0, "xql.max_z", || {
+            format!("must be positive, got {}", self.max_z)
+        })?;
+        check(self.clip_score > 0.0, "xql.clip_score", || {
+            format!("must be positive, got {}", self.clip_score)
+        })?;
+        check_weight(self.value_replay_weight, "xql.value_replay_weight")
+    }
+}
+
+/// AWAC's hyper-parameters (IPL-REFERENCE §3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AwacConfig {
+    /// Inverse temperature β of the policy weights `exp(β·A)`.
+    pub beta: f32,
+    /// Upper clip of the policy weights.
+    pub clip_score: f32,
+    /// `V(s')` from the minimum over the target critics (else their mean, the reference default).
+    pub use_min_target: bool,
+}
+
+impl Default for AwacConfig {
+    /// The MetaWorld config: β 3.0 (β_code 0.3333), clip 100, mean over targets.
+    fn default() -> Self {
+        Self {
+            beta: 3.0,
+            clip_score: 100.0,
+            use_min_target: false,
+        }
+    }
+}
+
+impl AwacConfig {
+    /// Rejects a non-positive β or clip.
+    pub fn validate(&self) -> Result<()> {
+        check(
+            self.beta > 0.0 && self.beta.is_finite(),
+            "awac.beta",
+            || format!("must be positive, got {}", self.beta),
+        )?;
+        check(self.clip_score > 0.0, "awac.clip_score", || {
+            format!("must be positive, got {}", self.clip_score)
+        })
+    }
+}

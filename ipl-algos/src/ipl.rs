@@ -102,6 +102,7 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             discount: &flat.discount,
             layout,
             q_target: &q_target,
+            q_online: None,
         };
 
         // 2. The backend's value step (IQL: expectile regression of V on q̂).
@@ -125,7 +126,11 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
             .collect();
         let q = self.ac.critic_taped(&sa, n)?;
-        let q_mean = q.as_vec().iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
+        let q_values = q.as_vec();
+        let q_mean = q_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
+        let q_online: Vec<f32> = (0..n)
+            .map(|i| q_values.iter().skip(i).step_by(n).sum::<f32>() / e as f32)
+            .collect();
         let r = q
             .try_sub(t2(&self.ac.dev, gv, e, n)?)
             .map_err(backend_err)?;
@@ -145,6 +150,10 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
         //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6).
         let adv = {
             let (nets, rng) = self.ac.nets_rng();
+            let step = StepData {
+                q_online: Some(&q_online),
+                ..step
+            };
             self.backend.advantage(&step, &nets, None, rng)?
         };
         let w = self.backend.policy_weights(&adv);

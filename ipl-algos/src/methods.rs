@@ -1,11 +1,15 @@
-//! The three methods of the paper's Table 1, each built from plain config data.
+//! Every method as plain config data: a learner (IPL, MR, oracle) × a backend (IQL, XQL, AWAC),
+//! built into a boxed agent by [`MethodConfig::build`].
 
-use crate::config::{IplConfig, IqlConfig, RewardModelConfig, TdConfig};
+use crate::awac::Awac;
+use crate::config::{AwacConfig, IplConfig, IqlConfig, RewardModelConfig, TdConfig, XqlConfig};
 use crate::ipl::InversePreference;
-use crate::iql::Iql;
 use crate::reward::{MarkovianReward, OracleReward};
 use crate::td::TwoPhase;
-use ipl_core::{BradleyTerry, Result, L2};
+use crate::value_net::{Iql, Xql};
+use ipl_core::nn::Rng;
+use ipl_core::{BradleyTerry, OfflineRL, Result, ValueUpdate, L2};
+use serde::{Deserialize, Serialize};
 
 /// IPL with the IQL backend, Bradley-Terry preferences and the L2 regulariser.
 pub type IplIql = InversePreference<Iql, BradleyTerry, L2>;
@@ -13,6 +17,142 @@ pub type IplIql = InversePreference<Iql, BradleyTerry, L2>;
 pub type MrIql = TwoPhase<Iql, MarkovianReward>;
 /// IQL on the dataset's reward.
 pub type OracleIql = TwoPhase<Iql, OracleReward>;
+
+/// Which off-policy algorithm supplies `V_targ` and extracts the policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "name", rename_all = "lowercase", deny_unknown_fields)]
+pub enum BackendConfig {
+    /// Implicit Q-learning (expectile value network).
+    Iql(IqlConfig),
+    /// Extreme Q-learning (Gumbel value network).
+    Xql(XqlConfig),
+    /// AWAC (no value network).
+    Awac(AwacConfig),
+}
+
+/// How the critic is trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "name", rename_all = "lowercase", deny_unknown_fields)]
+pub enum LearnerConfig {
+    /// Inverse preference learning: no reward network, no TD term.
+    Ipl {
+        /// The learner's hyper-parameters.
+        #[serde(default)]
+        ipl: IplConfig,
+        /// The L2 regulariser's D_o weight.
+        #[serde(default)]
+        chi2_replay_weight: Option<f32>,
+    },
+    /// MR: a Markovian reward network trained on the preferences, TD on its reward.
+    Mr {
+        /// The TD learner's hyper-parameters.
+        #[serde(default)]
+        td: TdConfig,
+        /// The reward network.
+        #[serde(default)]
+        reward: RewardModelConfig,
+    },
+    /// TD on the dataset's reward.
+    Oracle {
+        /// The TD learner's hyper-parameters.
+        #[serde(default)]
+        td: TdConfig,
+    },
+}
+
+/// One method: a learner and a backend.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MethodConfig {
+    /// The learner.
+    pub learner: LearnerConfig,
+    /// The backend.
+    pub backend: BackendConfig,
+}
+
+impl MethodConfig {
+    /// A readable name such as `IPL-IQL`, `MR-XQL`, `Oracle AWAC`.
+    pub fn label(&self) -> String {
+        let b = match self.backend {
+            BackendConfig::Iql(_) => "IQL",
+            BackendConfig::Xql(_) => "XQL",
+            BackendConfig::Awac(_) => "AWAC",
+        };
+        match self.learner {
+            LearnerConfig::Ipl { .. } => format!("IPL-{b}"),
+            LearnerConfig::Mr { .. } => format!("MR-{b}"),
+            LearnerConfig::Oracle { .. } => format!("Oracle {b}"),
+        }
+    }
+
+    /// Validates and builds the agent for `obs_dim`/`act_dim` from `seed`.
+    pub fn build(
+        &self,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>> {
+        match &self.backend {
+            BackendConfig::Iql(c) => {
+                self.with_backend(obs_dim, act_dim, seed, |hidden, lr, rng| {
+                    Iql::iql(c.clone(), obs_dim, hidden, lr, rng)
+                })
+            }
+            BackendConfig::Xql(c) => {
+                self.with_backend(obs_dim, act_dim, seed, |hidden, lr, rng| {
+                    Xql::xql(c.clone(), obs_dim, hidden, lr, rng)
+                })
+            }
+            BackendConfig::Awac(c) => {
+                self.with_backend(obs_dim, act_dim, seed, |_, _, _| Awac::new(c.clone()))
+            }
+        }
+    }
+
+    fn with_backend<V>(
+        &self,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        make: impl FnOnce(&[usize], f64, &mut Rng) -> Result<V>,
+    ) -> Result<Box<dyn OfflineRL + Send>>
+    where
+        V: ValueUpdate + Clone + Send + 'static,
+    {
+        Ok(match &self.learner {
+            LearnerConfig::Ipl {
+                ipl,
+                chi2_replay_weight,
+            } => Box::new(InversePreference::new(
+                ipl.clone(),
+                obs_dim,
+                act_dim,
+                seed,
+                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
+                BradleyTerry,
+                L2 {
+                    replay_weight: *chi2_replay_weight,
+                },
+            )?),
+            LearnerConfig::Mr { td, reward } => Box::new(TwoPhase::new(
+                td.clone(),
+                obs_dim,
+                act_dim,
+                seed,
+                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
+                |rng| MarkovianReward::new(reward.clone(), obs_dim, act_dim, rng),
+            )?),
+            LearnerConfig::Oracle { td } => Box::new(TwoPhase::new(
+                td.clone(),
+                obs_dim,
+                act_dim,
+                seed,
+                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
+                |_| Ok(OracleReward),
+            )?),
+        })
+    }
+}
 
 /// IPL-IQL; `chi2_replay_weight` is the L2 regulariser's D_o weight.
 pub fn ipl_iql(
@@ -28,7 +168,7 @@ pub fn ipl_iql(
         obs_dim,
         act_dim,
         seed,
-        |c, o, rng| Iql::new(iql, o, &c.network.hidden, c.network.lr, rng),
+        |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         BradleyTerry,
         L2 {
             replay_weight: chi2_replay_weight,
@@ -50,7 +190,7 @@ pub fn mr_iql(
         obs_dim,
         act_dim,
         seed,
-        |c, o, rng| Iql::new(iql, o, &c.network.hidden, c.network.lr, rng),
+        |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         |rng| MarkovianReward::new(reward, obs_dim, act_dim, rng),
     )
 }
@@ -68,7 +208,7 @@ pub fn oracle_iql(
         obs_dim,
         act_dim,
         seed,
-        |c, o, rng| Iql::new(iql, o, &c.network.hidden, c.network.lr, rng),
+        |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         |_| Ok(OracleReward),
     )
 }

@@ -101,6 +101,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
             discount: &flat.discount,
             layout: flat.layout,
             q_target: &q_target,
+            q_online: None,
         };
         let value = {
             let (nets, rng) = self.ac.nets_rng();

@@ -60,6 +60,9 @@ pub struct StepData<'a> {
     pub layout: Layout,
     /// `min_e Q̄_e(s, a)` from the target critics, computed once per update `[N]`.
     pub q_target: &'a [f32],
+    /// `mean_e Q_e(s, a)` from the online critics before their step, when the learner has it
+    /// (set for the advantage call of inverse preference learning).
+    pub q_online: Option<&'a [f32]>,
 }
 
 impl StepData<'_> {

@@ -64,3 +64,29 @@ pub fn bce_with_logits_mean(
         .and_then(|l| l.try_mean())
         .map_err(backend_err)
 }
+
+/// XQL's Gumbel regression `Σ_i u_i·(e^{z_i} − z_i − 1)` with `z = min((t − v)/α, max_z)` for a
+/// taped prediction `v` `[N]`: clipping `z` from above keeps the exponential finite (gradient 0
+/// where the clip is active, as `torch.clamp`).
+pub fn linex_loss(
+    pred: T1<GradTape>,
+    target: &[f32],
+    alpha: f32,
+    max_z: f32,
+    u: &[f32],
+) -> Result<T0<GradTape>> {
+    let dev = pred.device().clone();
+    let z = pred
+        .try_negate()
+        .and_then(|v| v.try_add(t1(&dev, target.to_vec())))
+        .and_then(|d| d.try_div(alpha))
+        .and_then(|z| z.try_clamp(f32::NEG_INFINITY, max_z))
+        .map_err(backend_err)?;
+    let z2 = z.with_empty_tape();
+    z.try_exp()
+        .and_then(|e| e.try_sub(z2))
+        .and_then(|d| d.try_sub(1.0))
+        .and_then(|d| d.try_mul(t1(&dev, u.to_vec())))
+        .and_then(|d| d.try_sum())
+        .map_err(backend_err)
+}

@@ -157,6 +157,21 @@ impl CheckpointReader {
         })
     }
 
+    /// Every tensor name, sorted.
+    pub fn names(&self) -> Vec<&str> {
+        let mut n: Vec<&str> = self.tensors.keys().map(String::as_str).collect();
+        n.sort_unstable();
+        n
+    }
+
+    /// The tensor `name` with whatever shape it has.
+    pub fn tensor_any(&self, name: &str) -> Result<(&[usize], &[f32])> {
+        self.tensors
+            .get(name)
+            .map(|(s, v)| (s.as_slice(), v.as_slice()))
+            .ok_or_else(|| ckpt_err(&self.path, format!("missing tensor {name}")))
+    }
+
     /// The tensor `name`, which must have exactly `shape`.
     pub fn tensor(&self, name: &str, shape: &[usize]) -> Result<&[f32]> {
         let (got, values) = self
