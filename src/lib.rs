@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod builtin;
+pub mod experiment;
 
 pub use ipl_algos as algos;
 pub use ipl_core as core;

@@ -52,11 +52,7 @@ fn log_sigmoid(x: f64) -> f64 {
 fn ipl_loss(q: &[f64], pairs: &[Pair]) -> ipl::core::Result<(f64, Vec<f64>)> {
     let dev = Cpu::default();
     let b = pairs.len();
-    let layout = Layout {
-        pairs: b,
-        steps: 1,
-        replay: 0,
-    };
+    let layout = Layout::pairs(b, 1, 0);
     let rewards: Vec<f32> = pairs
         .iter()
         .map(|p| q[p.s1 * ACTIONS + p.a1])

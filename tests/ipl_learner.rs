@@ -184,6 +184,7 @@ fn one_update_moves_what_it_should_and_nothing_else() {
         discount: &flat.discount,
         layout: flat.layout,
         q_target: &q_target,
+        q_online: None,
     };
     let mut rng2 = old.rng.clone();
     iql.update_value(&step, &old.nets(), &mut rng2).unwrap();

@@ -44,11 +44,7 @@ fn close(got: f32, want: f32, what: &str) {
 /// A layout whose D_p part has exactly `n_pref` columns (one pair of `n_pref / 2` steps).
 fn layout(n_pref: usize, n_replay: usize) -> Layout {
     assert!(n_pref % 2 == 0, "fixture n_pref must be even");
-    Layout {
-        pairs: usize::from(n_pref > 0),
-        steps: n_pref / 2,
-        replay: n_replay,
-    }
+    Layout::pairs(usize::from(n_pref > 0), n_pref / 2, n_replay)
 }
 
 #[test]
@@ -110,11 +106,7 @@ fn bradley_terry_matches_numpy() {
         let rows: Vec<f32> = (0..e)
             .flat_map(|k| [r1[k].concat(), r2[k].concat()].concat())
             .collect();
-        let l = Layout {
-            pairs: b,
-            steps: t,
-            replay: 0,
-        };
+        let l = Layout::pairs(b, t, 0);
         let r = t2(&dev, rows, e, 2 * b * t).unwrap().retaped::<GradTape>();
         let (loss, logits) = BradleyTerry.loss(r, &l, &vec1(&c["labels"])).unwrap();
         close(loss.array(), num(&c["loss"]), "bradley_terry loss");

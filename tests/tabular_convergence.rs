@@ -224,11 +224,7 @@ struct Library {
 impl Library {
     fn new(pr: &Problem) -> ipl::core::Result<Self> {
         let dev = Cpu::default();
-        let layout = Layout {
-            pairs: PAIRS,
-            steps: K,
-            replay: SA,
-        };
+        let layout = Layout::pairs(PAIRS, K, SA);
         let col_sa: Vec<usize> = pr.seg[0]
             .iter()
             .chain(&pr.seg[1])

@@ -8,7 +8,8 @@ use ipl_core::nn::{
     Mlp, OutputActivation, Rng, T2,
 };
 use ipl_core::{IplError, Nets, Result};
-use rand::SeedableRng;
+use rand::{Rng as _, SeedableRng};
+use rand_distr::StandardNormal;
 
 /// Critics, targets, actor, their optimisers, the learner's RNG and its update counter.
 #[derive(Debug, Clone)]
@@ -155,6 +156,36 @@ impl ActorCritic {
         let mut grads = loss.backward();
         self.actor_opt.update(self.actor.params_mut(), &mut grads)?;
         Ok(value)
+    }
+
+    /// One Adam step of the actor on SAC's reparameterised loss
+    /// `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` with `ã = μ(s) + σ·ε`, ε drawn from
+    /// the learner's RNG (row-major, one per action entry). The critics receive gradients but
+    /// are not stepped; with `action_bound` they see `clamp(ã, −b, b)`. Returns the loss and
+    /// `log π(ã_i|s_i)`.
+    pub fn reparameterized_step(
+        &mut self,
+        obs: &[f32],
+        coeffs: &[f32],
+        alpha: f32,
+        action_bound: Option<f32>,
+    ) -> Result<(f64, Vec<f32>)> {
+        let eps: Vec<f32> = (0..coeffs.len() * self.act_dim())
+            .map(|_| self.rng.sample(StandardNormal))
+            .collect();
+        let (loss, log_prob) = self.actor.reparameterized_loss(
+            &self.dev,
+            obs,
+            &eps,
+            &self.critic,
+            alpha,
+            action_bound,
+            coeffs,
+        )?;
+        let value = loss.array() as f64;
+        let mut grads = loss.backward();
+        self.actor_opt.update(self.actor.params_mut(), &mut grads)?;
+        Ok((value, log_prob))
     }
 
     /// Polyak update of the target critics (the only target the algorithms read).

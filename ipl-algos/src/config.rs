@@ -305,3 +305,254 @@ impl AwacConfig {
         })
     }
 }
+
+/// SAC's hyper-parameters (IPL-SAC, IPL-REFERENCE §4.2; and the PEBBLE baseline's TD backend).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Initial entropy temperature α (the reference: 0.1).
+    pub init_alpha: f32,
+    /// Learn α by its own Adam (at the network learning rate) toward the target entropy; if
+    /// false α stays at `init_alpha`.
+    pub learn_alpha: bool,
+    /// Target entropy of the policy; `None` is the usual `−|A|`.
+    pub target_entropy: Option<f32>,
+    /// `V_targ(s')` from the minimum over the target critics (else their mean, the reference's
+    /// IPL-SAC setting `use_min_target: False`).
+    pub use_min_target: bool,
+    /// Subtract `α·log π(a'|s')` in `V_targ(s')` (the soft value of the formula); the
+    /// reference's online config turned it off.
+    pub use_soft_target: bool,
+    /// The critics see policy samples clamped to `±action_bound` (in `V_targ` and in the actor
+    /// loss): the action an environment with that bound executes. `None` feeds the raw
+    /// Gaussian samples, as the reference's unsquashed actor does.
+    pub action_bound: Option<f32>,
+}
+
+impl Default for SacConfig {
+    /// α 0.1, learned, target entropy −|A|, mean over targets, soft target, actions clamped
+    /// to ±1 for the critics.
+    fn default() -> Self {
+        Self {
+            init_alpha: 0.1,
+            learn_alpha: true,
+            target_entropy: None,
+            use_min_target: false,
+            use_soft_target: true,
+            action_bound: Some(1.0),
+        }
+    }
+}
+
+impl SacConfig {
+    /// Rejects a non-positive or non-finite initial α and a non-finite target entropy.
+    pub fn validate(&self) -> Result<()> {
+        check(
+            self.init_alpha > 0.0 && self.init_alpha.is_finite(),
+            "sac.init_alpha",
+            || format!("must be positive and finite, got {}", self.init_alpha),
+        )?;
+        check(
+            self.target_entropy.is_none_or(f32::is_finite),
+            "sac.target_entropy",
+            || format!("must be finite when set, got {:?}", self.target_entropy),
+        )?;
+        check(
+            self.action_bound.is_none_or(|b| b > 0.0 && b.is_finite()),
+            "sac.action_bound",
+            || {
+                format!(
+                    "must be positive and finite when set, got {:?}",
+                    self.action_bound
+                )
+            },
+        )
+    }
+}
+
+/// PEBBLE's reward ensemble (IPL-REFERENCE §4.3): trained on the whole preference buffer after
+/// every feedback round.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardEnsembleConfig {
+    /// Ensemble members (the reference: 3).
+    pub members: usize,
+    /// Hidden widths of every member.
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Segment pairs per reward minibatch (the reference's `reward_batch_size`: 64).
+    pub batch: usize,
+    /// Most epochs over the preference buffer per feedback round.
+    pub max_epochs: usize,
+    /// Stop a round's training once an epoch's accuracy exceeds this (the reference: 0.97).
+    pub target_accuracy: f32,
+    /// Bound the reward with a tanh output (the reference's PEBBLE config).
+    pub tanh_output: bool,
+}
+
+impl Default for RewardEnsembleConfig {
+    fn default() -> Self {
+        Self {
+            members: 3,
+            hidden: vec![256, 256],
+            lr: 3e-4,
+            batch: 64,
+            max_epochs: 50,
+            target_accuracy: 0.97,
+            tanh_output: true,
+        }
+    }
+}
+
+impl RewardEnsembleConfig {
+    /// Rejects an empty ensemble, bad widths, a non-positive learning rate, batch or epoch
+    /// count, and an accuracy threshold outside (0, 1].
+    pub fn validate(&self) -> Result<()> {
+        check(self.members >= 1, "reward_ensemble.members", || {
+            "must be at least 1".into()
+        })?;
+        check(
+            !self.hidden.is_empty() && !self.hidden.contains(&0),
+            "reward_ensemble.hidden",
+            || format!("needs at least one positive width, got {:?}", self.hidden),
+        )?;
+        check(
+            self.lr > 0.0 && self.lr.is_finite(),
+            "reward_ensemble.lr",
+            || format!("must be positive, got {}", self.lr),
+        )?;
+        check(self.batch >= 1, "reward_ensemble.batch", || {
+            "must be at least 1".into()
+        })?;
+        check(self.max_epochs >= 1, "reward_ensemble.max_epochs", || {
+            "must be at least 1".into()
+        })?;
+        check(
+            self.target_accuracy > 0.0 && self.target_accuracy <= 1.0,
+            "reward_ensemble.target_accuracy",
+            || format!("must be in (0, 1], got {}", self.target_accuracy),
+        )
+    }
+}
+
+/// The online preference-learning loop (IPL-REFERENCE §4.1): environment steps, feedback
+/// rounds and batch sizes. Every count is in environment steps; one gradient update is made per
+/// step once `random_steps` have been collected.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnlineConfig {
+    /// Environment steps in total.
+    pub total_steps: u64,
+    /// Uniform-random actions for the first `random_steps` steps; no update before them.
+    pub random_steps: u64,
+    /// A feedback round at steps `random_steps + k·feedback_every` (k = 0, 1, …) while the
+    /// budget lasts (the reference's `reward_freq`).
+    pub feedback_every: u64,
+    /// Queries (segment pairs) per round (the reference's `init_feedback_size`); the last
+    /// round is cut to what is left of the budget.
+    pub queries_per_round: usize,
+    /// The query budget: labels asked in total (the reference's `max_feedback`).
+    pub max_feedback: usize,
+    /// Observations per queried segment.
+    pub segment_len: usize,
+    /// Window cut from each segment in a preference batch (`None`: the whole segment).
+    pub subsample: Option<usize>,
+    /// The first `uniform_rounds` rounds pick queries uniformly; later ones by disagreement.
+    pub uniform_rounds: usize,
+    /// A disagreement round scores `candidate_multiplier × queries` uniform candidates and
+    /// keeps the most disputed (the reference's `feedback_sample_multiplier`).
+    pub candidate_multiplier: usize,
+    /// Transitions per replay batch.
+    pub replay_batch: usize,
+    /// Segment pairs per preference batch.
+    pub pref_batch: usize,
+    /// Discount γ (inside segments, and γ·(1 − terminal) on replay).
+    pub discount: f32,
+    /// Evaluate every this many steps as well as at the end (`None`: only at the end).
+    pub eval_every: Option<u64>,
+    /// Deterministic evaluation episodes.
+    pub eval_episodes: usize,
+    /// Evaluation episode `i` is reset with `eval_seed + i`, whatever the run's seed.
+    pub eval_seed: u64,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self {
+            total_steps: 20_000,
+            random_steps: 1_000,
+            feedback_every: 1_000,
+            queries_per_round: 20,
+            max_feedback: 200,
+            segment_len: 25,
+            subsample: Some(13),
+            uniform_rounds: 1,
+            candidate_multiplier: 10,
+            replay_batch: 256,
+            pref_batch: 16,
+            discount: 0.99,
+            eval_every: None,
+            eval_episodes: 50,
+            eval_seed: 1_000_000,
+        }
+    }
+}
+
+impl OnlineConfig {
+    /// Rejects zero counts, `random_steps` shorter than a segment (the first round needs one
+    /// whole segment) or not below `total_steps`, a subsample outside `2..=segment_len`, and a
+    /// discount outside [0, 1].
+    pub fn validate(&self) -> Result<()> {
+        let positive = |v: u64, field: &str| check(v >= 1, field, || "must be at least 1".into());
+        positive(self.feedback_every, "online.feedback_every")?;
+        positive(self.queries_per_round as u64, "online.queries_per_round")?;
+        positive(self.max_feedback as u64, "online.max_feedback")?;
+        positive(self.uniform_rounds as u64, "online.uniform_rounds")?;
+        positive(
+            self.candidate_multiplier as u64,
+            "online.candidate_multiplier",
+        )?;
+        positive(self.replay_batch as u64, "online.replay_batch")?;
+        positive(self.pref_batch as u64, "online.pref_batch")?;
+        positive(self.eval_episodes as u64, "online.eval_episodes")?;
+        check(self.segment_len >= 2, "online.segment_len", || {
+            format!("must be at least 2, got {}", self.segment_len)
+        })?;
+        check(
+            self.random_steps >= self.segment_len as u64,
+            "online.random_steps",
+            || {
+                format!(
+                    "must be at least segment_len ({}) so the first round has a segment, got {}",
+                    self.segment_len, self.random_steps
+                )
+            },
+        )?;
+        check(
+            self.random_steps < self.total_steps,
+            "online.total_steps",
+            || {
+                format!(
+                    "must exceed random_steps ({}), got {}",
+                    self.random_steps, self.total_steps
+                )
+            },
+        )?;
+        if let Some(s) = self.subsample {
+            check(
+                (2..=self.segment_len).contains(&s),
+                "online.subsample",
+                || format!("must be in 2..={}, got {s}", self.segment_len),
+            )?;
+        }
+        check(
+            (0.0..=1.0).contains(&self.discount),
+            "online.discount",
+            || format!("must be in [0, 1], got {}", self.discount),
+        )?;
+        check(self.eval_every != Some(0), "online.eval_every", || {
+            "must be positive when set".into()
+        })
+    }
+}

@@ -61,8 +61,7 @@ pub fn flatten(pref: Option<&PreferenceBatch>, replay: Option<&Transitions>) -> 
             push_steps(&mut f.action, act, 0, s - 1);
         }
         f.discount = vec![p.discount; 2 * b * (s - 1)];
-        f.layout.pairs = b;
-        f.layout.steps = s - 1;
+        f.layout = Layout::pairs(b, s - 1, 0);
     }
     if let Some(r) = replay {
         f.obs_dim = r.obs_dim();
@@ -88,14 +87,7 @@ pub fn segment_steps(p: &PreferenceBatch) -> (Vec<f32>, Layout) {
         push_steps(&mut a, act, 0, s);
         sa.extend(concat_rows(&o, p.obs_dim(), &a, p.act_dim()));
     }
-    (
-        sa,
-        Layout {
-            pairs: b,
-            steps: s,
-            replay: 0,
-        },
-    )
+    (sa, Layout::pairs(b, s, 0))
 }
 
 #[cfg(test)]
@@ -139,14 +131,7 @@ mod tests {
             f.discount,
             vec![0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.0]
         );
-        assert_eq!(
-            f.layout,
-            Layout {
-                pairs: 2,
-                steps: 2,
-                replay: 1
-            }
-        );
+        assert_eq!(f.layout, Layout::pairs(2, 2, 1));
         assert_eq!(f.replay_reward, Some(vec![1.5]));
         let (sa, l) = segment_steps(&p);
         assert_eq!(l.len(), 12);

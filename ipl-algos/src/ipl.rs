@@ -9,8 +9,8 @@ use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{
-    Batch, IplError, Metrics, OfflineRL, PreferenceModel, Regularizer, Result, StepData,
-    ValueUpdate,
+    Batch, IplError, Metrics, OfflineRL, PolicyObjective, PreferenceBatch, PreferenceModel,
+    Regularizer, Result, StepData, ValueUpdate,
 };
 use std::path::Path;
 
@@ -66,6 +66,53 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
     /// Mutable networks and backend, for surgery (initialisations, ablations) and tests.
     pub fn parts_mut(&mut self) -> (&mut ActorCritic, &mut V) {
         (&mut self.ac, &mut self.backend)
+    }
+
+    /// Each critic's preference logits for the segment pairs of `pairs` (labels are ignored):
+    /// the implicit rewards `r_e = Q_e(s, a) − γ·V_targ(s')` of the current networks, with the
+    /// same target clipping as [`OfflineRL::update`], reduced by the preference model. Returns
+    /// `(E, logits)` with `logits` row-major `[E, B]`. Nothing is trained; the backend's
+    /// `V_targ` may draw from the learner's RNG (SAC, AWAC).
+    pub fn preference_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        pairs.validate()?;
+        let flat = flatten(Some(pairs), None);
+        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
+            return Err(IplError::shape(
+                "preference pairs",
+                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
+                (flat.obs_dim, flat.act_dim),
+            ));
+        }
+        let (n, e, layout) = (flat.layout.len(), self.ac.critic.ensemble(), flat.layout);
+        let sa = flat.obs_action();
+        let q_target = self.ac.target_min(&sa, n)?;
+        let step = StepData {
+            obs: &flat.obs,
+            action: &flat.action,
+            next_obs: &flat.next_obs,
+            discount: &flat.discount,
+            layout,
+            q_target: &q_target,
+            q_online: None,
+        };
+        let mut v_next = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.target_value(&step, &nets, rng)?
+        };
+        if self.cfg.target_clipping {
+            clip_next_value(&mut v_next, &flat.discount, self.cfg.lambda);
+        }
+        let gv: Vec<f32> = (0..e)
+            .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
+            .collect();
+        let r = self
+            .ac
+            .critic_taped(&sa, n)?
+            .try_sub(t2(&self.ac.dev, gv, e, n)?)
+            .map_err(backend_err)?;
+        let dummy = vec![0.5; pairs.pairs()];
+        let (_, logits) = self.preference.loss(r, &layout, &dummy)?;
+        Ok((e, logits))
     }
 }
 
@@ -146,31 +193,47 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             .map_err(backend_err)?;
         self.ac.critic_step(critic_loss)?;
 
-        // 5. Actor: advantage-weighted log-likelihood on D_p ∪ D_o, with the backend's weights
-        //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6).
-        let adv = {
-            let (nets, rng) = self.ac.nets_rng();
-            let step = StepData {
-                q_online: Some(&q_online),
-                ..step
-            };
-            self.backend.advantage(&step, &nets, None, rng)?
-        };
-        let w = self.backend.policy_weights(&adv);
+        // 5. Actor on D_p ∪ D_o: advantage-weighted log-likelihood with the backend's weights
+        //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6), or SAC's
+        //    reparameterised objective against the just-updated critics (§4.2).
         let u = layout.mean_weights(self.cfg.policy_replay_weight);
-        let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();
-        let actor_loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+        let (actor_loss, temperature) = match self.backend.policy_objective() {
+            PolicyObjective::WeightedLikelihood => {
+                let adv = {
+                    let (nets, rng) = self.ac.nets_rng();
+                    let step = StepData {
+                        q_online: Some(&q_online),
+                        ..step
+                    };
+                    self.backend.advantage(&step, &nets, None, rng)?
+                };
+                let w = self.backend.policy_weights(&adv);
+                let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();
+                let loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+                (loss, Metrics::new())
+            }
+            PolicyObjective::Reparameterized {
+                alpha,
+                action_bound,
+            } => {
+                let (loss, log_prob) =
+                    self.ac
+                        .reparameterized_step(&flat.obs, &u, alpha, action_bound)?;
+                (loss, self.backend.update_temperature(&log_prob)?)
+            }
+        };
 
         // 6. Polyak target critics.
         self.ac.update_targets(self.cfg.network.tau);
         self.ac.steps += 1;
 
         let mut m = value.metrics;
+        m.extend(temperature);
         let correct = logits
             .iter()
             .enumerate()
             .filter(|(i, l)| {
-                let y = label[i % layout.pairs];
+                let y = label[i % layout.queries];
                 y != 0.5 && ((**l > 0.0) == (y > 0.5))
             })
             .count();

@@ -1,14 +1,17 @@
 //! Where a two-phase learner's rewards come from: the dataset (oracle) or a Markovian reward
 //! network trained on the preferences (the MR baseline).
 
-use crate::config::RewardModelConfig;
+use crate::config::{RewardEnsembleConfig, RewardModelConfig};
 use crate::flatten::{segment_steps, Flat};
 use dfdx::prelude::*;
 use ipl_core::nn::{
     backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation,
     Rng,
 };
-use ipl_core::{Batch, BradleyTerry, IplError, Metrics, PreferenceModel, Result};
+use ipl_core::{Batch, BradleyTerry, IplError, Metrics, PreferenceBatch, PreferenceModel, Result};
+use ipl_data::PreferenceDataset;
+use rand::seq::SliceRandom;
+use rand::{Rng as _, SeedableRng};
 
 /// Supplies `r(s, a)` for the TD target of a reward-supervised learner.
 pub trait RewardSource {
@@ -147,5 +150,197 @@ impl RewardSource for MarkovianReward {
     fn load(&mut self, r: &CheckpointReader) -> Result<()> {
         r.mlp("reward", &mut self.net)?;
         r.adam("optim.reward", &mut self.opt)
+    }
+}
+
+/// PEBBLE's reward ensemble `r̂_e(s, a)` (IPL-REFERENCE §4.3): `E` Markovian reward networks
+/// fit together by Bradley-Terry on all S steps of both segments, the BCE averaged over pairs
+/// and **summed** over members. It trains on the whole preference buffer after each feedback
+/// round ([`RewardEnsemble::fit`]), not during the TD updates; the TD step reads the members'
+/// mean reward.
+#[derive(Debug, Clone)]
+pub struct RewardEnsemble {
+    cfg: RewardEnsembleConfig,
+    net: Mlp,
+    opt: Adam,
+    dev: Cpu,
+    /// Minibatch shuffles.
+    rng: Rng,
+    epochs: u64,
+}
+
+impl RewardEnsemble {
+    /// `cfg.members` reward networks `obs_dim + act_dim → hidden → 1`, drawn from `rng` (which
+    /// also seeds the ensemble's own shuffling RNG).
+    pub fn new(
+        cfg: RewardEnsembleConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let dev = Cpu::default();
+        let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
+            .chain(cfg.hidden.iter().copied())
+            .chain(std::iter::once(1))
+            .collect();
+        let output = if cfg.tanh_output {
+            OutputActivation::Tanh
+        } else {
+            OutputActivation::Identity
+        };
+        let net = Mlp::new(&dev, cfg.members, &dims, output, rng)?;
+        let opt = Adam::new(&dev, cfg.lr, &net.params().iter().collect::<Vec<_>>())?;
+        let own = Rng::seed_from_u64(rng.gen());
+        Ok(Self {
+            cfg,
+            net,
+            opt,
+            dev,
+            rng: own,
+            epochs: 0,
+        })
+    }
+
+    /// The ensemble (`[E, ·]` weights).
+    pub fn net(&self) -> &Mlp {
+        &self.net
+    }
+
+    /// Epochs trained so far, over all rounds.
+    pub fn epochs(&self) -> u64 {
+        self.epochs
+    }
+
+    /// Every member's reward on `[s, a]` rows, row-major `[E, N]`.
+    pub fn member_rewards(&self, sa: &[f32], n: usize) -> Result<Vec<f32>> {
+        let x = self.net.shared_input(&self.dev, sa, n)?;
+        Ok(self.net.forward(x)?.as_vec())
+    }
+
+    /// Each member's Bradley-Terry logit `Σ_t r̂_e(seg2) − Σ_t r̂_e(seg1)` over all S steps, for
+    /// the pairs of `pairs` (labels ignored): `(E, logits)` with `logits` row-major `[E, B]`.
+    pub fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        pairs.validate()?;
+        let (sa, layout) = segment_steps(pairs);
+        let (e, n, b, t) = (
+            self.net.ensemble(),
+            layout.len(),
+            pairs.pairs(),
+            layout.steps,
+        );
+        let r = self.member_rewards(&sa, n)?;
+        let mut logits = vec![0f32; e * b];
+        for m in 0..e {
+            for q in 0..b {
+                // segment_steps rows: [seg 1 of every pair (B·S), seg 2 of every pair (B·S)]
+                let sum =
+                    |seg: usize| -> f32 { (0..t).map(|s| r[m * n + (seg * b + q) * t + s]).sum() };
+                logits[m * b + q] = sum(1) - sum(0);
+            }
+        }
+        Ok((e, logits))
+    }
+
+    /// Trains on every pair of `data` in shuffled minibatches of `cfg.batch`, epoch after epoch,
+    /// until an epoch's accuracy (over members and decided pairs, measured on the minibatches
+    /// before each step) exceeds `cfg.target_accuracy` or `cfg.max_epochs` epochs have run.
+    /// Reports `reward_loss` (the last epoch's mean summed-BCE), `reward_accuracy` and
+    /// `reward_epochs` (this call's).
+    pub fn fit(&mut self, data: &PreferenceDataset) -> Result<Metrics> {
+        let (n, len) = (data.len(), data.segment_len());
+        let e = self.net.ensemble();
+        let mut order: Vec<usize> = (0..n).collect();
+        let (mut loss_mean, mut accuracy, mut epochs) = (0.0, 0.0, 0);
+        while epochs < self.cfg.max_epochs {
+            order.shuffle(&mut self.rng);
+            let (mut loss_sum, mut batches, mut correct, mut decided) =
+                (0.0, 0usize, 0usize, 0usize);
+            for chunk in order.chunks(self.cfg.batch) {
+                let pb = data.segments(chunk, 0, len, 1.0)?;
+                let (sa, layout) = segment_steps(&pb);
+                let rows = layout.len();
+                let x = self
+                    .net
+                    .shared_input(&self.dev, &sa, rows)?
+                    .retaped::<GradTape>();
+                let r = self
+                    .net
+                    .forward(x)?
+                    .try_reshape_like(&(e, rows))
+                    .map_err(backend_err)?;
+                let labels = pb.label.to_vec();
+                let (loss, logits) = BradleyTerry.loss(r, &layout, &labels)?;
+                // mean over (member, pair) × E = Σ_members mean_pairs BCE
+                let loss = loss.try_mul(e as f32).map_err(backend_err)?;
+                for (i, l) in logits.iter().enumerate() {
+                    let y = labels[i % labels.len()];
+                    if y != 0.5 {
+                        decided += 1;
+                        correct += usize::from((*l > 0.0) == (y > 0.5));
+                    }
+                }
+                loss_sum += loss.array() as f64;
+                batches += 1;
+                let mut grads = loss.backward();
+                self.opt.update(self.net.params_mut(), &mut grads)?;
+            }
+            epochs += 1;
+            self.epochs += 1;
+            loss_mean = loss_sum / batches.max(1) as f64;
+            accuracy = if decided == 0 {
+                1.0
+            } else {
+                correct as f64 / decided as f64
+            };
+            if accuracy > self.cfg.target_accuracy as f64 {
+                break;
+            }
+        }
+        let mut m = Metrics::new();
+        m.insert("reward_loss".into(), loss_mean);
+        m.insert("reward_accuracy".into(), accuracy);
+        m.insert("reward_epochs".into(), epochs as f64);
+        Ok(m)
+    }
+}
+
+impl RewardSource for RewardEnsemble {
+    fn name(&self) -> &'static str {
+        "pebble"
+    }
+
+    fn num_params(&self) -> usize {
+        self.net.num_params()
+    }
+
+    /// Nothing per update: the ensemble trains in [`RewardEnsemble::fit`].
+    fn update(&mut self, _batch: &Batch, _step: u64) -> Result<Metrics> {
+        Ok(Metrics::new())
+    }
+
+    /// The members' mean reward.
+    fn rewards(&self, flat: &Flat, sa: &[f32]) -> Result<Vec<f32>> {
+        let n = flat.layout.len();
+        let r = self.member_rewards(sa, n)?;
+        let e = self.net.ensemble();
+        Ok((0..n)
+            .map(|i| (0..e).map(|m| r[m * n + i]).sum::<f32>() / e as f32)
+            .collect())
+    }
+
+    fn save(&self, w: &mut CheckpointWriter) {
+        w.mlp("reward", &self.net);
+        w.adam("optim.reward", &self.opt);
+        w.rng("reward.rng", &self.rng);
+        w.meta("reward.epochs", self.epochs);
+    }
+
+    fn load(&mut self, r: &CheckpointReader) -> Result<()> {
+        r.mlp("reward", &mut self.net)?;
+        r.adam("optim.reward", &mut self.opt)?;
+        self.rng = r.rng("reward.rng")?;
+        self.epochs = r.meta_parse("reward.epochs")?;
+        Ok(())
     }
 }

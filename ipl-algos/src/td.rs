@@ -8,7 +8,9 @@ use crate::ipl::check_finite;
 use crate::reward::RewardSource;
 use dfdx::prelude::*;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
-use ipl_core::{Batch, IplError, Metrics, OfflineRL, Result, StepData, ValueUpdate};
+use ipl_core::{
+    Batch, IplError, Metrics, OfflineRL, PolicyObjective, Result, StepData, ValueUpdate,
+};
 use std::path::Path;
 
 /// Reward-supervised off-policy learning: `min_Q Σ_e mean (Q_e(s,a) − r − γ·V_targ(s'))²`.
@@ -50,9 +52,20 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         &self.reward
     }
 
+    /// The reward source, mutably (to train a learned reward outside the update loop, as
+    /// PEBBLE does after each feedback round).
+    pub fn reward_source_mut(&mut self) -> &mut S {
+        &mut self.reward
+    }
+
     /// The networks.
     pub fn actor_critic(&self) -> &ActorCritic {
         &self.ac
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &V {
+        &self.backend
     }
 
     /// Cosine annealing of the actor learning rate to 0 over `T` updates (stepped per update).
@@ -108,17 +121,33 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
             self.backend.update_value(&step, &nets, rng)?
         };
 
-        // 2. Actor with the pre-update V (IPL-REFERENCE quirk 8), cosine-scheduled learning rate.
-        let adv = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend
-                .advantage(&step, &nets, value.v_before.as_deref(), rng)?
-        };
-        let w = self.backend.policy_weights(&adv);
-        let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
+        // 2. Actor with the pre-update V (IPL-REFERENCE quirk 8), cosine-scheduled learning rate:
+        //    weighted log-likelihood, or SAC's reparameterised objective on the current critics.
         let lr = self.actor_lr();
         self.ac.actor_opt.set_lr(lr);
-        let actor_loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+        let (actor_loss, temperature) = match self.backend.policy_objective() {
+            PolicyObjective::WeightedLikelihood => {
+                let adv = {
+                    let (nets, rng) = self.ac.nets_rng();
+                    self.backend
+                        .advantage(&step, &nets, value.v_before.as_deref(), rng)?
+                };
+                let w = self.backend.policy_weights(&adv);
+                let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
+                let loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+                (loss, Metrics::new())
+            }
+            PolicyObjective::Reparameterized {
+                alpha,
+                action_bound,
+            } => {
+                let coeffs = vec![1.0 / n as f32; n];
+                let (loss, log_prob) =
+                    self.ac
+                        .reparameterized_step(&flat.obs, &coeffs, alpha, action_bound)?;
+                (loss, self.backend.update_temperature(&log_prob)?)
+            }
+        };
 
         // 3. Critic: TD regression of every critic on r + γ·V_targ(s') with the updated V.
         let v_next = {
@@ -142,6 +171,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         self.ac.steps += 1;
 
         m.extend(value.metrics);
+        m.extend(temperature);
         m.insert("q_loss".into(), q_loss);
         m.insert("actor_loss".into(), actor_loss);
         m.insert("actor_lr".into(), lr);

@@ -87,6 +87,26 @@ pub struct ValueStep {
     pub metrics: Metrics,
 }
 
+/// How a learner extracts the policy from its critics (what [`ValueUpdate::policy_objective`]
+/// asks for).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PolicyObjective {
+    /// Weighted log-likelihood of the data actions, `Σ_i c_i·w_i·(−log π(a_i|s_i))` with the
+    /// backend's [`ValueUpdate::policy_weights`] (IQL, XQL, AWAC).
+    WeightedLikelihood,
+    /// SAC's reparameterised objective `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` with
+    /// `ã = μ(s) + σ·ε` (one sample per state, ε from the learner's RNG). The gradient reaches
+    /// the actor only: the critics are not stepped. The learner then hands `log π(ã)` to
+    /// [`ValueUpdate::update_temperature`].
+    Reparameterized {
+        /// The entropy temperature α of this step.
+        alpha: f32,
+        /// When set, the critics see `clamp(ã, −b, b)` (the action an environment with that
+        /// bound executes), so no gradient comes from actions outside the action space.
+        action_bound: Option<f32>,
+    },
+}
+
 /// What an off-policy backend contributes to a learner: how `V_targ(s')` is estimated, how its
 /// value network (if any) is trained, and how the policy is extracted.
 ///
@@ -122,6 +142,19 @@ pub trait ValueUpdate {
     ) -> Result<Vec<f32>>;
     /// Per-transition weights of the weighted log-likelihood that extracts the policy.
     fn policy_weights(&self, advantages: &[f32]) -> Vec<f32>;
+    /// Which actor objective the learner runs. The default, [`PolicyObjective::WeightedLikelihood`],
+    /// calls [`ValueUpdate::advantage`] and [`ValueUpdate::policy_weights`]; with
+    /// [`PolicyObjective::Reparameterized`] the learner calls neither.
+    fn policy_objective(&self) -> PolicyObjective {
+        PolicyObjective::WeightedLikelihood
+    }
+    /// Called after a [`PolicyObjective::Reparameterized`] actor step with `log π(ã_i|s_i)` of
+    /// the step's policy samples (no gradient), so the backend can adapt its temperature. The
+    /// default does nothing.
+    fn update_temperature(&mut self, log_probs: &[f32]) -> Result<Metrics> {
+        let _ = log_probs;
+        Ok(Metrics::new())
+    }
     /// Adds the backend's networks and optimiser state to a checkpoint under `prefix`.
     fn save(&self, prefix: &str, w: &mut CheckpointWriter);
     /// Restores what [`ValueUpdate::save`] wrote.

@@ -1,12 +1,14 @@
 //! How the transitions of one update are laid out, and the D_p / D_o averaging over them.
 
-/// Column layout of one update's transitions: `[segment 1 of every pair (B·T), segment 2 of
-/// every pair (B·T), replay (R)]`, with `T = S − 1` transitions per segment of `S` observations
-/// (IPL-REFERENCE §2.1).
+/// Column layout of one update's transitions: `[segment 1 of every query (B·T), segment 2 of
+/// every query (B·T), …, segment K of every query, replay (R)]`, with `T = S − 1` transitions per
+/// segment of `S` observations (IPL-REFERENCE §2.1). Pairwise preferences have `K = 2`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Layout {
-    /// Number of segment pairs `B`.
-    pub pairs: usize,
+    /// Number of queries `B` (segment pairs, or rankings).
+    pub queries: usize,
+    /// Segments per query `K` (2 for pairs).
+    pub segments: usize,
     /// Transitions per segment `T`.
     pub steps: usize,
     /// Number of replay transitions `R`.
@@ -14,9 +16,24 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// Transitions that come from preference segments (both segments of every pair).
+    /// The layout of `pairs` segment pairs of `steps` transitions and `replay` replay rows.
+    pub fn pairs(pairs: usize, steps: usize, replay: usize) -> Self {
+        Self {
+            queries: pairs,
+            segments: 2,
+            steps,
+            replay,
+        }
+    }
+
+    /// Transitions that come from preference segments (every segment of every query).
     pub fn pref_len(&self) -> usize {
-        2 * self.pairs * self.steps
+        self.segments * self.queries * self.steps
+    }
+
+    /// The column of transition `step` of segment `segment` of query `query`.
+    pub fn column(&self, query: usize, segment: usize, step: usize) -> usize {
+        (segment * self.queries + query) * self.steps + step
     }
 
     /// All transitions.
@@ -51,11 +68,8 @@ mod tests {
 
     #[test]
     fn mean_weights_split_the_mass_between_sources() {
-        let l = Layout {
-            pairs: 2,
-            steps: 2,
-            replay: 2,
-        };
+        let l = Layout::pairs(2, 2, 2);
+        assert_eq!(l.column(1, 1, 0), 6);
         let u = l.mean_weights(Some(0.25));
         assert_eq!(u.len(), 10);
         assert!((u[..8].iter().sum::<f32>() - 0.75).abs() < 1e-6);

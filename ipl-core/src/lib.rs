@@ -14,11 +14,13 @@ pub mod layout;
 pub mod losses;
 pub mod nn;
 pub mod preference;
+pub mod ranking;
 pub mod regularizer;
 
-pub use agent::{Metrics, Nets, OfflineRL, StepData, ValueStep, ValueUpdate};
+pub use agent::{Metrics, Nets, OfflineRL, PolicyObjective, StepData, ValueStep, ValueUpdate};
 pub use batch::{Batch, PreferenceBatch, Transitions};
 pub use error::{IplError, Result};
 pub use layout::Layout;
 pub use preference::{BradleyTerry, PreferenceModel};
+pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

@@ -28,12 +28,12 @@ impl BradleyTerry {
     /// The `[N, B]` matrix `M` with `r·M = Σ r(seg2) − Σ r(seg1)`: one matmul gives every
     /// pair's logit, for every critic at once (replay columns get zero rows).
     fn segment_difference(layout: &Layout) -> Vec<f32> {
-        let (b, t) = (layout.pairs, layout.steps);
+        let b = layout.queries;
         let mut m = vec![0f32; layout.len() * b];
         for pair in 0..b {
-            for step in 0..t {
-                m[(pair * t + step) * b + pair] = -1.0;
-                m[((b + pair) * t + step) * b + pair] = 1.0;
+            for step in 0..layout.steps {
+                m[layout.column(pair, 0, step) * b + pair] = -1.0;
+                m[layout.column(pair, 1, step) * b + pair] = 1.0;
             }
         }
         m
@@ -48,15 +48,19 @@ impl PreferenceModel for BradleyTerry {
         labels: &[f32],
     ) -> Result<(T0<GradTape>, Vec<f32>)> {
         let (e, n) = *rewards.shape();
-        if n != layout.len() || labels.len() != layout.pairs {
+        if n != layout.len() || labels.len() != layout.queries || layout.segments != 2 {
             return Err(IplError::shape(
                 "Bradley-Terry rewards/labels",
-                format!("[E, {}] and [{}]", layout.len(), layout.pairs),
+                format!(
+                    "[E, {}] and [{}] for segment pairs",
+                    layout.len(),
+                    layout.queries
+                ),
                 (e, n, labels.len()),
             ));
         }
         let dev = rewards.device().clone();
-        let b = layout.pairs;
+        let b = layout.queries;
         let m = t2(&dev, Self::segment_difference(layout), n, b)?;
         let logits = rewards.try_matmul(m).map_err(backend_err)?;
         let logit_values = logits.as_vec();

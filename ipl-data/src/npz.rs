@@ -1,9 +1,12 @@
-//! Reading and writing feedback datasets in the reference `.npz` format
-//! (`np.savez_compressed` with keys `obs_1`, `obs_2`, `action_1`, `action_2`, `label`).
+//! Reading and writing the project's own portable format: `.npz` archives of feedback datasets
+//! in the reference layout (`np.savez_compressed` with keys `obs_1`, `obs_2`, `action_1`,
+//! `action_2`, `label`) and of transition datasets (`obs`, `action`, `next_obs`, `reward`,
+//! `discount`).
 
 use crate::preference::{check_parts, PreferenceDataset, ACTION_CLIP};
+use crate::transitions::TransitionDataset;
 use ipl_core::{IplError, Result};
-use ndarray::{Array1, Array3, ArrayD, Ix1, Ix3};
+use ndarray::{Array1, Array2, Array3, ArrayD, Ix1, Ix2, Ix3};
 use ndarray_npy::{NpzReader, NpzWriter, ReadNpyError, ReadNpzError};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, Write};
@@ -160,6 +163,139 @@ pub fn write_preferences_npz(path: impl AsRef<Path>, data: &PreferenceDataset) -
     }
     npz.add_array("label", data.label())
         .map_err(|e| write_failed("label", e))?;
+    let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
+    writer.flush().map_err(io_error)?;
+    Ok(())
+}
+
+/// The arrays of a transition file (the project's own portable format for D_o), in the order
+/// they are checked: `obs [N, o]`, `action [N, a]`, `next_obs [N, o]`, `reward [N]`,
+/// `discount [N]` (γ·(1 − terminal)), float32 or float64.
+pub const TRANSITION_KEYS: [&str; 5] = ["obs", "action", "next_obs", "reward", "discount"];
+
+/// The array names in an `.npz` file (without the `.npy` suffix).
+///
+/// Errors: [`IplError::Io`] when the file cannot be opened; [`IplError::Format`] (field `-`)
+/// when it is not a readable zip archive.
+pub fn npz_keys(path: impl AsRef<Path>) -> Result<Vec<String>> {
+    let path = path.as_ref();
+    let file = File::open(path).map_err(|source| IplError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| {
+        format_error(
+            path,
+            "-",
+            format!("not a readable npz (zip) archive, truncated or corrupt: {e}"),
+        )
+    })?;
+    npz.names()
+        .map(|names| {
+            names
+                .into_iter()
+                .map(|n| n.strip_suffix(".npy").map(str::to_string).unwrap_or(n))
+                .collect()
+        })
+        .map_err(|e| format_error(path, "-", format!("cannot list the arrays: {e}")))
+}
+
+fn into_rank2(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<Array2<f32>> {
+    let shape = a.shape().to_vec();
+    a.into_dimensionality::<Ix2>().map_err(|_| {
+        format_error(
+            path,
+            key,
+            format!("expected a 2-D array {expected}, found shape {shape:?}"),
+        )
+    })
+}
+
+/// Loads a transition dataset from an `.npz` with [`TRANSITION_KEYS`] (as written by
+/// [`write_transitions_npz`]); values are checked like [`TransitionDataset::new`] and errors
+/// name the file and the array.
+///
+/// Errors: [`IplError::Io`] when the file cannot be opened; [`IplError::Format`] naming the
+/// file and the field for a missing key, wrong dtype or rank, row counts that disagree, a
+/// non-finite value, a discount outside `[0, 1]` or an empty dataset.
+pub fn read_transitions_npz(path: impl AsRef<Path>) -> Result<TransitionDataset> {
+    let path = path.as_ref();
+    let names = npz_keys(path)?;
+    if let Some(missing) = TRANSITION_KEYS
+        .iter()
+        .find(|k| !names.iter().any(|n| n == *k))
+    {
+        return Err(format_error(
+            path,
+            missing,
+            format!("missing array; expected keys {TRANSITION_KEYS:?}, the file holds {names:?}"),
+        ));
+    }
+    let file = File::open(path).map_err(|source| IplError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut npz = NpzReader::new(BufReader::new(file))
+        .map_err(|e| format_error(path, "-", format!("not a readable npz archive: {e}")))?;
+    let obs = read_float_array(&mut npz, path, "obs")?;
+    let obs = into_rank2(path, "obs", "[N, obs_dim]", obs)?;
+    let action = read_float_array(&mut npz, path, "action")?;
+    let action = into_rank2(path, "action", "[N, act_dim]", action)?;
+    let next_obs = read_float_array(&mut npz, path, "next_obs")?;
+    let next_obs = into_rank2(path, "next_obs", "[N, obs_dim]", next_obs)?;
+    let reward = read_float_array(&mut npz, path, "reward")?;
+    let reward = into_rank1(path, "reward", reward)?;
+    let discount = read_float_array(&mut npz, path, "discount")?;
+    let discount = into_rank1(path, "discount", discount)?;
+    TransitionDataset::new(obs, action, next_obs, discount, reward).map_err(|e| match e {
+        IplError::Shape {
+            what,
+            expected,
+            got,
+        } => format_error(
+            path,
+            what.rsplit(' ').next().unwrap_or("-"),
+            format!("expected shape {expected}, found {got}"),
+        ),
+        IplError::InvalidValue {
+            what,
+            index,
+            reason,
+        } => format_error(
+            path,
+            what.rsplit(' ').next().unwrap_or("-"),
+            format!("{reason} at flat index {index}"),
+        ),
+        other => other,
+    })
+}
+
+/// Writes a transition dataset as a compressed `.npz` of float32 arrays under
+/// [`TRANSITION_KEYS`], readable by [`read_transitions_npz`] and `numpy.load`.
+///
+/// Errors: [`IplError::Io`] / [`IplError::Format`] as [`write_preferences_npz`].
+pub fn write_transitions_npz(path: impl AsRef<Path>, data: &TransitionDataset) -> Result<()> {
+    let path = path.as_ref();
+    let io_error = |source| IplError::Io {
+        path: PathBuf::from(path),
+        source,
+    };
+    let file = File::create(path).map_err(io_error)?;
+    let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
+    let write_failed =
+        |field: &str, e: ndarray_npy::WriteNpzError| format_error(path, field, e.to_string());
+    for (key, array) in [
+        ("obs", data.obs()),
+        ("action", data.action()),
+        ("next_obs", data.next_obs()),
+    ] {
+        npz.add_array(key, array)
+            .map_err(|e| write_failed(key, e))?;
+    }
+    for (key, array) in [("reward", data.reward()), ("discount", data.discount())] {
+        npz.add_array(key, array)
+            .map_err(|e| write_failed(key, e))?;
+    }
     let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
     writer.flush().map_err(io_error)?;
     Ok(())

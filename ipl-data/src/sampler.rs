@@ -26,6 +26,32 @@ pub struct SamplerConfig {
     pub discount: f32,
 }
 
+/// The position of a [`Sampler`]'s random streams and epoch, for checkpoints: a sampler rebuilt
+/// from the same data, config and seed and then [`Sampler::restore`]d yields exactly the batches
+/// the original would have yielded next.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerState {
+    /// The preference stream, when there is preference data.
+    pub preference: Option<PreferenceStreamState>,
+    /// The replay stream's ChaCha word position (decimal, a `u128`), when there is replay data.
+    pub replay_word_pos: Option<String>,
+}
+
+/// Where the epoch iteration over D_p stands.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PreferenceStreamState {
+    /// The current epoch's order of pair indices.
+    pub order: Vec<usize>,
+    /// Position in `order` of the next batch.
+    pub cursor: usize,
+    /// Epochs begun.
+    pub epochs: u64,
+    /// The ChaCha word position (decimal, a `u128`).
+    pub word_pos: String,
+}
+
 /// Epoch iteration over D_p.
 #[derive(Debug, Clone)]
 struct PreferenceStream {
@@ -205,6 +231,86 @@ impl Sampler {
     /// The replay data, if any.
     pub fn replay(&self) -> Option<&TransitionDataset> {
         self.replay.as_ref().map(|r| &r.data)
+    }
+
+    /// The streams' positions, for a checkpoint (see [`SamplerState`]).
+    pub fn state(&self) -> SamplerState {
+        SamplerState {
+            preference: self.preferences.as_ref().map(|p| PreferenceStreamState {
+                order: p.order.clone(),
+                cursor: p.cursor,
+                epochs: p.epochs,
+                word_pos: p.rng.get_word_pos().to_string(),
+            }),
+            replay_word_pos: self
+                .replay
+                .as_ref()
+                .map(|r| r.rng.get_word_pos().to_string()),
+        }
+    }
+
+    /// Moves the streams to `state`, taken by [`Sampler::state`] from a sampler over the same
+    /// data, config and seed.
+    ///
+    /// Errors: [`IplError::InvalidConfig`] (field `sampler.state`) when the state does not fit
+    /// this sampler (a stream present in one and not the other, a wrong epoch length, a cursor
+    /// past the end, an order that is not a permutation, a malformed word position); the
+    /// sampler is unchanged then.
+    pub fn restore(&mut self, state: &SamplerState) -> Result<()> {
+        let bad = |why: String| IplError::config("sampler.state", why);
+        let parse = |s: &str| {
+            s.parse::<u128>()
+                .map_err(|_| bad(format!("malformed word position {s:?}")))
+        };
+        let pref = match (&self.preferences, &state.preference) {
+            (None, None) => None,
+            (Some(p), Some(st)) => {
+                let n = p.order.len();
+                if st.order.len() != n {
+                    return Err(bad(format!(
+                        "epoch order has {} entries, the data has {n} pairs",
+                        st.order.len()
+                    )));
+                }
+                if st.cursor > n {
+                    return Err(bad(format!(
+                        "cursor {} is past the epoch end {n}",
+                        st.cursor
+                    )));
+                }
+                let mut seen = vec![false; n];
+                for &i in &st.order {
+                    if i >= n || std::mem::replace(&mut seen[i], true) {
+                        return Err(bad("epoch order is not a permutation".into()));
+                    }
+                }
+                Some(parse(&st.word_pos)?)
+            }
+            _ => {
+                return Err(bad(
+                    "preference stream present in only one of state and sampler".into(),
+                ))
+            }
+        };
+        let replay = match (&self.replay, &state.replay_word_pos) {
+            (None, None) => None,
+            (Some(_), Some(w)) => Some(parse(w)?),
+            _ => {
+                return Err(bad(
+                    "replay stream present in only one of state and sampler".into(),
+                ))
+            }
+        };
+        if let (Some(p), Some(st), Some(pos)) = (&mut self.preferences, &state.preference, pref) {
+            p.order.clone_from(&st.order);
+            p.cursor = st.cursor;
+            p.epochs = st.epochs;
+            p.rng.set_word_pos(pos);
+        }
+        if let (Some(r), Some(pos)) = (&mut self.replay, replay) {
+            r.rng.set_word_pos(pos);
+        }
+        Ok(())
     }
 
     /// Number of preference epochs begun so far (0 before the first batch or without

@@ -152,6 +152,37 @@ impl TransitionDataset {
         })
     }
 
+    /// Builds a dataset from arrays the caller has already checked (rows, widths, finiteness,
+    /// discounts in `[0, 1]`), skipping the second pass over large files.
+    #[cfg(feature = "hdf5")]
+    pub(crate) fn from_checked(
+        obs: Array2<f32>,
+        action: Array2<f32>,
+        next_obs: Array2<f32>,
+        discount: Array1<f32>,
+        reward: Array1<f32>,
+    ) -> Self {
+        debug_assert!(
+            obs.nrows() > 0
+                && [
+                    action.nrows(),
+                    next_obs.nrows(),
+                    discount.len(),
+                    reward.len()
+                ]
+                .iter()
+                .all(|&r| r == obs.nrows())
+                && next_obs.ncols() == obs.ncols()
+        );
+        Self {
+            obs,
+            action,
+            next_obs,
+            discount,
+            reward,
+        }
+    }
+
     /// Stacks the steps of `episodes`: `obs`/`next_obs` are consecutive rows of each episode's
     /// observations, and the discount is `gamma` for every step except a terminal last step,
     /// which gets 0 (a time-limit end bootstraps, as in the reference D4RL loader).

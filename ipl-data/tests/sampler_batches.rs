@@ -323,3 +323,25 @@ fn config_deserialises_strictly() {
     .unwrap_err();
     assert!(err.to_string().contains("subsample_size"), "{err}");
 }
+
+#[test]
+fn restored_state_continues_the_exact_batch_sequence() {
+    // Mid-epoch, with subsampling and replay: the restored sampler must match bit for bit.
+    let mut a = Sampler::new(Some(prefs(10, 6)), Some(replay(30)), cfg(3, 5, Some(4)), 7).unwrap();
+    draw(&mut a, 5);
+    let st = a.state();
+    let json = serde_json::to_string(&st).unwrap();
+    let want = draw(&mut a, 9);
+    let mut b = Sampler::new(Some(prefs(10, 6)), Some(replay(30)), cfg(3, 5, Some(4)), 7).unwrap();
+    b.restore(&serde_json::from_str(&json).unwrap()).unwrap();
+    assert_eq!(b.epochs(), 2);
+    let got = draw(&mut b, 9);
+    assert_eq!(want, got);
+
+    // A state from a differently shaped sampler is refused and leaves it unchanged.
+    let mut c = Sampler::new(Some(prefs(8, 6)), Some(replay(30)), cfg(3, 5, Some(4)), 7).unwrap();
+    let err = c.restore(&st).unwrap_err();
+    assert!(matches!(err, IplError::InvalidConfig { .. }), "{err:?}");
+    let mut d = Sampler::new(Some(prefs(10, 6)), None, cfg(3, 5, Some(4)), 7).unwrap();
+    assert!(d.restore(&st).is_err());
+}

@@ -10,6 +10,7 @@ pub mod expert;
 pub mod generate;
 pub mod label;
 pub mod point_reach;
+pub mod rank;
 
 pub use env::{BoxSpace, Env, Step};
 pub use evaluate::{evaluate, EvalStats};
@@ -17,3 +18,4 @@ pub use expert::{expert_action, EXPERT_KD, EXPERT_KP};
 pub use generate::{generate_episodes, EpisodeKind, GeneratorConfig};
 pub use label::{discounted_return, label_pairs};
 pub use point_reach::{observed_goal, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
+pub use rank::rank_segments;

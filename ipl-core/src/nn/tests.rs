@@ -175,3 +175,170 @@ fn checkpoint_round_trip_restores_params_moments_and_rng() {
     assert!(err.contains("critic.0") && err.contains("shape"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Overwrites every parameter of `net` with a deterministic pattern (non-zero biases keep the
+/// ReLUs off their kinks for a central difference).
+fn fill(net: &mut Mlp, salt: usize) {
+    for (i, p) in net.params_mut().into_iter().enumerate() {
+        let n = p.as_vec().len();
+        let v: Vec<f32> = (0..n)
+            .map(|k| ((k * 7 + i * 3 + salt) as f32 * 0.13).sin() * 0.6)
+            .collect();
+        p.copy_from(&v);
+    }
+}
+
+#[test]
+fn reparameterized_loss_matches_its_formula_and_finite_differences() {
+    let dev = Cpu::default();
+    let mut r = rng();
+    let (obs_dim, a_dim, b) = (3, 2, 4);
+    let mut actor = GaussianActor::new(&dev, obs_dim, &[5], a_dim, &mut r).unwrap();
+    let mut critic = Mlp::new(
+        &dev,
+        2,
+        &[obs_dim + a_dim, 6, 1],
+        OutputActivation::Identity,
+        &mut r,
+    )
+    .unwrap();
+    fill(&mut actor.mean, 1);
+    fill(&mut critic, 5);
+    actor.log_std.copy_from(&[0.2, -0.3]);
+    let obs: Vec<f32> = (0..b * obs_dim).map(|i| (i as f32 * 0.29).cos()).collect();
+    let eps: Vec<f32> = (0..b * a_dim)
+        .map(|i| (i as f32 * 0.71).sin() * 1.3)
+        .collect();
+    let coeffs = [0.1f32, 0.4, 0.3, 0.2];
+    let alpha = 0.3f32;
+    let (loss, log_prob) = actor
+        .reparameterized_loss(&dev, &obs, &eps, &critic, alpha, None, &coeffs)
+        .unwrap();
+
+    // The value: Σ c_i [α log π(ã_i) − mean_e Q_e(s_i, ã_i)] with ã = μ + σ ε, by hand.
+    let mu = actor.mean_action(&dev, &obs, b).unwrap();
+    let std = actor.std();
+    let a_tilde: Vec<f32> = (0..b * a_dim)
+        .map(|k| mu[k] + std[k % a_dim] * eps[k])
+        .collect();
+    let want_logp = actor.log_prob(&dev, &obs, &a_tilde, b).unwrap();
+    for (got, want) in log_prob.iter().zip(&want_logp) {
+        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
+    }
+    let mut sa = Vec::new();
+    for i in 0..b {
+        sa.extend_from_slice(&obs[i * obs_dim..(i + 1) * obs_dim]);
+        sa.extend_from_slice(&a_tilde[i * a_dim..(i + 1) * a_dim]);
+    }
+    let q = critic
+        .forward(critic.shared_input(&dev, &sa, b).unwrap())
+        .unwrap()
+        .as_vec();
+    let want: f32 = (0..b)
+        .map(|i| coeffs[i] * (alpha * want_logp[i] - 0.5 * (q[i] + q[b + i])))
+        .sum();
+    assert!(
+        (loss.array() - want).abs() < 1e-5,
+        "{} vs {want}",
+        loss.array()
+    );
+
+    // The gradient, into every actor parameter (through ã and log π) and every critic one.
+    let grads = loss.backward();
+    let eval = |a: &GaussianActor, c: &Mlp| {
+        a.reparameterized_loss(&dev, &obs, &eps, c, alpha, None, &coeffs)
+            .unwrap()
+            .0
+            .array() as f64
+    };
+    let h = 1e-3f32;
+    let mut actor_params: Vec<T3> = actor.mean.params().to_vec();
+    actor_params.push(actor.log_std.clone());
+    for (pi, p) in actor_params.iter().enumerate() {
+        let analytic = grads.get(p).as_vec();
+        let base = p.as_vec();
+        for k in 0..base.len() {
+            let at = |delta: f32| {
+                let mut a2 = actor.clone();
+                let mut v = base.clone();
+                v[k] += delta;
+                a2.params_mut()[pi].copy_from(&v);
+                eval(&a2, &critic)
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h as f64);
+            assert!(
+                (fd - analytic[k] as f64).abs() < 2e-3 * (1.0 + fd.abs()),
+                "actor param {pi}[{k}]: fd {fd} vs analytic {}",
+                analytic[k]
+            );
+        }
+    }
+    for (pi, p) in critic.params().iter().enumerate() {
+        let analytic = grads.get(p).as_vec();
+        let base = p.as_vec();
+        for k in 0..base.len() {
+            let at = |delta: f32| {
+                let mut c2 = critic.clone();
+                let mut v = base.clone();
+                v[k] += delta;
+                c2.params_mut()[pi].copy_from(&v);
+                eval(&actor, &c2)
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h as f64);
+            assert!(
+                (fd - analytic[k] as f64).abs() < 2e-3 * (1.0 + fd.abs()),
+                "critic param {pi}[{k}]: fd {fd} vs analytic {}",
+                analytic[k]
+            );
+        }
+    }
+    // log_std's gradient has the closed form Σ_i c_i (−α + ∂(−mean_e Q)/∂ã_ij · σ_j ε_ij):
+    // in particular a critic that ignores actions leaves exactly −α·Σc per dimension.
+    let mut flat_critic = critic.clone();
+    {
+        let mut ps = flat_critic.params_mut();
+        let w0 = ps[0].as_vec();
+        let w: Vec<f32> = w0
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                // weights [E, in, out]: zero the rows of the action inputs
+                let row = (k / 6) % (obs_dim + a_dim);
+                if row >= obs_dim {
+                    0.0
+                } else {
+                    *v
+                }
+            })
+            .collect();
+        ps[0].copy_from(&w);
+    }
+    let (loss, _) = actor
+        .reparameterized_loss(&dev, &obs, &eps, &flat_critic, alpha, None, &coeffs)
+        .unwrap();
+    let g = loss.backward().get(&actor.log_std).as_vec();
+    for v in g {
+        assert!(
+            (v + alpha).abs() < 1e-5,
+            "d/dlog σ = {v}, want −α = {}",
+            -alpha
+        );
+    }
+}
+
+#[test]
+fn sample_with_log_prob_draws_as_sample_does() {
+    let dev = Cpu::default();
+    let mut r = rng();
+    let mut actor = GaussianActor::new(&dev, 3, &[4], 2, &mut r).unwrap();
+    actor.log_std.copy_from(&[-0.5, 0.4]);
+    let obs: Vec<f32> = (0..6).map(|i| i as f32 * 0.1).collect();
+    let (mut r1, mut r2) = (rng(), rng());
+    let a = actor.sample(&dev, &obs, 2, &mut r1).unwrap();
+    let (a2, lp) = actor.sample_with_log_prob(&dev, &obs, 2, &mut r2).unwrap();
+    assert_eq!(a, a2);
+    let want = actor.log_prob(&dev, &obs, &a, 2).unwrap();
+    for (x, y) in lp.iter().zip(&want) {
+        assert!((x - y).abs() < 1e-5);
+    }
+}

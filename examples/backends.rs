@@ -1,0 +1,88 @@
+//! One table across backends: IPL and its two-phase counterparts (MR on a learned reward,
+//! oracle on the true reward) with each offline backend — IQL, XQL and AWAC — on the built-in
+//! task, every method built from config alone (`MethodConfig`), same data, seed and updates.
+//! (IPL-SAC is online: see `examples/online.rs`.)
+//!
+//! ```text
+//! cargo run --release --example backends [-- --steps N]
+//! ```
+
+use anyhow::{Context, Result};
+use ipl::algos::config::{IplConfig, NetworkConfig, RewardModelConfig, TdConfig};
+use ipl::algos::{BackendConfig, LearnerConfig, MethodConfig};
+use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
+use ipl::data::SamplerConfig;
+use std::time::Instant;
+
+fn main() -> Result<()> {
+    let steps: u64 = match std::env::args().skip_while(|a| a != "--steps").nth(1) {
+        Some(s) => s.parse().context("--steps")?,
+        None => 4000,
+    };
+    let recipe = BuiltinData::default();
+    let data = recipe.generate(0)?;
+    let (o, a) = (data.transitions.obs_dim(), data.transitions.act_dim());
+    let network = NetworkConfig {
+        hidden: vec![128, 128],
+        ..NetworkConfig::default()
+    };
+    let td = TdConfig {
+        network: network.clone(),
+        actor_cosine_steps: Some(steps),
+    };
+    let learners = [
+        LearnerConfig::Ipl {
+            ipl: IplConfig {
+                network,
+                ..IplConfig::default()
+            },
+            chi2_replay_weight: Some(0.5),
+        },
+        LearnerConfig::Mr {
+            td: td.clone(),
+            reward: RewardModelConfig {
+                hidden: vec![128, 128],
+                ..RewardModelConfig::default()
+            },
+        },
+        LearnerConfig::Oracle { td },
+    ];
+    let backends = [
+        BackendConfig::Iql(Default::default()),
+        BackendConfig::Xql(Default::default()),
+        BackendConfig::Awac(Default::default()),
+    ];
+    let batches = SamplerConfig {
+        pref_batch: 16,
+        replay_batch: 256,
+        subsample: Some(16),
+        discount: recipe.gamma,
+    };
+    println!("{steps} updates per method, seed 0, 50 evaluation episodes\n");
+    println!("| method | parameters | return (mean ± std) | success | train wall time |");
+    println!("|---|---:|---:|---:|---:|");
+    for backend in &backends {
+        for learner in &learners {
+            let method = MethodConfig {
+                learner: learner.clone(),
+                backend: backend.clone(),
+            };
+            let mut agent = method.build(o, a, 0)?;
+            let mut s = sampler(&data, batches.clone(), true, 0)?;
+            let start = Instant::now();
+            train(agent.as_mut(), &mut s, steps, |_, _| {})?;
+            let seconds = start.elapsed().as_secs_f64();
+            let eval = evaluate_agent(agent.as_mut(), &recipe.env, 50, 10_000)?;
+            println!(
+                "| {} | {} | {:.2} ± {:.2} | {:.0}% | {:.1} s |",
+                method.label(),
+                agent.num_params(),
+                eval.mean_return,
+                eval.std_return,
+                100.0 * eval.success_rate,
+                seconds
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,230 @@
+//! The SAC backend (Haarnoja et al. 2018) of online IPL-SAC and of the PEBBLE baseline: no value
+//! network, a soft value `V_targ(s') = mean_e (or min_e) Q̄_e(s', a') − α·log π(a'|s')` at one
+//! policy sample `a' ~ π(s')`, policy extraction by the reparameterised objective, and a learned
+//! entropy temperature α (IPL-REFERENCE §4.2).
+//!
+//! The policy is the reference's plain Gaussian `N(tanh(MLP(s)), σ)` (not tanh-squashed, §1.1),
+//! so `log π` is that Gaussian's log-density.
+
+use crate::config::SacConfig;
+use crate::flatten::concat_rows;
+use dfdx::prelude::*;
+use ipl_core::nn::{
+    backend_err, t3, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Rng, T3,
+};
+use ipl_core::{
+    IplError, Metrics, Nets, PolicyObjective, Result, StepData, ValueStep, ValueUpdate,
+};
+
+/// SAC: soft policy evaluation, reparameterised policy improvement, learned temperature.
+#[derive(Debug, Clone)]
+pub struct Sac {
+    cfg: SacConfig,
+    /// `log α`, stored `[1, 1, 1]` like every parameter.
+    log_alpha: T3,
+    opt: Adam,
+    target_entropy: f32,
+}
+
+/// `[E, N]` critic values on `[s, a]` rows reduced over the ensemble by mean or min.
+fn reduce(net: &ipl_core::nn::Mlp, dev: &Cpu, sa: &[f32], n: usize, min: bool) -> Result<Vec<f32>> {
+    let q = net.forward(net.shared_input(dev, sa, n)?)?.as_vec();
+    let e = net.ensemble();
+    Ok((0..n)
+        .map(|i| {
+            let col = q.iter().skip(i).step_by(n).copied();
+            if min {
+                col.fold(f32::INFINITY, f32::min)
+            } else {
+                col.sum::<f32>() / e as f32
+            }
+        })
+        .collect())
+}
+
+impl Sac {
+    /// SAC for `act_dim` actions; α's Adam runs at `lr` (the network learning rate).
+    pub fn new(cfg: SacConfig, act_dim: usize, lr: f64) -> Result<Self> {
+        cfg.validate()?;
+        if act_dim == 0 {
+            return Err(IplError::config("sac.act_dim", "must be positive"));
+        }
+        let dev = Cpu::default();
+        let log_alpha = t3(&dev, vec![cfg.init_alpha.ln()], (1, 1, 1))?;
+        let opt = Adam::new(&dev, lr, &[&log_alpha])?;
+        Ok(Self {
+            target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f32)),
+            cfg,
+            log_alpha,
+            opt,
+        })
+    }
+
+    /// The current temperature α.
+    pub fn alpha(&self) -> f32 {
+        self.log_alpha.as_vec()[0].exp()
+    }
+
+    /// The entropy α is tuned toward.
+    pub fn target_entropy(&self) -> f32 {
+        self.target_entropy
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SacConfig {
+        &self.cfg
+    }
+
+    /// Sets α (surgery and tests); errors on a non-positive or non-finite value.
+    pub fn set_alpha(&mut self, alpha: f32) -> Result<()> {
+        if !(alpha > 0.0 && alpha.is_finite()) {
+            return Err(IplError::config(
+                "sac.alpha",
+                format!("must be positive, got {alpha}"),
+            ));
+        }
+        self.log_alpha.copy_from(&[alpha.ln()]);
+        Ok(())
+    }
+
+    /// The soft value `Q̄(s, a) − α·log π(a|s)` at one sample `a ~ π(s)` for observation rows
+    /// `obs` (mean or min over `net`'s ensemble, as configured).
+    fn soft_value(
+        &self,
+        net: &ipl_core::nn::Mlp,
+        obs: &[f32],
+        n: usize,
+        nets: &Nets<'_>,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let obs_dim = obs.len() / n;
+        let (mut a, log_prob) = nets.actor.sample_with_log_prob(nets.dev, obs, n, rng)?;
+        if let Some(b) = self.cfg.action_bound {
+            a.iter_mut().for_each(|v| *v = v.clamp(-b, b));
+        }
+        let sa = concat_rows(obs, obs_dim, &a, nets.actor.act_dim());
+        let q = reduce(net, nets.dev, &sa, n, self.cfg.use_min_target)?;
+        if !self.cfg.use_soft_target {
+            return Ok(q);
+        }
+        let alpha = self.alpha();
+        Ok(q.iter()
+            .zip(&log_prob)
+            .map(|(q, l)| q - alpha * l)
+            .collect())
+    }
+}
+
+impl ValueUpdate for Sac {
+    fn name(&self) -> &'static str {
+        "sac"
+    }
+
+    /// `log α` when it is learned.
+    fn num_params(&self) -> usize {
+        usize::from(self.cfg.learn_alpha)
+    }
+
+    /// No value network: nothing to train here (α is trained after the actor step).
+    fn update_value(
+        &mut self,
+        _step: &StepData<'_>,
+        _nets: &Nets<'_>,
+        _rng: &mut Rng,
+    ) -> Result<ValueStep> {
+        Ok(ValueStep::default())
+    }
+
+    /// `mean_e Q̄_e(s', a') − α·log π(a'|s')` with one sample `a' ~ π(s')` (the critics see it
+    /// clamped to the action bound when one is set; `log π` is of the raw sample).
+    fn target_value(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let n = step.len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        self.soft_value(nets.target_critic, step.next_obs, n, nets, rng)
+    }
+
+    /// The soft advantage `mean_e Q_e(s, a) − [mean_e Q_e(s, ã) − α·log π(ã|s)]`, `ã ~ π(s)`.
+    /// The learners do not call it (the objective is reparameterised); it is here for
+    /// inspection and for learners that only know weighted likelihood.
+    fn advantage(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        _v_before: Option<&[f32]>,
+        rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let n = step.len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let (obs_dim, act_dim) = (step.obs.len() / n, nets.actor.act_dim());
+        let q_data = match step.q_online {
+            Some(q) => q.to_vec(),
+            None => reduce(
+                nets.critic,
+                nets.dev,
+                &concat_rows(step.obs, obs_dim, step.action, act_dim),
+                n,
+                false,
+            )?,
+        };
+        let v = self.soft_value(nets.critic, step.obs, n, nets, rng)?;
+        Ok(q_data.iter().zip(&v).map(|(q, v)| q - v).collect())
+    }
+
+    /// Uniform weights (behaviour cloning): only used by a learner that ignores
+    /// [`ValueUpdate::policy_objective`].
+    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+        vec![1.0; advantages.len()]
+    }
+
+    fn policy_objective(&self) -> PolicyObjective {
+        PolicyObjective::Reparameterized {
+            alpha: self.alpha(),
+            action_bound: self.cfg.action_bound,
+        }
+    }
+
+    /// One Adam step on `−log α · mean(log π(ã) + H̄)` (H̄ the target entropy), which raises α
+    /// while the policy's entropy `−mean log π` is below H̄ and lowers it above.
+    fn update_temperature(&mut self, log_probs: &[f32]) -> Result<Metrics> {
+        let mut m = Metrics::new();
+        if log_probs.is_empty() {
+            return Ok(m);
+        }
+        let mean_log_prob =
+            log_probs.iter().map(|v| *v as f64).sum::<f64>() / log_probs.len() as f64;
+        let gap = (mean_log_prob + self.target_entropy as f64) as f32;
+        if self.cfg.learn_alpha {
+            let loss = self
+                .log_alpha
+                .retaped::<GradTape>()
+                .try_sum::<(), _>()
+                .and_then(|l| l.try_mul(-gap))
+                .map_err(backend_err)?;
+            m.insert("alpha_loss".into(), loss.array() as f64);
+            let mut grads = loss.backward();
+            self.opt.update(vec![&mut self.log_alpha], &mut grads)?;
+        }
+        m.insert("alpha".into(), self.alpha() as f64);
+        m.insert("entropy".into(), -mean_log_prob);
+        Ok(m)
+    }
+
+    fn save(&self, prefix: &str, w: &mut CheckpointWriter) {
+        w.param(&format!("{prefix}.log_alpha"), &self.log_alpha);
+        w.adam(&format!("optim.{prefix}.log_alpha"), &self.opt);
+    }
+
+    fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()> {
+        r.param(&format!("{prefix}.log_alpha"), &mut self.log_alpha)?;
+        r.adam(&format!("optim.{prefix}.log_alpha"), &mut self.opt)
+    }
+}

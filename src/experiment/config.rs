@@ -1,0 +1,223 @@
+//! Run configs: one TOML file selects the method, the data, the sampler and the schedule; a run
+//! is a pure function of (config, seed). `--set key.path=value` overrides any field, and unknown
+//! keys are refused with the nearest valid key suggested.
+
+use crate::builtin::BuiltinData;
+use anyhow::{anyhow, bail, Context, Result};
+use ipl_algos::MethodConfig;
+use ipl_data::SamplerConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A whole run: method × data × sampler × schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// A name for reports and plots (default: the method's label, e.g. `IPL-IQL`).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// The learner × backend.
+    pub method: MethodConfig,
+    /// Where D_p and D_o come from.
+    pub data: DataConfig,
+    /// Batch sizes, subsample window, segment discount.
+    pub sampler: SamplerConfig,
+    /// Steps, logging, evaluation, seed.
+    #[serde(default)]
+    pub train: TrainConfig,
+}
+
+/// The data source, tagged by `source`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "source", rename_all = "lowercase", deny_unknown_fields)]
+pub enum DataConfig {
+    /// The built-in PointReach task, generated and labelled from the run's seed; evaluated on
+    /// the same task.
+    Builtin {
+        /// The task recipe.
+        #[serde(default)]
+        task: BuiltinData,
+        /// Sample D_o (all generated transitions) besides D_p.
+        #[serde(default = "yes")]
+        replay: bool,
+    },
+    /// Files: a preference npz (`ipl data convert` writes them) and an optional transition npz.
+    Files {
+        /// The preference pairs (`.npz`).
+        preferences: PathBuf,
+        /// The unlabelled replay data D_o (`.npz`); none: D_o = D_p.
+        #[serde(default)]
+        replay: Option<PathBuf>,
+        /// Keep only the first N pairs (the MetaWorld data-scaling experiment).
+        #[serde(default)]
+        capacity: Option<usize>,
+        /// The environment the data comes from (recorded; evaluating it needs a simulator
+        /// feature, so runs on files are evaluated only when one is built in).
+        #[serde(default)]
+        env: Option<String>,
+    },
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// The schedule (DECISIONS 3: step ids 0..steps−1; evaluation after step 0, at every multiple
+/// of `eval_every`, and after the last step).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Gradient updates.
+    pub steps: u64,
+    /// Average metrics over this many updates per CSV/TensorBoard row.
+    pub log_every: u64,
+    /// Evaluate (and write `last`) every this many updates.
+    pub eval_every: u64,
+    /// Deterministic evaluation episodes.
+    pub eval_episodes: usize,
+    /// Seed of data generation, networks and sampling (`--seed` overrides it).
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 1_000_000,
+            log_every: 500,
+            eval_every: 5000,
+            eval_episodes: 10,
+            seed: 1,
+        }
+    }
+}
+
+impl RunConfig {
+    /// The label runs are grouped by in reports and plots.
+    pub fn label(&self) -> String {
+        self.name.clone().unwrap_or_else(|| self.method.label())
+    }
+
+    /// Checks what serde cannot: positive frequencies and episode counts.
+    pub fn validate(&self) -> Result<()> {
+        let t = &self.train;
+        for (v, k) in [
+            (t.steps, "train.steps"),
+            (t.log_every, "train.log_every"),
+            (t.eval_every, "train.eval_every"),
+            (t.eval_episodes as u64, "train.eval_episodes"),
+        ] {
+            if v == 0 {
+                bail!("invalid config: {k} must be at least 1");
+            }
+        }
+        Ok(())
+    }
+
+    /// The resolved config as TOML (what a run directory records).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).context("serialising the config")
+    }
+}
+
+/// Reads `path`, applies `overrides` (`key.path=value`, the value parsed as TOML, else taken as
+/// a string) and parses the result strictly.
+pub fn load(path: &Path, overrides: &[String]) -> Result<RunConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading config {}", path.display()))?;
+    parse(&text, overrides).with_context(|| format!("config {}", path.display()))
+}
+
+/// [`load`] on a string.
+pub fn parse(text: &str, overrides: &[String]) -> Result<RunConfig> {
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
+    for o in overrides {
+        apply_override(&mut table, o)?;
+    }
+    // Round-trip through text so that errors point at the offending line.
+    let text = toml::to_string(&table)?;
+    let cfg: RunConfig =
+        toml::from_str(&text).map_err(|e| anyhow!("{}", suggest(&e.to_string())))?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Sets `key.path=value` in `table`, creating tables on the way.
+pub fn apply_override(table: &mut toml::Table, spec: &str) -> Result<()> {
+    let (key, value) = spec
+        .split_once('=')
+        .ok_or_else(|| anyhow!("--set {spec:?}: expected key.path=value"))?;
+    let key = key.trim();
+    let value = parse_value(value.trim());
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        bail!("--set {spec:?}: empty key segment");
+    }
+    let mut t = table;
+    for (i, p) in parts.iter().enumerate() {
+        if i + 1 == parts.len() {
+            t.insert(p.to_string(), value);
+            return Ok(());
+        }
+        let entry = t
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry
+            .as_table_mut()
+            .ok_or_else(|| anyhow!("--set {spec:?}: {} is not a table", parts[..=i].join(".")))?;
+    }
+    unreachable!("a key has at least one segment")
+}
+
+/// A TOML value (`3`, `[64, 64]`, `true`, `"x"`, `{ a = 1 }`), or the raw text as a string.
+fn parse_value(v: &str) -> toml::Value {
+    toml::from_str::<toml::Table>(&format!("v = {v}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(v.to_string()))
+}
+
+/// Appends "did you mean `x`?" to serde's "unknown field/variant `y`, expected one of …".
+pub fn suggest(msg: &str) -> String {
+    let Some(i) = msg
+        .find("unknown field `")
+        .or_else(|| msg.find("unknown variant `"))
+    else {
+        return msg.to_string();
+    };
+    let rest = &msg[i..];
+    let start = rest.find('`').unwrap() + 1;
+    let Some(len) = rest[start..].find('`') else {
+        return msg.to_string();
+    };
+    let got = &rest[start..start + len];
+    let line_end = rest.find('\n').unwrap_or(rest.len());
+    let candidates: Vec<&str> = rest[start + len + 1..line_end]
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .collect();
+    match candidates
+        .iter()
+        .min_by_key(|c| edit_distance(got, c))
+        .filter(|c| edit_distance(got, c) <= got.len().max(c.len()) / 2 + 1)
+    {
+        Some(best) => format!("{}\ndid you mean `{best}`?", msg.trim_end()),
+        None => msg.to_string(),
+    }
+}
+
+/// Levenshtein distance.
+pub fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            cur[j + 1] = (prev[j] + usize::from(ca != *cb))
+                .min(prev[j + 1] + 1)
+                .min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}

@@ -1,0 +1,14 @@
+//! Experiments: run configs, `ipl train` (logs, evaluation, checkpoints, resume), `ipl eval`,
+//! `ipl report`, `ipl plot`, `ipl sweep` and the TensorBoard writer. The `ipl` binary's subcommands are thin wrappers
+//! around [`cli`].
+
+pub mod cli;
+pub mod config;
+pub mod plot;
+pub mod report;
+pub mod run;
+pub mod sweep;
+pub mod tensorboard;
+
+pub use config::{DataConfig, RunConfig, TrainConfig};
+pub use run::{train, RunSummary, TrainOptions};

@@ -1,0 +1,139 @@
+//! `ipl report`: aggregate seeds into the paper's two statistics (DECISIONS 9): the final value
+//! after training and the maximum over the learning curve of the seed mean, each with its std.
+
+use super::run::{CONFIG_FILE, EVAL_FILE};
+use anyhow::{bail, Context, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One run's learning curve: (step, mean return) per evaluation.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// The group label (config `name`, else the method label).
+    pub label: String,
+    /// (step, return) per evaluation, in step order.
+    pub points: Vec<(u64, f64)>,
+}
+
+/// Reads a run directory's label and `eval.csv`.
+pub fn read_curve(dir: &Path) -> Result<Curve> {
+    let cfg = super::config::load(&dir.join(CONFIG_FILE), &[])
+        .with_context(|| format!("{} is not a run directory", dir.display()))?;
+    let path = dir.join(EVAL_FILE);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut points = Vec::new();
+    for line in text.lines().skip(1) {
+        let cols: Vec<&str> = line.split(',').collect();
+        if cols.len() < 3 {
+            bail!("{}: malformed row {line:?}", path.display());
+        }
+        points.push((cols[0].parse()?, cols[2].parse()?));
+    }
+    Ok(Curve {
+        dir: dir.to_path_buf(),
+        label: cfg.label(),
+        points,
+    })
+}
+
+/// mean, population std.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
+    )
+}
+
+/// Mean and std across seeds at every step all seeds share.
+#[derive(Debug, Clone)]
+pub struct Aggregate {
+    /// The group label.
+    pub label: String,
+    /// Seeds (runs) in the group.
+    pub seeds: usize,
+    /// (step, mean, std) at every step present in every run.
+    pub curve: Vec<(u64, f64, f64)>,
+}
+
+impl Aggregate {
+    /// Final value: mean ± std of the last shared evaluation.
+    pub fn final_value(&self) -> Option<(u64, f64, f64)> {
+        self.curve.last().copied()
+    }
+    /// The maximum over the curve of the seed mean, with the std there.
+    pub fn max_of_mean(&self) -> Option<(u64, f64, f64)> {
+        self.curve
+            .iter()
+            .copied()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+}
+
+/// Groups curves by label (in order of first appearance of the label sorted by name).
+pub fn aggregate(curves: &[Curve]) -> Vec<Aggregate> {
+    let mut groups: BTreeMap<&str, Vec<&Curve>> = BTreeMap::new();
+    for c in curves {
+        groups.entry(&c.label).or_default().push(c);
+    }
+    groups
+        .into_iter()
+        .map(|(label, cs)| {
+            let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+            for c in &cs {
+                for &(s, r) in &c.points {
+                    by_step.entry(s).or_default().push(r);
+                }
+            }
+            let curve = by_step
+                .into_iter()
+                .filter(|(_, v)| v.len() == cs.len())
+                .map(|(s, v)| {
+                    let (m, sd) = mean_std(&v);
+                    (s, m, sd)
+                })
+                .collect();
+            Aggregate {
+                label: label.to_string(),
+                seeds: cs.len(),
+                curve,
+            }
+        })
+        .collect()
+}
+
+/// The Markdown table of [`aggregate`]d runs.
+pub fn markdown(aggs: &[Aggregate]) -> String {
+    let mut s = String::from(
+        "| method | seeds | final return (mean ± std) | max of seed mean (± std) | at step |\n\
+         |---|---|---|---|---|\n",
+    );
+    for a in aggs {
+        let f = a
+            .final_value()
+            .map_or("–".into(), |(_, m, sd)| format!("{m:.2} ± {sd:.2}"));
+        let (mx, at) = a
+            .max_of_mean()
+            .map_or(("–".into(), "–".into()), |(st, m, sd)| {
+                (format!("{m:.2} ± {sd:.2}"), st.to_string())
+            });
+        s.push_str(&format!(
+            "| {} | {} | {f} | {mx} | {at} |\n",
+            a.label, a.seeds
+        ));
+    }
+    s
+}
+
+/// `ipl report DIR…` as a string.
+pub fn report(dirs: &[PathBuf]) -> Result<String> {
+    let curves = dirs
+        .iter()
+        .map(|d| read_curve(d))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(markdown(&aggregate(&curves)))
+}

@@ -1,0 +1,497 @@
+//! `ipl train`: one run from a config and a seed into a run directory, with CSV and TensorBoard
+//! logs, evaluation, `last`/`best` checkpoints, exact resume and divergence handling.
+
+use super::config::{DataConfig, RunConfig};
+use super::tensorboard::EventWriter;
+use crate::builtin;
+use anyhow::{anyhow, bail, Context, Result};
+use ipl_core::{IplError, Metrics, OfflineRL};
+use ipl_data::{read_preferences_npz, read_transitions_npz, Sampler, SamplerState};
+use ipl_envs::PointReachConfig;
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The run directory's files.
+pub const CONFIG_FILE: &str = "config.toml";
+/// The git revision the run was made from.
+pub const GIT_FILE: &str = "git_rev.txt";
+/// Metrics averaged over each `log_every` window.
+pub const METRICS_FILE: &str = "metrics.csv";
+/// One row per evaluation.
+pub const EVAL_FILE: &str = "eval.csv";
+/// The latest checkpoint (agent, sampler, step), written at every evaluation.
+pub const LAST_CKPT: &str = "last.safetensors";
+/// The checkpoint with the best evaluation return.
+pub const BEST_CKPT: &str = "best.safetensors";
+/// Written when a run has finished all its steps (sweeps skip such runs).
+pub const DONE_FILE: &str = "done.json";
+/// The header of [`EVAL_FILE`].
+pub const EVAL_HEADER: &str = "step,updates,return_mean,return_std,success_rate,length_mean";
+
+/// How to run (what is not part of the experiment's definition).
+#[derive(Debug, Clone, Default)]
+pub struct TrainOptions {
+    /// The run directory.
+    pub out: PathBuf,
+    /// Continue from `out/last.safetensors` when it exists.
+    pub resume: bool,
+    /// Stop at the first checkpoint written after this many updates (simulates preemption).
+    pub stop_after: Option<u64>,
+    /// Draw a progress bar.
+    pub progress: bool,
+}
+
+/// One evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalRow {
+    /// Step id after which it ran.
+    pub step: u64,
+    /// Mean episode return.
+    pub return_mean: f64,
+    /// Std of the episode returns.
+    pub return_std: f64,
+    /// Fraction of successful episodes.
+    pub success_rate: f64,
+    /// Mean episode length.
+    pub length_mean: f64,
+}
+
+/// What a finished (or stopped) run reports.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Updates made in total.
+    pub updates: u64,
+    /// Whether every step of the schedule was made.
+    pub finished: bool,
+    /// The last evaluation.
+    pub last_eval: Option<EvalRow>,
+    /// The best evaluation return.
+    pub best_return: Option<f64>,
+}
+
+/// The data, the sampler over it and the evaluation task of a run.
+pub struct Prepared {
+    /// Batches for every update.
+    pub sampler: Sampler,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// The task evaluations run on (`None`: no simulator for this data).
+    pub eval_env: Option<PointReachConfig>,
+}
+
+fn need_file(p: &Path, key: &str) -> Result<()> {
+    if !p.exists() {
+        bail!(
+            "missing data file {} ({key}); download or convert it first (`ipl data convert`), \
+             or point {key} at it with --set {key}=PATH",
+            p.display()
+        );
+    }
+    Ok(())
+}
+
+/// Builds the data and the sampler of `cfg` from `seed`.
+pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
+    match &cfg.data {
+        DataConfig::Builtin { task, replay } => {
+            let data = task.generate(seed)?;
+            Ok(Prepared {
+                obs_dim: data.transitions.obs_dim(),
+                act_dim: data.transitions.act_dim(),
+                sampler: builtin::sampler(&data, cfg.sampler.clone(), *replay, seed)?,
+                eval_env: Some(task.env.clone()),
+            })
+        }
+        DataConfig::Files {
+            preferences,
+            replay,
+            capacity,
+            env,
+        } => {
+            need_file(preferences, "data.preferences")?;
+            if let Some(r) = replay {
+                need_file(r, "data.replay")?;
+            }
+            let mut p = read_preferences_npz(preferences)?;
+            if let Some(k) = capacity {
+                p = p.with_capacity(*k)?;
+            }
+            let r = replay.as_ref().map(read_transitions_npz).transpose()?;
+            let (obs_dim, act_dim) = (p.obs_dim(), p.act_dim());
+            if let Some(env) = env {
+                eprintln!("note: no simulator for {env:?} is built in; the run is not evaluated");
+            }
+            Ok(Prepared {
+                sampler: Sampler::new(Some(p), r, cfg.sampler.clone(), seed)?,
+                obs_dim,
+                act_dim,
+                eval_env: None,
+            })
+        }
+    }
+}
+
+/// The git revision of the working directory, or `unknown`.
+pub fn git_revision() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Saves the agent plus run metadata (`run.*` keys) to `path` atomically.
+pub fn save_checkpoint(agent: &dyn OfflineRL, path: &Path, extra: &[(&str, String)]) -> Result<()> {
+    let tmp_agent = path.with_extension("agent.tmp");
+    agent.save(&tmp_agent)?;
+    let bytes = std::fs::read(&tmp_agent)?;
+    std::fs::remove_file(&tmp_agent)?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
+    let mut meta = header.metadata().clone().unwrap_or_default();
+    for (k, v) in extra {
+        meta.insert(format!("run.{k}"), v.clone());
+    }
+    let st = safetensors::SafeTensors::deserialize(&bytes)?;
+    let out = safetensors::serialize(st.tensors(), Some(meta))?;
+    let tmp = path.with_extension("safetensors.tmp");
+    std::fs::write(&tmp, out)?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// The `run.*` metadata of a checkpoint.
+pub fn checkpoint_meta(path: &Path) -> Result<HashMap<String, String>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
+    Ok(header
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .filter_map(|(k, v)| k.strip_prefix("run.").map(|k| (k.to_string(), v)))
+        .collect())
+}
+
+/// Keeps the header and the rows whose first column (the step) is below `end`.
+fn truncate_csv(path: &Path, end: u64) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(path)?;
+    let mut kept = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
+        if i == 0 || step.is_some_and(|s| s < end) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    std::fs::write(path, kept)?;
+    Ok(())
+}
+
+fn append(path: &Path, header: &str, row: &str) -> Result<()> {
+    let new = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    if new {
+        writeln!(f, "{header}")?;
+    }
+    writeln!(f, "{row}")?;
+    Ok(())
+}
+
+/// Deterministic evaluation; the episode seeds are the same at every evaluation of a run.
+pub fn evaluate(
+    agent: &mut dyn OfflineRL,
+    env: &PointReachConfig,
+    episodes: usize,
+    seed: u64,
+    step: u64,
+) -> Result<EvalRow> {
+    let s = builtin::evaluate_agent(agent, env, episodes, seed.wrapping_add(1_000_003))?;
+    Ok(EvalRow {
+        step,
+        return_mean: s.mean_return,
+        return_std: s.std_return,
+        success_rate: s.success_rate,
+        length_mean: s.mean_length,
+    })
+}
+
+/// Runs (or resumes) `cfg` with seed `cfg.train.seed` into `opts.out`.
+pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
+    let seed = cfg.train.seed;
+    let t = cfg.train.clone();
+    let dir = &opts.out;
+    let last_path = dir.join(LAST_CKPT);
+    let best_path = dir.join(BEST_CKPT);
+    let resolved = cfg.to_toml()?;
+    let resuming = opts.resume && last_path.exists();
+    if dir.join(CONFIG_FILE).exists() {
+        let old = std::fs::read_to_string(dir.join(CONFIG_FILE))?;
+        if !opts.resume {
+            bail!(
+                "{} already holds a run; pass --resume to continue it or choose another --out",
+                dir.display()
+            );
+        }
+        if old != resolved {
+            bail!(
+                "{} holds a run of a different config; resume with the same config and --set",
+                dir.display()
+            );
+        }
+    }
+    let mut prep = prepare(cfg, seed)?;
+    let mut agent = cfg.method.build(prep.obs_dim, prep.act_dim, seed)?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::write(dir.join(CONFIG_FILE), &resolved)?;
+    std::fs::write(dir.join(GIT_FILE), git_revision() + "\n")?;
+
+    let mut start = 0u64;
+    let mut best: Option<f64> = None;
+    // The partial metrics window, saved in checkpoints so resumed logs match too.
+    let mut window: Metrics = Metrics::new();
+    let mut window_n = 0u64;
+    if resuming {
+        agent.load(&last_path)?;
+        let meta = checkpoint_meta(&last_path)?;
+        let get = |k: &str| {
+            meta.get(k)
+                .ok_or_else(|| anyhow!("{}: missing run.{k}", last_path.display()))
+        };
+        start = get("updates")?.parse()?;
+        let st: SamplerState = serde_json::from_str(get("sampler")?)?;
+        prep.sampler.restore(&st)?;
+        best = meta.get("best_return").and_then(|s| s.parse().ok());
+        if let Some(w) = meta.get("window") {
+            let (n, bits): (u64, std::collections::BTreeMap<String, u64>) =
+                serde_json::from_str(w)?;
+            window_n = n;
+            window = bits
+                .into_iter()
+                .map(|(k, b)| (k, f64::from_bits(b)))
+                .collect();
+        }
+        if agent.steps() != start {
+            bail!(
+                "{}: agent has {} updates, the run {start}",
+                last_path.display(),
+                agent.steps()
+            );
+        }
+    } else {
+        for f in [METRICS_FILE, EVAL_FILE, DONE_FILE, LAST_CKPT, BEST_CKPT] {
+            let _ = std::fs::remove_file(dir.join(f));
+        }
+    }
+    truncate_csv(&dir.join(METRICS_FILE), start)?;
+    truncate_csv(&dir.join(EVAL_FILE), start)?;
+    if start >= t.steps {
+        return finish(dir, start, t.steps, None, best);
+    }
+    let mut tb = EventWriter::create(&dir.join("tb"))?;
+
+    let bar = if opts.progress {
+        indicatif::ProgressBar::new(t.steps)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} {per_sec} {msg}",
+        )
+        .expect("valid template"),
+    );
+    bar.set_position(start);
+    bar.reset_eta();
+
+    let mut last_eval = None;
+    let mut last_ckpt = start;
+    for i in start..t.steps {
+        let batch = prep.sampler.next_batch();
+        let m = agent
+            .update(&batch)
+            .and_then(|m| match m.iter().find(|(_, v)| !v.is_finite()) {
+                Some((k, v)) => Err(IplError::Diverged {
+                    metric: k.clone(),
+                    value: *v,
+                    step: i,
+                }),
+                None => Ok(m),
+            });
+        let m = match m {
+            Ok(m) => m,
+            Err(IplError::Diverged { metric, value, .. }) => {
+                bar.abandon();
+                let kept = if last_path.exists() {
+                    format!(
+                        "the last good checkpoint is {} (after {last_ckpt} updates)",
+                        last_path.display()
+                    )
+                } else {
+                    "no checkpoint was written before".to_string()
+                };
+                let msg = format!("run diverged at step {i}; {kept}");
+                let full = format!("{msg}: non-finite {metric} ({value})");
+                std::fs::write(dir.join("diverged.txt"), format!("{full}\n"))?;
+                return Err(IplError::Diverged {
+                    metric,
+                    value,
+                    step: i,
+                })
+                .context(msg);
+            }
+            Err(e) => return Err(e.into()),
+        };
+        for (k, v) in &m {
+            *window.entry(k.clone()).or_default() += v;
+        }
+        window_n += 1;
+        let updates = i + 1;
+        if updates % t.log_every == 0 || updates == t.steps {
+            let keys: Vec<&String> = window.keys().collect();
+            let header = std::iter::once("step".to_string())
+                .chain(keys.iter().map(|k| k.to_string()))
+                .collect::<Vec<_>>()
+                .join(",");
+            let mut row = i.to_string();
+            for k in &keys {
+                let v = window[*k] / window_n as f64;
+                row.push_str(&format!(",{v}"));
+                tb.scalar(&format!("train/{k}"), i, v as f32)?;
+            }
+            append(&dir.join(METRICS_FILE), &header, &row)?;
+            window.clear();
+            window_n = 0;
+        }
+        if i % t.eval_every == 0 || updates == t.steps {
+            if let Some(env) = &prep.eval_env {
+                let e = evaluate(agent.as_mut(), env, t.eval_episodes, seed, i)?;
+                append(
+                    &dir.join(EVAL_FILE),
+                    EVAL_HEADER,
+                    &format!(
+                        "{i},{updates},{},{},{},{}",
+                        e.return_mean, e.return_std, e.success_rate, e.length_mean
+                    ),
+                )?;
+                tb.scalar("eval/return", i, e.return_mean as f32)?;
+                tb.scalar("eval/success_rate", i, e.success_rate as f32)?;
+                bar.set_message(format!("eval {:.2} (step {i})", e.return_mean));
+                if best.is_none_or(|b| e.return_mean > b) {
+                    best = Some(e.return_mean);
+                    save_checkpoint(
+                        agent.as_ref(),
+                        &best_path,
+                        &meta(updates, &prep, best, &window, window_n),
+                    )?;
+                }
+                last_eval = Some(e);
+            }
+            tb.flush()?;
+            save_checkpoint(
+                agent.as_ref(),
+                &last_path,
+                &meta(updates, &prep, best, &window, window_n),
+            )?;
+            last_ckpt = updates;
+            if opts.stop_after.is_some_and(|k| updates >= k) && updates < t.steps {
+                bar.abandon();
+                return Ok(RunSummary {
+                    updates,
+                    finished: false,
+                    last_eval,
+                    best_return: best,
+                });
+            }
+        }
+        bar.inc(1);
+    }
+    bar.finish();
+    finish(dir, t.steps, t.steps, last_eval, best)
+}
+
+fn meta(
+    updates: u64,
+    prep: &Prepared,
+    best: Option<f64>,
+    window: &Metrics,
+    window_n: u64,
+) -> Vec<(&'static str, String)> {
+    let bits: std::collections::BTreeMap<&String, u64> =
+        window.iter().map(|(k, v)| (k, v.to_bits())).collect();
+    let mut m = vec![
+        (
+            "window",
+            serde_json::to_string(&(window_n, bits)).expect("serialisable"),
+        ),
+        ("updates", updates.to_string()),
+        (
+            "sampler",
+            serde_json::to_string(&prep.sampler.state()).expect("serialisable"),
+        ),
+    ];
+    if let Some(b) = best {
+        m.push(("best_return", b.to_string()));
+    }
+    m
+}
+
+fn finish(
+    dir: &Path,
+    updates: u64,
+    steps: u64,
+    last_eval: Option<EvalRow>,
+    best: Option<f64>,
+) -> Result<RunSummary> {
+    let done = serde_json::json!({
+        "updates": updates,
+        "final_return": last_eval.map(|e| e.return_mean),
+        "best_return": best,
+    });
+    std::fs::write(dir.join(DONE_FILE), format!("{done}\n"))?;
+    Ok(RunSummary {
+        updates,
+        finished: updates >= steps,
+        last_eval,
+        best_return: best,
+    })
+}
+
+/// Re-evaluates the `which` checkpoint (`last` or `best`) of a run directory.
+pub fn eval_run(dir: &Path, which: &str, episodes: Option<usize>) -> Result<EvalRow> {
+    let cfg = super::config::load(&dir.join(CONFIG_FILE), &[])?;
+    let path = dir.join(format!("{which}.safetensors"));
+    if !path.exists() {
+        bail!("{} does not exist", path.display());
+    }
+    let prep = prepare(&cfg, cfg.train.seed)?;
+    let env = prep
+        .eval_env
+        .clone()
+        .ok_or_else(|| anyhow!("no simulator is built in for this run's data"))?;
+    let mut agent = cfg
+        .method
+        .build(prep.obs_dim, prep.act_dim, cfg.train.seed)?;
+    agent.load(&path)?;
+    let step = agent.steps().saturating_sub(1);
+    evaluate(
+        agent.as_mut(),
+        &env,
+        episodes.unwrap_or(cfg.train.eval_episodes),
+        cfg.train.seed,
+        step,
+    )
+}

@@ -1,0 +1,77 @@
+//! `ipl report` and `ipl plot` on hand-written run directories (no training).
+
+use ipl::experiment::plot::plot;
+use ipl::experiment::report::{aggregate, read_curve, report};
+use std::path::{Path, PathBuf};
+
+fn fake_run(root: &Path, name: &str, seed: u64, returns: &[f64]) -> PathBuf {
+    let dir = root.join(format!("{name}-{seed}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = ipl::experiment::config::load(
+        Path::new("configs/builtin/ipl_iql.toml"),
+        &[format!("name=\"{name}\""), format!("train.seed={seed}")],
+    )
+    .unwrap();
+    std::fs::write(dir.join("config.toml"), cfg.to_toml().unwrap()).unwrap();
+    let mut csv = String::from(ipl::experiment::run::EVAL_HEADER);
+    csv.push('\n');
+    for (i, r) in returns.iter().enumerate() {
+        let step = i as u64 * 10;
+        csv.push_str(&format!("{step},{},{r},0,0,50\n", step + 1));
+    }
+    std::fs::write(dir.join("eval.csv"), csv).unwrap();
+    dir
+}
+
+#[test]
+fn report_gives_final_value_and_max_of_the_seed_mean_with_std() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dirs = vec![
+        fake_run(tmp.path(), "A", 1, &[0.0, 6.0, 2.0]),
+        fake_run(tmp.path(), "A", 2, &[0.0, 2.0, 4.0]),
+        fake_run(tmp.path(), "B", 1, &[1.0, 1.0]),
+    ];
+    let curves: Vec<_> = dirs.iter().map(|d| read_curve(d).unwrap()).collect();
+    let aggs = aggregate(&curves);
+    assert_eq!(aggs.len(), 2);
+    let a = &aggs[0];
+    assert_eq!((a.label.as_str(), a.seeds), ("A", 2));
+    // Final: mean(2, 4) = 3 ± 1. Max of the seed mean: step 10, mean(6, 2) = 4 ± 2.
+    assert_eq!(a.final_value(), Some((20, 3.0, 1.0)));
+    assert_eq!(a.max_of_mean(), Some((10, 4.0, 2.0)));
+    let table = report(&dirs).unwrap();
+    assert!(
+        table.contains("| A | 2 | 3.00 ± 1.00 | 4.00 ± 2.00 | 10 |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| B | 1 | 1.00 ± 0.00 | 1.00 ± 0.00 |"),
+        "{table}"
+    );
+    // A folder that is not a run is named.
+    let err = report(&[tmp.path().to_path_buf()]).unwrap_err();
+    assert!(
+        format!("{err:#}").contains("not a run directory"),
+        "{err:#}"
+    );
+}
+
+#[test]
+fn plot_writes_a_png_and_an_svg() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dirs = vec![
+        fake_run(tmp.path(), "IPL", 1, &[-60.0, -40.0, -30.0]),
+        fake_run(tmp.path(), "IPL", 2, &[-62.0, -45.0, -28.0]),
+        fake_run(tmp.path(), "MR", 1, &[-60.0, -50.0, -35.0]),
+    ];
+    let (png, svg) = plot(&dirs, &tmp.path().join("out/curves"), "test").unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(bytes.len() > 5000);
+    let s = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        s.contains("<svg") && s.contains("polyline"),
+        "{}",
+        &s[..200.min(s.len())]
+    );
+}

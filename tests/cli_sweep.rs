@@ -1,0 +1,242 @@
+//! Presets in configs/ and `ipl sweep`: every preset parses, paper presets name their missing
+//! data, manifests expand (grid × paired × base), local runs skip finished ones, and the SLURM /
+//! Kubernetes files are valid and their commands run.
+
+use ipl::experiment::config;
+use ipl::experiment::run::{self, TrainOptions};
+use ipl::experiment::sweep::{expand, Manifest};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tomls(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            tomls(&p, out);
+        } else if p.extension().is_some_and(|x| x == "toml") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn every_preset_parses_and_paper_presets_name_their_missing_data() {
+    let mut files = Vec::new();
+    tomls(Path::new("configs"), &mut files);
+    files.sort();
+    let (mut presets, mut sweeps) = (0, 0);
+    for f in &files {
+        if f.starts_with("configs/sweeps") {
+            let m = expand(f, Some(Path::new("/tmp/unused")))
+                .unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
+            assert!(!m.runs.is_empty());
+            sweeps += 1;
+            continue;
+        }
+        let cfg = config::load(f, &[]).unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
+        presets += 1;
+        if matches!(cfg.data, config::DataConfig::Files { .. }) {
+            let tmp = tempfile::tempdir().unwrap();
+            let err = run::train(
+                &cfg,
+                &TrainOptions {
+                    out: tmp.path().join("r"),
+                    ..Default::default()
+                },
+            )
+            .unwrap_err();
+            let msg = format!("{err:#}");
+            assert!(
+                msg.contains("missing data file data/"),
+                "{}: {msg}",
+                f.display()
+            );
+        }
+    }
+    // 3 built-in + 12 D4RL + 12 robomimic + 40 MetaWorld + 20 parameter-efficiency presets.
+    assert_eq!(presets, 87);
+    assert_eq!(sweeps, 6);
+    let lambda = expand(Path::new("configs/sweeps/lambda_robomimic.toml"), None).unwrap();
+    assert_eq!(lambda.runs.len(), 2 * 3 * 4);
+    assert_eq!(
+        expand(
+            Path::new("configs/sweeps/metaworld_data_scaling.toml"),
+            None
+        )
+        .unwrap()
+        .runs
+        .len(),
+        10 * 4 * 5
+    );
+}
+
+fn write_sweep(dir: &Path, body: &str) -> PathBuf {
+    let p = dir.join("s.toml");
+    let base = std::fs::canonicalize("configs/builtin/ipl_iql.toml").unwrap();
+    std::fs::write(
+        &p,
+        format!("base = [{:?}]\n{body}", base.display().to_string()),
+    )
+    .unwrap();
+    p
+}
+
+const TINY: &str = r#"set = ["method.learner.ipl.network.hidden=[8]", "data.task.pairs=40",
+  "data.task.generator.expert=2", "data.task.generator.noisy_expert=2",
+  "data.task.generator.wrong_goal=2", "data.task.generator.random=2",
+  "sampler.replay_batch=16", "sampler.pref_batch=4", "train.steps=20", "train.log_every=10",
+  "train.eval_every=10", "train.eval_episodes=1"]
+"#;
+
+#[test]
+fn manifests_cross_grid_keys_and_zip_paired_keys() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = write_sweep(
+        tmp.path(),
+        &format!("{TINY}[grid]\n\"train.seed\" = [1, 2]\n[paired]\n\"data.task.pairs\" = [40, 60]\n\"sampler.pref_batch\" = [4, 8]\n"),
+    );
+    let m = expand(&s, Some(&tmp.path().join("out"))).unwrap();
+    assert_eq!(m.runs.len(), 4);
+    let combos: Vec<(u64, usize, usize)> = m
+        .runs
+        .iter()
+        .map(|r| {
+            let c = config::load(&r.config, &r.set).unwrap();
+            let config::DataConfig::Builtin { task, .. } = c.data else {
+                panic!()
+            };
+            (c.train.seed, task.pairs, c.sampler.pref_batch)
+        })
+        .collect();
+    assert_eq!(combos, [(1, 40, 4), (1, 60, 8), (2, 40, 4), (2, 60, 8)]);
+    let dirs: std::collections::HashSet<_> = m.runs.iter().map(|r| r.out.clone()).collect();
+    assert_eq!(dirs.len(), 4);
+    assert!(
+        m.runs[1].out.ends_with("seed=1,pairs=60,pref_batch=8"),
+        "{:?}",
+        m.runs[1].out
+    );
+    // The manifest round-trips.
+    m.write(&tmp.path().join("m.json")).unwrap();
+    assert_eq!(Manifest::read(&tmp.path().join("m.json")).unwrap(), m);
+
+    let bad = write_sweep(
+        tmp.path(),
+        "[paired]\n\"train.seed\" = [1, 2]\n\"data.task.pairs\" = [40]\n",
+    );
+    assert!(format!("{:#}", expand(&bad, None).unwrap_err()).contains("paired key"));
+    let bad = write_sweep(tmp.path(), "[grids]\n\"train.seed\" = [1]\n");
+    assert!(format!("{:#}", expand(&bad, None).unwrap_err()).contains("did you mean `grid`?"));
+    let bad = write_sweep(tmp.path(), "[grid]\n\"train.sed\" = [1]\n");
+    assert!(format!("{:#}", expand(&bad, None).unwrap_err()).contains("did you mean `seed`?"));
+}
+
+#[test]
+fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_ipl");
+    let s = write_sweep(
+        tmp.path(),
+        &format!("{TINY}[grid]\n\"train.seed\" = [1, 2, 3]\n"),
+    );
+    let out = tmp.path().join("out");
+    let o = Command::new(bin)
+        .args(["sweep"])
+        .arg(&s)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--slurm",
+            "--k8s",
+            "--max-parallel",
+            "2",
+            "--sbatch=--partition=cpu",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let manifest = out.join("manifest.json");
+    let m = Manifest::read(&manifest).unwrap();
+    assert_eq!(m.pending().len(), 3);
+
+    // SLURM: valid bash, the array spans the manifest, and the script runs its task id here.
+    let script = out.join("sweep.sbatch");
+    let text = std::fs::read_to_string(&script).unwrap();
+    assert!(
+        text.contains("#SBATCH --array=0-2%2\n") && text.contains("#SBATCH --partition=cpu\n"),
+        "{text}"
+    );
+    assert!(Command::new("bash")
+        .arg("-n")
+        .arg(&script)
+        .status()
+        .unwrap()
+        .success());
+    let o = Command::new("bash")
+        .arg(&script)
+        .env("SLURM_ARRAY_TASK_ID", "0")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(m.runs[0].out.join("done.json").exists());
+
+    // K8s: an Indexed Job over the manifest whose container command runs its index here.
+    let yaml = std::fs::read_to_string(out.join("sweep-job.yaml")).unwrap();
+    for want in [
+        "apiVersion: batch/v1\n",
+        "kind: Job\n",
+        "  completionMode: Indexed\n",
+        "  completions: 3\n",
+        "  parallelism: 2\n",
+    ] {
+        assert!(yaml.contains(want), "{want:?} in\n{yaml}");
+    }
+    assert!(!yaml.contains('\t'));
+    let cmd_line = yaml
+        .lines()
+        .last()
+        .unwrap()
+        .trim()
+        .strip_prefix("- ")
+        .unwrap();
+    let cmd: String = serde_json::from_str(cmd_line).unwrap();
+    let o = Command::new("sh")
+        .args(["-c", &cmd])
+        .env("JOB_COMPLETION_INDEX", "1")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(m.runs[1].out.join("done.json").exists());
+
+    // Local: runs only the one left, then nothing.
+    let local = |want: &str| {
+        let o = Command::new(bin)
+            .args(["sweep"])
+            .arg(&s)
+            .arg("--out")
+            .arg(&out)
+            .args(["--local", "-j", "2"])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(text.contains(want), "{text}");
+    };
+    local("ran 1 runs, skipped 2 finished ones");
+    local("ran 0 runs, skipped 3 finished ones");
+    let o = Command::new(bin)
+        .args(["sweep", "run-index"])
+        .arg(&manifest)
+        .arg("2")
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("already finished"));
+    let o = Command::new(bin)
+        .args(["sweep", "run-index"])
+        .arg(&manifest)
+        .arg("3")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("out of range"));
+}

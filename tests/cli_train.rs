@@ -1,0 +1,345 @@
+//! `ipl train`: configs and overrides, logs, checkpoints, exact resume, divergence, eval/report.
+
+use ipl::experiment::config::{self, DataConfig};
+use ipl::experiment::run::{self, TrainOptions};
+use ipl::experiment::tensorboard::read_scalars;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const PRESET: &str = "configs/builtin/ipl_iql.toml";
+
+fn tiny(extra: &[&str]) -> Vec<String> {
+    [
+        "method.learner.ipl.network.hidden=[16, 16]",
+        "data.task.pairs=60",
+        "data.task.generator.expert=4",
+        "data.task.generator.noisy_expert=4",
+        "data.task.generator.wrong_goal=4",
+        "data.task.generator.random=4",
+        "sampler.replay_batch=32",
+        "sampler.pref_batch=4",
+        "train.steps=60",
+        "train.log_every=10",
+        "train.eval_every=20",
+        "train.eval_episodes=2",
+    ]
+    .iter()
+    .chain(extra)
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn tensors(path: &Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut t: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, v)| (n, v.data().to_vec()))
+        .collect();
+    t.sort();
+    t
+}
+
+fn opts(out: &Path) -> TrainOptions {
+    TrainOptions {
+        out: out.to_path_buf(),
+        ..TrainOptions::default()
+    }
+}
+
+#[test]
+fn overrides_apply_and_unknown_keys_suggest_the_nearest() {
+    let cfg = config::load(Path::new(PRESET), &tiny(&["train.seed=7", "name=\"x y\""])).unwrap();
+    assert_eq!(cfg.train.seed, 7);
+    assert_eq!(cfg.train.steps, 60);
+    assert_eq!(cfg.name.as_deref(), Some("x y"));
+    let DataConfig::Builtin { task, replay } = &cfg.data else {
+        panic!("builtin data expected")
+    };
+    assert!(*replay);
+    assert_eq!(task.pairs, 60);
+    // The resolved config re-parses to itself.
+    assert_eq!(config::parse(&cfg.to_toml().unwrap(), &[]).unwrap(), cfg);
+
+    for (set, want) in [
+        ("train.step=3", "did you mean `steps`?"),
+        ("method.learner.ipl.lamda=3", "did you mean `lambda`?"),
+        ("method.backend.name=\"iqll\"", "did you mean `iql`?"),
+        ("sampler.subsample_size=3", "did you mean `subsample`?"),
+    ] {
+        let err = config::load(Path::new(PRESET), &[set.to_string()]).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(msg.contains(want), "{set}: {msg}");
+    }
+    let err = config::load(Path::new(PRESET), &["train.steps=0".into()]).unwrap_err();
+    assert!(format!("{err:#}").contains("train.steps"), "{err:#}");
+    assert!(config::load(Path::new(PRESET), &["train".into()]).is_err());
+}
+
+#[test]
+fn a_run_writes_config_git_logs_evals_and_checkpoints() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let s = run::train(&cfg, &opts(&out)).unwrap();
+    assert!(s.finished);
+    assert_eq!(s.updates, 60);
+    for f in [
+        "config.toml",
+        "git_rev.txt",
+        "metrics.csv",
+        "eval.csv",
+        "last.safetensors",
+        "best.safetensors",
+        "done.json",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    assert!(!std::fs::read_to_string(out.join("git_rev.txt"))
+        .unwrap()
+        .trim()
+        .is_empty());
+    assert_eq!(config::load(&out.join("config.toml"), &[]).unwrap(), cfg);
+    // DECISIONS 3: eval after step 0, every multiple of eval_every, and after the last step.
+    let eval = std::fs::read_to_string(out.join("eval.csv")).unwrap();
+    let steps: Vec<&str> = eval
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(steps, ["0", "20", "40", "59"]);
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 1 + 6);
+    assert!(metrics.lines().next().unwrap().starts_with("step,"));
+    // TensorBoard: one event file whose records (and CRCs) read back.
+    let tb: Vec<PathBuf> = std::fs::read_dir(out.join("tb"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(tb.len(), 1);
+    let scalars = read_scalars(&tb[0]).unwrap();
+    let evals: Vec<u64> = scalars
+        .iter()
+        .filter(|s| s.0 == "eval/return")
+        .map(|s| s.1)
+        .collect();
+    assert_eq!(evals, [0, 20, 40, 59]);
+    let first_eval: f64 = eval
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(2)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let tb_first = scalars.iter().find(|s| s.0 == "eval/return").unwrap().2;
+    assert_eq!(tb_first, first_eval as f32);
+    assert!(scalars.iter().any(|s| s.0 == "train/q_loss" && s.1 == 9));
+    // The best checkpoint holds the best return.
+    let best = run::checkpoint_meta(&out.join("best.safetensors")).unwrap();
+    let max = eval
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(best["best_return"].parse::<f64>().unwrap(), max);
+    // A second run into the same folder without --resume is refused.
+    assert!(run::train(&cfg, &opts(&out)).is_err());
+}
+
+#[test]
+fn a_killed_and_resumed_run_matches_an_uninterrupted_one_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    for method in ["ipl", "mr"] {
+        let file = format!("configs/builtin/{method}_iql.toml");
+        let extra: Vec<&str> = if method == "mr" {
+            vec![
+                "method.learner.td.network.hidden=[16]",
+                "method.learner.reward.hidden=[16]",
+                "method.learner.reward.reward_steps=30",
+            ]
+        } else {
+            vec![]
+        };
+        let mut sets = tiny(&extra);
+        if method == "mr" {
+            sets.remove(0);
+        }
+        let cfg = config::load(Path::new(&file), &sets).unwrap();
+        let full = tmp.path().join(format!("{method}-full"));
+        let cut = tmp.path().join(format!("{method}-cut"));
+        run::train(&cfg, &opts(&full)).unwrap();
+        // "Kill" after the first checkpoint past 25 updates (the one after step 40).
+        let s = run::train(
+            &cfg,
+            &TrainOptions {
+                stop_after: Some(25),
+                ..opts(&cut)
+            },
+        )
+        .unwrap();
+        assert!(!s.finished);
+        assert_eq!(s.updates, 41);
+        assert!(!cut.join("done.json").exists());
+        let s = run::train(
+            &cfg,
+            &TrainOptions {
+                resume: true,
+                ..opts(&cut)
+            },
+        )
+        .unwrap();
+        assert!(s.finished);
+        assert_eq!(
+            tensors(&full.join("last.safetensors")),
+            tensors(&cut.join("last.safetensors"))
+        );
+        assert_eq!(
+            tensors(&full.join("best.safetensors")),
+            tensors(&cut.join("best.safetensors"))
+        );
+        for f in ["eval.csv", "metrics.csv"] {
+            assert_eq!(
+                std::fs::read_to_string(full.join(f)).unwrap(),
+                std::fs::read_to_string(cut.join(f)).unwrap(),
+                "{method} {f}"
+            );
+        }
+        // Resuming a finished run does nothing; resuming with another config is refused.
+        assert!(
+            run::train(
+                &cfg,
+                &TrainOptions {
+                    resume: true,
+                    ..opts(&cut)
+                }
+            )
+            .unwrap()
+            .finished
+        );
+        let other = config::load(
+            Path::new(&file),
+            &[sets.clone(), vec!["train.seed=9".into()]].concat(),
+        )
+        .unwrap();
+        assert!(run::train(
+            &other,
+            &TrainOptions {
+                resume: true,
+                ..opts(&cut)
+            }
+        )
+        .is_err());
+    }
+}
+
+#[test]
+fn divergence_stops_naming_step_and_metric_and_keeps_the_last_good_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("div");
+    let cfg = config::load(
+        Path::new(PRESET),
+        &tiny(&["method.learner.ipl.network.lr=1e10", "train.eval_every=1"]),
+    )
+    .unwrap();
+    let err = run::train(&cfg, &opts(&out)).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(msg.contains("diverged at step"), "{msg}");
+    assert!(msg.contains("non-finite"), "{msg}");
+    let root = err.downcast_ref::<ipl::core::IplError>();
+    assert!(
+        matches!(root, Some(ipl::core::IplError::Diverged { .. })),
+        "{err:?}"
+    );
+    assert!(out.join("diverged.txt").exists());
+    // The checkpoint before the diverging step is still there, and a run resumes from it.
+    let Some(ipl::core::IplError::Diverged { step, .. }) = root else {
+        unreachable!()
+    };
+    assert!(*step >= 1, "diverged at step {step}: pick a smaller lr");
+    let meta = run::checkpoint_meta(&out.join("last.safetensors")).unwrap();
+    assert_eq!(meta["updates"], step.to_string());
+    assert!(msg.contains(&format!("after {step} updates")), "{msg}");
+}
+
+#[test]
+fn the_binary_trains_evaluates_and_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_ipl");
+    let mut dirs = Vec::new();
+    for seed in [1, 2] {
+        let out = tmp.path().join(format!("seed{seed}"));
+        let mut c = Command::new(bin);
+        c.args([
+            "train",
+            PRESET,
+            "--quiet",
+            "--seed",
+            &seed.to_string(),
+            "--out",
+        ])
+        .arg(&out);
+        for s in tiny(&[]) {
+            c.args(["--set", &s]);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        dirs.push(out);
+    }
+    let o = Command::new(bin)
+        .args(["eval"])
+        .arg(&dirs[0])
+        .args(["--checkpoint", "last"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("step 59"), "{text}");
+    // Re-evaluating `last` reproduces the final evaluation of the run.
+    let eval = std::fs::read_to_string(dirs[0].join("eval.csv")).unwrap();
+    let last: f64 = eval
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(2)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        text.contains(&format!("return {last:.3}")),
+        "{text} vs {last}"
+    );
+
+    let o = Command::new(bin)
+        .arg("report")
+        .args(&dirs)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.starts_with("| method | seeds |"), "{table}");
+    assert!(table.contains("| IPL-IQL | 2 |"), "{table}");
+
+    // A missing data file is named.
+    let o = Command::new(bin)
+        .args([
+            "train",
+            PRESET,
+            "--quiet",
+            "--set",
+            "data={ source = \"files\", preferences = \"/nonexistent/p.npz\" }",
+            "--out",
+        ])
+        .arg(tmp.path().join("missing"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("missing data file /nonexistent/p.npz"),
+        "{err}"
+    );
+}

@@ -1,0 +1,553 @@
+//! The SAC backend and the online preference-learning loop (IPL-REFERENCE §4): the soft value
+//! target against hand-computed values, the temperature's direction, the query schedule and
+//! budget, the scripted teacher's labels, determinism, and a short run on the built-in task that
+//! beats random actions. (The reparameterised loss's gradient is checked against finite
+//! differences in `ipl-core`'s nn tests.)
+
+use ipl::algos::config::{
+    IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
+};
+use ipl::algos::online::{
+    ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode, QueryScorer,
+};
+use ipl::algos::{ActorCritic, Sac};
+use ipl::core::nn::Rng;
+use ipl::core::{Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
+use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
+use rand::{Rng as _, SeedableRng};
+use rand_distr::StandardNormal;
+
+const HALF_LOG_2PI: f32 = 0.918_938_5;
+
+/// Actor and twin critics with hand-set weights on 1-D observations and actions:
+/// `μ(s) = tanh(0.3)`, `σ = exp(log_std)`, `Q̄_e(s, a) = u_e·(s + 5) + w_e·(a + 5) + c_e`
+/// (hidden biases of 5 keep both ReLUs in their linear part).
+fn hand_nets(log_std: f32) -> ActorCritic {
+    let cfg = NetworkConfig {
+        hidden: vec![2],
+        critic_ensemble: 2,
+        ..NetworkConfig::default()
+    };
+    let mut ac = ActorCritic::new(&cfg, 1, 1, 0).unwrap();
+    {
+        let mut p = ac.actor.mean.params_mut();
+        for t in p.iter_mut() {
+            let n = t.as_vec().len();
+            t.copy_from(&vec![0.0; n]);
+        }
+        p[3].copy_from(&[0.3]);
+    }
+    ac.actor.log_std.copy_from(&[log_std]);
+    let mut p = ac.target_critic.params_mut();
+    // layer 1: [E, 2, 2] identity per member, bias 5
+    p[0].copy_from(&[1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
+    p[1].copy_from(&[5.0, 5.0, 5.0, 5.0]);
+    // layer 2: [E, 2, 1]: (u_1, w_1), (u_2, w_2); bias c_e
+    p[2].copy_from(&[0.5, 2.0, -1.0, 3.0]);
+    p[3].copy_from(&[0.25, -0.75]);
+    ac
+}
+
+fn q_hand(e: usize, s: f32, a: f32) -> f32 {
+    let (u, w, c) = [(0.5, 2.0, 0.25), (-1.0, 3.0, -0.75)][e];
+    u * (s + 5.0) + w * (a + 5.0) + c
+}
+
+#[test]
+fn sac_soft_value_target_matches_hand_computation() {
+    let next_obs = [0.4f32, -1.2, 2.0, 0.0];
+    let n = next_obs.len();
+    let zeros = vec![0.0f32; n];
+    let step = StepData {
+        obs: &zeros,
+        action: &zeros,
+        next_obs: &next_obs,
+        discount: &[0.99; 4],
+        layout: Layout {
+            replay: n,
+            ..Layout::default()
+        },
+        q_target: &zeros,
+        q_online: None,
+    };
+    // σ = e^0.5 ≈ 1.65, so some samples leave [−1, 1] and are clamped for the critics
+    let ac = hand_nets(0.5);
+    let sigma = 0.5f32.exp();
+    let mu = 0.3f32.tanh();
+    for (use_min_target, use_soft_target, bound) in [
+        (false, true, Some(1.0)),
+        (true, true, Some(1.0)),
+        (false, false, Some(1.0)),
+        (false, true, None),
+    ] {
+        let cfg = SacConfig {
+            init_alpha: 0.2,
+            use_min_target,
+            use_soft_target,
+            action_bound: bound,
+            ..SacConfig::default()
+        };
+        let mut sac = Sac::new(cfg, 1, 3e-4).unwrap();
+        assert!((sac.alpha() - 0.2).abs() < 1e-6);
+        let mut rng = Rng::seed_from_u64(3);
+        let mut hand_rng = rng.clone();
+        let v = sac.target_value(&step, &ac.nets(), &mut rng).unwrap();
+        let mut clamped = 0;
+        for (i, s) in next_obs.iter().enumerate() {
+            let eps: f32 = hand_rng.sample(StandardNormal);
+            let raw = mu + sigma * eps;
+            let a = bound.map_or(raw, |b: f32| raw.clamp(-b, b));
+            clamped += usize::from(a != raw);
+            let (q1, q2) = (q_hand(0, *s, a), q_hand(1, *s, a));
+            let q = if use_min_target {
+                q1.min(q2)
+            } else {
+                0.5 * (q1 + q2)
+            };
+            let log_pi = -0.5 * eps * eps - 0.5 - HALF_LOG_2PI;
+            let want = if use_soft_target { q - 0.2 * log_pi } else { q };
+            assert!(
+                (v[i] - want).abs() < 1e-4,
+                "row {i} (min {use_min_target}, soft {use_soft_target}, bound {bound:?}): \
+                 {} vs {want}",
+                v[i]
+            );
+        }
+        if bound.is_some() {
+            assert!(clamped > 0, "the case should exercise the clamp");
+        }
+        assert_eq!(
+            sac.policy_objective(),
+            PolicyObjective::Reparameterized {
+                alpha: sac.alpha(),
+                action_bound: bound
+            }
+        );
+    }
+}
+
+#[test]
+fn temperature_moves_toward_the_target_entropy() {
+    let mut sac = Sac::new(SacConfig::default(), 2, 3e-4).unwrap();
+    assert_eq!(sac.target_entropy(), -2.0);
+    // policy entropy 3 > −2: α must fall, step after step
+    let mut last = sac.alpha();
+    for _ in 0..50 {
+        let m = sac.update_temperature(&[-3.0; 8]).unwrap();
+        assert!((m["entropy"] - 3.0).abs() < 1e-9);
+        assert!(
+            sac.alpha() < last,
+            "α rose while the entropy is above target"
+        );
+        last = sac.alpha();
+    }
+    // with a constant gradient sign Adam moves log α by lr per step
+    assert!(
+        (last.ln() - (0.1f32.ln() - 50.0 * 3e-4)).abs() < 1e-4,
+        "log α {} after 50 steps",
+        last.ln()
+    );
+    // entropy −4 < −2: α must rise (a fresh optimiser, so no momentum carries over)
+    let mut sac = Sac::new(SacConfig::default(), 2, 3e-4).unwrap();
+    let mut last = sac.alpha();
+    for _ in 0..50 {
+        sac.update_temperature(&[4.0; 8]).unwrap();
+        assert!(
+            sac.alpha() > last,
+            "α fell while the entropy is below target"
+        );
+        last = sac.alpha();
+    }
+    // a fixed temperature stays fixed
+    let mut fixed = Sac::new(
+        SacConfig {
+            learn_alpha: false,
+            ..SacConfig::default()
+        },
+        2,
+        3e-4,
+    )
+    .unwrap();
+    fixed.update_temperature(&[-3.0; 8]).unwrap();
+    assert!((fixed.alpha() - 0.1).abs() < 1e-7);
+    assert_eq!(fixed.num_params(), 0);
+    assert_eq!(sac.num_params(), 1);
+}
+
+#[test]
+fn ipl_sac_training_moves_alpha_the_way_the_entropy_gap_says() {
+    // The closed loop inside the learner: every update reports the policy's entropy and the
+    // temperature after its step; α must have moved in the direction of the gap each time.
+    let mut agent = ipl_agent(0);
+    let mut alphas = vec![agent.backend().alpha() as f64];
+    let mut gaps = Vec::new();
+    run_online(&mut agent, &env(), &schedule_config(), 0, |p| {
+        if let Some(m) = p.metrics {
+            alphas.push(m["alpha"]);
+            gaps.push(m["entropy"] - (-2.0));
+        }
+    })
+    .unwrap();
+    assert_eq!(gaps.len(), 500);
+    for (i, gap) in gaps.iter().enumerate() {
+        let (before, after) = (alphas[i], alphas[i + 1]);
+        if gap.abs() > 1e-3 {
+            assert_eq!(
+                after < before,
+                *gap > 0.0,
+                "update {i}: entropy gap {gap}, α {before} → {after}"
+            );
+        }
+    }
+}
+
+fn small_net(ensemble: usize) -> NetworkConfig {
+    NetworkConfig {
+        hidden: vec![32, 32],
+        critic_ensemble: ensemble,
+        lr: 1e-3,
+        ..NetworkConfig::default()
+    }
+}
+
+fn ipl_agent(seed: u64) -> IplSac {
+    let cfg = IplConfig {
+        network: small_net(3),
+        lambda: 0.03,
+        ..IplConfig::default()
+    };
+    ipl_sac(cfg, SacConfig::default(), Some(0.5), OBS_DIM, ACT_DIM, seed).unwrap()
+}
+
+fn pebble_agent(seed: u64) -> Pebble {
+    let td = TdConfig {
+        network: small_net(2),
+        actor_cosine_steps: None,
+    };
+    let reward = RewardEnsembleConfig {
+        hidden: vec![32, 32],
+        max_epochs: 5,
+        ..RewardEnsembleConfig::default()
+    };
+    pebble(td, SacConfig::default(), reward, OBS_DIM, ACT_DIM, seed).unwrap()
+}
+
+/// 600 steps; rounds at 100, 200, …, 500 of 7 queries but a budget of 30, so the last round
+/// gets 2 and there is no sixth; two uniform rounds, then disagreement.
+fn schedule_config() -> OnlineConfig {
+    OnlineConfig {
+        total_steps: 600,
+        random_steps: 100,
+        feedback_every: 100,
+        queries_per_round: 7,
+        max_feedback: 30,
+        segment_len: 10,
+        subsample: Some(6),
+        uniform_rounds: 2,
+        candidate_multiplier: 4,
+        replay_batch: 32,
+        pref_batch: 4,
+        discount: 0.99,
+        eval_every: Some(300),
+        eval_episodes: 3,
+        eval_seed: 1_000_000,
+    }
+}
+
+fn env() -> PointReach {
+    PointReach::new(PointReachConfig::default()).unwrap()
+}
+
+fn short_run<A: OfflineRL + QueryScorer>(
+    mut agent: A,
+    seed: u64,
+    cfg: OnlineConfig,
+) -> (OnlineRun, A) {
+    let budget = cfg.max_feedback;
+    let mut seen_steps = 0;
+    let run = run_online(&mut agent, &env(), &cfg, seed, |p| {
+        seen_steps += 1;
+        assert_eq!(p.step, seen_steps);
+        assert!(
+            p.queries_used <= budget,
+            "budget exceeded at step {}",
+            p.step
+        );
+    })
+    .unwrap();
+    assert_eq!(seen_steps, cfg.total_steps);
+    (run, agent)
+}
+
+fn check_schedule(run: &OnlineRun, cfg: &OnlineConfig) {
+    let steps: Vec<u64> = run.rounds.iter().map(|r| r.step).collect();
+    assert_eq!(steps, vec![100, 200, 300, 400, 500]);
+    let sizes: Vec<usize> = run.rounds.iter().map(|r| r.queries).collect();
+    assert_eq!(sizes, vec![7, 7, 7, 7, 2]);
+    assert_eq!(run.queries_used, 30);
+    assert_eq!(run.queries.len(), 30);
+    let modes: Vec<QueryMode> = run.rounds.iter().map(|r| r.mode).collect();
+    use QueryMode::{Disagreement as D, Uniform as U};
+    assert_eq!(modes, vec![U, U, D, D, D]);
+    for r in &run.rounds {
+        match r.mode {
+            QueryMode::Uniform => {
+                assert_eq!(r.candidates, r.queries);
+                assert!(r.min_selected_score.is_none());
+            }
+            QueryMode::Disagreement => {
+                assert_eq!(r.candidates, r.queries * cfg.candidate_multiplier);
+                let (lo, hi) = (r.min_selected_score.unwrap(), r.max_rejected_score.unwrap());
+                assert!(
+                    lo >= hi,
+                    "kept a query less disputed ({lo}) than one dropped ({hi})"
+                );
+            }
+        }
+    }
+    // queries are recorded round by round
+    let mut expect = Vec::new();
+    for (i, r) in run.rounds.iter().enumerate() {
+        expect.extend(std::iter::repeat_n(i, r.queries));
+    }
+    assert_eq!(
+        run.queries.iter().map(|q| q.round).collect::<Vec<_>>(),
+        expect
+    );
+    assert_eq!(run.updates, cfg.total_steps - cfg.random_steps);
+    assert_eq!(run.evals.iter().map(|e| e.0).collect::<Vec<_>>(), vec![300]);
+}
+
+fn check_labels(run: &OnlineRun, len: usize) {
+    let (rewards, episodes) = (run.replay.rewards(), run.replay.episodes());
+    let mut ones = 0;
+    for q in &run.queries {
+        for s in [q.start_1, q.start_2] {
+            assert_eq!(
+                episodes[s],
+                episodes[s + len - 1],
+                "segment at {s} crosses an episode boundary"
+            );
+        }
+        let ret = |s: usize| {
+            rewards[s..s + len]
+                .iter()
+                .map(|r| f64::from(*r))
+                .sum::<f64>()
+        };
+        let (r1, r2) = (ret(q.start_1), ret(q.start_2));
+        assert!((r1 - q.return_1).abs() < 1e-9 && (r2 - q.return_2).abs() < 1e-9);
+        let want = if r1 < r2 { 1.0 } else { 0.0 };
+        assert_eq!(q.label, want, "label of {q:?}");
+        ones += usize::from(want == 1.0);
+    }
+    assert!(
+        ones > 0 && ones < run.queries.len(),
+        "labels are all one way"
+    );
+}
+
+#[test]
+fn ipl_sac_query_schedule_budget_and_teacher_labels() {
+    let cfg = schedule_config();
+    let (run, _) = short_run(ipl_agent(1), 1, cfg.clone());
+    check_schedule(&run, &cfg);
+    check_labels(&run, cfg.segment_len);
+    // IPL's rounds report nothing of their own; the learner reports its temperature
+    assert!(run.rounds.iter().all(|r| r.metrics.is_empty()));
+    assert!(run.last_metrics.contains_key("alpha") && run.last_metrics.contains_key("q_loss"));
+}
+
+#[test]
+fn pebble_query_schedule_budget_teacher_labels_and_reward_training() {
+    let cfg = schedule_config();
+    let (run, agent) = short_run(pebble_agent(2), 2, cfg.clone());
+    check_schedule(&run, &cfg);
+    check_labels(&run, cfg.segment_len);
+    for r in &run.rounds {
+        let epochs = r.metrics["reward_epochs"];
+        assert!((1.0..=5.0).contains(&epochs), "reward epochs {epochs}");
+        let acc = r.metrics["reward_accuracy"];
+        assert!(
+            epochs == 5.0 || acc > 0.97,
+            "stopped early at accuracy {acc}"
+        );
+    }
+    assert!(agent.reward_source().epochs() >= 5);
+}
+
+#[test]
+fn online_runs_are_deterministic_from_the_seed() {
+    let cfg = OnlineConfig {
+        total_steps: 300,
+        eval_every: None,
+        ..schedule_config()
+    };
+    let fingerprint = |seed: u64| {
+        let (run, mut agent) = short_run(ipl_agent(seed), seed, cfg.clone());
+        let labels: Vec<(usize, usize, f32)> = run
+            .queries
+            .iter()
+            .map(|q| (q.start_1, q.start_2, q.label))
+            .collect();
+        let act = agent.act(&[0.1, -0.2, 0.0, 0.3, 0.5, -0.5], true).unwrap();
+        (
+            labels,
+            run.replay.actions().to_vec(),
+            run.final_eval.returns.clone(),
+            act,
+        )
+    };
+    let (a, b) = (fingerprint(4), fingerprint(4));
+    assert_eq!(a, b, "two runs with one seed differ");
+    let c = fingerprint(5);
+    assert_ne!(a.1, c.1, "the seed has no effect");
+}
+
+#[test]
+fn online_ipl_sac_beats_random_actions_on_point_reach() {
+    let cfg = OnlineConfig {
+        total_steps: 6_000,
+        random_steps: 1_000,
+        feedback_every: 1_000,
+        queries_per_round: 25,
+        max_feedback: 125,
+        segment_len: 25,
+        subsample: Some(13),
+        uniform_rounds: 1,
+        candidate_multiplier: 10,
+        replay_batch: 128,
+        pref_batch: 8,
+        discount: 0.99,
+        eval_every: None,
+        eval_episodes: 30,
+        eval_seed: 1_000_000,
+    };
+    let start = std::time::Instant::now();
+    let (run, _) = short_run(ipl_agent(0), 0, cfg.clone());
+    let mut env = env();
+    let mut rng = Rng::seed_from_u64(0);
+    let space = BoxSpace::symmetric_unit(ACT_DIM);
+    let random = evaluate(
+        &mut env,
+        &mut |_| Ok(space.sample(&mut rng)),
+        cfg.eval_episodes,
+        cfg.eval_seed,
+    )
+    .unwrap();
+    eprintln!(
+        "online IPL-SAC {:.2} (success {:.2}) vs random {:.2} after {} steps, {} queries, {:.1} s",
+        run.final_eval.mean_return,
+        run.final_eval.success_rate,
+        random.mean_return,
+        run.env_steps,
+        run.queries_used,
+        start.elapsed().as_secs_f64()
+    );
+    assert!(
+        run.final_eval.mean_return > random.mean_return + 20.0,
+        "IPL-SAC {} does not beat random {}",
+        run.final_eval.mean_return,
+        random.mean_return
+    );
+}
+
+#[test]
+fn online_config_rejects_bad_values() {
+    let ok = schedule_config();
+    ok.validate().unwrap();
+    let bad = [
+        OnlineConfig {
+            random_steps: 5,
+            ..ok.clone()
+        },
+        OnlineConfig {
+            total_steps: 100,
+            ..ok.clone()
+        },
+        OnlineConfig {
+            subsample: Some(11),
+            ..ok.clone()
+        },
+        OnlineConfig {
+            max_feedback: 0,
+            ..ok.clone()
+        },
+        OnlineConfig {
+            discount: 1.5,
+            ..ok.clone()
+        },
+    ];
+    for cfg in bad {
+        assert!(cfg.validate().is_err(), "{cfg:?} was accepted");
+        let mut agent = ipl_agent(0);
+        assert!(run_online(&mut agent, &env(), &cfg, 0, |_| {}).is_err());
+    }
+    // an episode shorter than a segment cannot be queried
+    let short = PointReach::new(PointReachConfig {
+        horizon: 8,
+        ..PointReachConfig::default()
+    })
+    .unwrap();
+    let mut agent = ipl_agent(0);
+    let err = run_online(&mut agent, &short, &ok, 0, |_| {}).unwrap_err();
+    assert!(err.to_string().contains("segment_len"), "{err}");
+    // serde: unknown fields are refused
+    let json = serde_json::to_string(&ok).unwrap();
+    let back: OnlineConfig = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, ok);
+    assert!(serde_json::from_str::<OnlineConfig>(r#"{"total_step": 5}"#).is_err());
+    assert!(serde_json::from_str::<SacConfig>(r#"{"alpha": 5}"#).is_err());
+    assert!(SacConfig {
+        init_alpha: 0.0,
+        ..SacConfig::default()
+    }
+    .validate()
+    .is_err());
+}
+
+#[test]
+fn sac_checkpoint_round_trip_keeps_the_temperature() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ipl_sac.safetensors");
+    let cfg = OnlineConfig {
+        total_steps: 200,
+        eval_every: None,
+        ..schedule_config()
+    };
+    let (_, agent) = short_run(ipl_agent(3), 3, cfg);
+    agent.save(&path).unwrap();
+    let mut restored = ipl_agent(99);
+    restored.load(&path).unwrap();
+    assert_eq!(restored.backend().alpha(), agent.backend().alpha());
+    let obs = [0.3, 0.1, 0.0, 0.0, -0.4, 0.2];
+    let mut a = agent.clone();
+    assert_eq!(
+        a.act(&obs, false).unwrap(),
+        restored.act(&obs, false).unwrap()
+    );
+}
+
+#[test]
+fn reparameterized_step_moves_the_actor_and_leaves_the_critics() {
+    let mut ac = ActorCritic::new(&small_net(3), OBS_DIM, ACT_DIM, 8).unwrap();
+    let before = ac.clone();
+    let obs: Vec<f32> = (0..5 * OBS_DIM).map(|i| (i as f32 * 0.37).sin()).collect();
+    let (loss, log_prob) = ac
+        .reparameterized_step(&obs, &[0.2; 5], 0.1, Some(1.0))
+        .unwrap();
+    assert!(loss.is_finite() && log_prob.len() == 5);
+    let params = |m: &ipl::core::nn::Mlp| m.params().iter().map(|p| p.as_vec()).collect::<Vec<_>>();
+    assert_eq!(params(&before.critic), params(&ac.critic), "critic stepped");
+    assert_eq!(params(&before.target_critic), params(&ac.target_critic));
+    for (i, (a, b)) in params(&before.actor.mean)
+        .iter()
+        .zip(params(&ac.actor.mean))
+        .enumerate()
+    {
+        assert_ne!(a, &b, "actor param {i} did not move");
+    }
+    assert_ne!(before.actor.log_std.as_vec(), ac.actor.log_std.as_vec());
+    assert_eq!(ac.actor_opt.steps(), 1);
+    assert_eq!(ac.critic_opt.steps(), 0);
+}
