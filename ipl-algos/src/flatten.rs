@@ -1,7 +1,7 @@
 //! Turns a [`Batch`] into the flat, row-major transition arrays one update works on.
 
-use ipl_core::{Layout, PreferenceBatch, Transitions};
-use ndarray::{s, Array3};
+use ipl_core::{Layout, PreferenceBatch, RankingBatch, Transitions};
+use ndarray::{s, Array3, Array4};
 
 /// One update's transitions in [`Layout`] order: segment 1 of every pair, segment 2 of every
 /// pair (pair-major, step-minor), then replay.
@@ -47,6 +47,50 @@ fn push_steps(dst: &mut Vec<f32>, seg: &Array3<f32>, from: usize, to: usize) {
     dst.extend(seg.slice(s![.., from..to, ..]).iter().copied());
 }
 
+fn push_ranked_steps(dst: &mut Vec<f32>, seg: &Array4<f32>, k: usize, from: usize, to: usize) {
+    dst.extend(seg.slice(s![.., k, from..to, ..]).iter().copied());
+}
+
+/// The ranking counterpart of [`flatten`]: the S − 1 transitions of segment 1 of every query,
+/// then segment 2 of every query, …, segment K, then the replay transitions.
+pub fn flatten_rankings(r: &RankingBatch, replay: Option<&Transitions>) -> Flat {
+    let [b, k, s, obs_dim] = *r.obs.shape() else {
+        unreachable!("Array4 has four axes")
+    };
+    let mut f = Flat {
+        obs_dim,
+        act_dim: r.action.shape()[3],
+        ..Flat::default()
+    };
+    for seg in 0..k {
+        push_ranked_steps(&mut f.obs, &r.obs, seg, 0, s - 1);
+        push_ranked_steps(&mut f.next_obs, &r.obs, seg, 1, s);
+        push_ranked_steps(&mut f.action, &r.action, seg, 0, s - 1);
+    }
+    f.discount = vec![r.discount; k * b * (s - 1)];
+    f.layout = Layout {
+        queries: b,
+        segments: k,
+        steps: s - 1,
+        replay: 0,
+    };
+    append_replay(&mut f, replay);
+    f
+}
+
+fn append_replay(f: &mut Flat, replay: Option<&Transitions>) {
+    if let Some(r) = replay {
+        f.obs_dim = r.obs_dim();
+        f.act_dim = r.act_dim();
+        f.obs.extend(r.obs.iter().copied());
+        f.action.extend(r.action.iter().copied());
+        f.next_obs.extend(r.next_obs.iter().copied());
+        f.discount.extend(r.discount.iter().copied());
+        f.replay_reward = r.reward.as_ref().map(|v| v.to_vec());
+        f.layout.replay = r.len();
+    }
+}
+
 /// Flattens the S − 1 transitions of each segment (obs = seg[:, :-1], next = seg[:, 1:]; the last
 /// action is never used, IPL-REFERENCE §2.1) followed by the replay transitions.
 pub fn flatten(pref: Option<&PreferenceBatch>, replay: Option<&Transitions>) -> Flat {
@@ -63,16 +107,7 @@ pub fn flatten(pref: Option<&PreferenceBatch>, replay: Option<&Transitions>) -> 
         f.discount = vec![p.discount; 2 * b * (s - 1)];
         f.layout = Layout::pairs(b, s - 1, 0);
     }
-    if let Some(r) = replay {
-        f.obs_dim = r.obs_dim();
-        f.act_dim = r.act_dim();
-        f.obs.extend(r.obs.iter().copied());
-        f.action.extend(r.action.iter().copied());
-        f.next_obs.extend(r.next_obs.iter().copied());
-        f.discount.extend(r.discount.iter().copied());
-        f.replay_reward = r.reward.as_ref().map(|v| v.to_vec());
-        f.layout.replay = r.len();
-    }
+    append_replay(&mut f, replay);
     f
 }
 
@@ -133,6 +168,15 @@ mod tests {
         );
         assert_eq!(f.layout, Layout::pairs(2, 2, 1));
         assert_eq!(f.replay_reward, Some(vec![1.5]));
+        let ranked = RankingBatch {
+            obs: ndarray::stack![ndarray::Axis(1), p.obs_1, p.obs_2],
+            action: ndarray::stack![ndarray::Axis(1), p.action_1, p.action_2],
+            order: ndarray::Array2::from_shape_vec((2, 2), vec![1, 0, 0, 1]).unwrap(),
+            discount: 0.9,
+        };
+        let g = flatten_rankings(&ranked, Some(&r));
+        assert_eq!((g.obs, g.next_obs, g.action), (f.obs, f.next_obs, f.action));
+        assert_eq!((g.discount, g.layout), (f.discount, f.layout));
         let (sa, l) = segment_steps(&p);
         assert_eq!(l.len(), 12);
         assert_eq!(&sa[..4], &[100., 100., 101., 101.]);

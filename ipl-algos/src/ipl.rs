@@ -4,13 +4,13 @@
 
 use crate::actor_critic::ActorCritic;
 use crate::config::IplConfig;
-use crate::flatten::flatten;
+use crate::flatten::{flatten, flatten_rankings, Flat};
 use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
-use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
+use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, GradTape, Rng, T0, T2};
 use ipl_core::{
-    Batch, IplError, Metrics, OfflineRL, PolicyObjective, PreferenceBatch, PreferenceModel,
-    Regularizer, Result, StepData, ValueUpdate,
+    Batch, IplError, Layout, Metrics, OfflineRL, PolicyObjective, PreferenceBatch, PreferenceModel,
+    RankingBatch, RankingModel, Regularizer, Result, StepData, Transitions, ValueUpdate,
 };
 use std::path::Path;
 
@@ -116,6 +116,177 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
     }
 }
 
+impl<V: ValueUpdate, P: RankingModel, R: Regularizer> InversePreference<V, P, R> {
+    /// One update on K-way rankings (the paper's appendix "IPL with Rankings"): the same
+    /// critic, value and actor steps as [`OfflineRL::update`], with the preference loss replaced
+    /// by the ranking model's negative log-likelihood of each query's order. `replay` is D_o.
+    pub fn update_rankings(
+        &mut self,
+        rankings: &RankingBatch,
+        replay: Option<&Transitions>,
+    ) -> Result<Metrics> {
+        rankings.validate()?;
+        if let Some(r) = replay {
+            r.validate()?;
+        }
+        let flat = flatten_rankings(rankings, replay);
+        let order: Vec<usize> = rankings.order.iter().copied().collect();
+        let (model, k) = (&self.preference, flat.layout.segments);
+        let objective = |r: T2<GradTape>, layout: &Layout| {
+            let (e, n) = *r.shape();
+            let values = r.as_vec();
+            let loss = model.ranking_loss(r, layout, &order)?;
+            // top-1 accuracy: the segment ranked first has the largest implicit return
+            let ret = |row: usize, q: usize, seg: usize| -> f32 {
+                (0..layout.steps)
+                    .map(|t| values[row * n + layout.column(q, seg, t)])
+                    .sum()
+            };
+            let top1 = (0..e)
+                .flat_map(|row| (0..layout.queries).map(move |q| (row, q)))
+                .filter(|&(row, q)| {
+                    let best = order[q * k];
+                    (0..k).all(|j| j == best || ret(row, q, j) < ret(row, q, best))
+                })
+                .count();
+            let mut m = Metrics::new();
+            m.insert(
+                "rank_top1_accuracy".into(),
+                top1 as f64 / (e * layout.queries) as f64,
+            );
+            Ok((loss, m))
+        };
+        train_step(
+            &self.cfg,
+            &mut self.ac,
+            &mut self.backend,
+            &self.regularizer,
+            &flat,
+            objective,
+        )
+    }
+}
+
+/// The shared body of one IPL update on flattened transitions: value step, implicit rewards
+/// `r = Q − γ·V_targ(s')`, critic on `objective(r) + λ·ψ(r)`, actor, Polyak targets.
+/// `objective` returns the taped preference (or ranking) loss and its own metrics.
+fn train_step<V: ValueUpdate, R: Regularizer>(
+    cfg: &IplConfig,
+    ac: &mut ActorCritic,
+    backend: &mut V,
+    regularizer: &R,
+    flat: &Flat,
+    objective: impl FnOnce(T2<GradTape>, &Layout) -> Result<(T0<GradTape>, Metrics)>,
+) -> Result<Metrics> {
+    if flat.obs_dim != ac.obs_dim() || flat.act_dim != ac.act_dim() {
+        return Err(IplError::shape(
+            "batch",
+            format!("obs/act widths {}/{}", ac.obs_dim(), ac.act_dim()),
+            (flat.obs_dim, flat.act_dim),
+        ));
+    }
+    let (n, e, layout) = (flat.layout.len(), ac.critic.ensemble(), flat.layout);
+    let sa = flat.obs_action();
+
+    // 1. q̂(s, a) = min_e Q̄_e(s, a): the value target and the advantage, from the targets
+    //    before anything moves.
+    let q_target = ac.target_min(&sa, n)?;
+    let step = StepData {
+        obs: &flat.obs,
+        action: &flat.action,
+        next_obs: &flat.next_obs,
+        discount: &flat.discount,
+        layout,
+        q_target: &q_target,
+        q_online: None,
+    };
+
+    // 2. The backend's value step (IQL: expectile regression of V on q̂).
+    let value = {
+        let (nets, rng) = ac.nets_rng();
+        backend.update_value(&step, &nets, rng)?
+    };
+
+    // 3. V_targ(s') from the just-updated backend, optionally clipped to ±1/(λ(1−γ)).
+    let mut v_next = {
+        let (nets, rng) = ac.nets_rng();
+        backend.target_value(&step, &nets, rng)?
+    };
+    if cfg.target_clipping {
+        clip_next_value(&mut v_next, &flat.discount, cfg.lambda);
+    }
+
+    // 4. Critic: implicit rewards r_e = Q_e(s, a) − γ·V_targ(s'); V_targ is a constant here,
+    //    so the gradient flows only into Q. Loss = preference loss + λ·ψ(r), no TD term.
+    let gv: Vec<f32> = (0..e)
+        .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
+        .collect();
+    let q = ac.critic_taped(&sa, n)?;
+    let q_values = q.as_vec();
+    let q_mean = q_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
+    let q_online: Vec<f32> = (0..n)
+        .map(|i| q_values.iter().skip(i).step_by(n).sum::<f32>() / e as f32)
+        .collect();
+    let r = q.try_sub(t2(&ac.dev, gv, e, n)?).map_err(backend_err)?;
+    let r_values = r.as_vec();
+    let (pref_loss, pref_metrics) = objective(r.with_empty_tape(), &layout)?;
+    let reg = regularizer.penalty(r, &layout)?;
+    let (pref_value, reg_value) = (
+        pref_loss.array() as f64,
+        cfg.lambda as f64 * reg.array() as f64,
+    );
+    let critic_loss = pref_loss
+        .try_add(reg.try_mul(cfg.lambda).map_err(backend_err)?)
+        .map_err(backend_err)?;
+    ac.critic_step(critic_loss)?;
+
+    // 5. Actor on D_p ∪ D_o: advantage-weighted log-likelihood with the backend's weights
+    //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6), or SAC's
+    //    reparameterised objective against the just-updated critics (§4.2).
+    let u = layout.mean_weights(cfg.policy_replay_weight);
+    let (actor_loss, temperature) = match backend.policy_objective() {
+        PolicyObjective::WeightedLikelihood => {
+            let adv = {
+                let (nets, rng) = ac.nets_rng();
+                let step = StepData {
+                    q_online: Some(&q_online),
+                    ..step
+                };
+                backend.advantage(&step, &nets, None, rng)?
+            };
+            let w = backend.policy_weights(&adv);
+            let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();
+            let loss = ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+            (loss, Metrics::new())
+        }
+        PolicyObjective::Reparameterized {
+            alpha,
+            action_bound,
+        } => {
+            let (loss, log_prob) = ac.reparameterized_step(&flat.obs, &u, alpha, action_bound)?;
+            (loss, backend.update_temperature(&log_prob)?)
+        }
+    };
+
+    // 6. Polyak target critics.
+    ac.update_targets(cfg.network.tau);
+    ac.steps += 1;
+
+    let mut m = value.metrics;
+    m.extend(temperature);
+    m.extend(pref_metrics);
+    m.insert("q_loss".into(), pref_value);
+    m.insert("chi2_loss".into(), reg_value);
+    m.insert("actor_loss".into(), actor_loss);
+    m.insert("q".into(), q_mean);
+    m.insert(
+        "reward".into(),
+        r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64,
+    );
+    check_finite(&m, ac.steps)?;
+    Ok(m)
+}
+
 impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
     for InversePreference<V, P, R>
 {
@@ -128,129 +299,34 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             )
         })?;
         let flat = flatten(Some(pref), batch.replay.as_ref());
-        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
-            return Err(IplError::shape(
-                "batch",
-                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
-                (flat.obs_dim, flat.act_dim),
-            ));
-        }
-        let (n, e, layout) = (flat.layout.len(), self.ac.critic.ensemble(), flat.layout);
-        let sa = flat.obs_action();
         let label = pref.label.to_vec();
-
-        // 1. q̂(s, a) = min_e Q̄_e(s, a): the value target and the advantage, from the targets
-        //    before anything moves.
-        let q_target = self.ac.target_min(&sa, n)?;
-        let step = StepData {
-            obs: &flat.obs,
-            action: &flat.action,
-            next_obs: &flat.next_obs,
-            discount: &flat.discount,
-            layout,
-            q_target: &q_target,
-            q_online: None,
-        };
-
-        // 2. The backend's value step (IQL: expectile regression of V on q̂).
-        let value = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.update_value(&step, &nets, rng)?
-        };
-
-        // 3. V_targ(s') from the just-updated backend, optionally clipped to ±1/(λ(1−γ)).
-        let mut v_next = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.target_value(&step, &nets, rng)?
-        };
-        if self.cfg.target_clipping {
-            clip_next_value(&mut v_next, &flat.discount, self.cfg.lambda);
-        }
-
-        // 4. Critic: implicit rewards r_e = Q_e(s, a) − γ·V_targ(s'); V_targ is a constant here,
-        //    so the gradient flows only into Q. Loss = preference loss + λ·ψ(r), no TD term.
-        let gv: Vec<f32> = (0..e)
-            .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
-            .collect();
-        let q = self.ac.critic_taped(&sa, n)?;
-        let q_values = q.as_vec();
-        let q_mean = q_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
-        let q_online: Vec<f32> = (0..n)
-            .map(|i| q_values.iter().skip(i).step_by(n).sum::<f32>() / e as f32)
-            .collect();
-        let r = q
-            .try_sub(t2(&self.ac.dev, gv, e, n)?)
-            .map_err(backend_err)?;
-        let r_values = r.as_vec();
-        let (pref_loss, logits) = self.preference.loss(r.with_empty_tape(), &layout, &label)?;
-        let reg = self.regularizer.penalty(r, &layout)?;
-        let (pref_value, reg_value) = (
-            pref_loss.array() as f64,
-            self.cfg.lambda as f64 * reg.array() as f64,
-        );
-        let critic_loss = pref_loss
-            .try_add(reg.try_mul(self.cfg.lambda).map_err(backend_err)?)
-            .map_err(backend_err)?;
-        self.ac.critic_step(critic_loss)?;
-
-        // 5. Actor on D_p ∪ D_o: advantage-weighted log-likelihood with the backend's weights
-        //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6), or SAC's
-        //    reparameterised objective against the just-updated critics (§4.2).
-        let u = layout.mean_weights(self.cfg.policy_replay_weight);
-        let (actor_loss, temperature) = match self.backend.policy_objective() {
-            PolicyObjective::WeightedLikelihood => {
-                let adv = {
-                    let (nets, rng) = self.ac.nets_rng();
-                    let step = StepData {
-                        q_online: Some(&q_online),
-                        ..step
-                    };
-                    self.backend.advantage(&step, &nets, None, rng)?
-                };
-                let w = self.backend.policy_weights(&adv);
-                let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();
-                let loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
-                (loss, Metrics::new())
+        let model = &self.preference;
+        let objective = |r: T2<GradTape>, layout: &Layout| {
+            let e = r.shape().0;
+            let (loss, logits) = model.loss(r, layout, &label)?;
+            let correct = logits
+                .iter()
+                .enumerate()
+                .filter(|(i, l)| {
+                    let y = label[i % layout.queries];
+                    y != 0.5 && ((**l > 0.0) == (y > 0.5))
+                })
+                .count();
+            let decided = label.iter().filter(|y| **y != 0.5).count() * e;
+            let mut m = Metrics::new();
+            if decided > 0 {
+                m.insert("pref_accuracy".into(), correct as f64 / decided as f64);
             }
-            PolicyObjective::Reparameterized {
-                alpha,
-                action_bound,
-            } => {
-                let (loss, log_prob) =
-                    self.ac
-                        .reparameterized_step(&flat.obs, &u, alpha, action_bound)?;
-                (loss, self.backend.update_temperature(&log_prob)?)
-            }
+            Ok((loss, m))
         };
-
-        // 6. Polyak target critics.
-        self.ac.update_targets(self.cfg.network.tau);
-        self.ac.steps += 1;
-
-        let mut m = value.metrics;
-        m.extend(temperature);
-        let correct = logits
-            .iter()
-            .enumerate()
-            .filter(|(i, l)| {
-                let y = label[i % layout.queries];
-                y != 0.5 && ((**l > 0.0) == (y > 0.5))
-            })
-            .count();
-        let decided = label.iter().filter(|y| **y != 0.5).count() * e;
-        m.insert("q_loss".into(), pref_value);
-        m.insert("chi2_loss".into(), reg_value);
-        m.insert("actor_loss".into(), actor_loss);
-        m.insert("q".into(), q_mean);
-        m.insert(
-            "reward".into(),
-            r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64,
-        );
-        if decided > 0 {
-            m.insert("pref_accuracy".into(), correct as f64 / decided as f64);
-        }
-        check_finite(&m, self.ac.steps)?;
-        Ok(m)
+        train_step(
+            &self.cfg,
+            &mut self.ac,
+            &mut self.backend,
+            &self.regularizer,
+            &flat,
+            objective,
+        )
     }
 
     fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {

@@ -1,10 +1,13 @@
-//! Every method as plain config data: a learner (IPL, MR, oracle) × a backend (IQL, XQL, AWAC),
-//! built into a boxed agent by [`MethodConfig::build`].
+//! Every method as plain config data: a learner (IPL, MR, oracle) × a backend (IQL, XQL, AWAC,
+//! SAC), built into a boxed agent by [`MethodConfig::build`].
 
 use crate::awac::Awac;
-use crate::config::{AwacConfig, IplConfig, IqlConfig, RewardModelConfig, TdConfig, XqlConfig};
+use crate::config::{
+    AwacConfig, IplConfig, IqlConfig, RewardModelConfig, SacConfig, TdConfig, XqlConfig,
+};
 use crate::ipl::InversePreference;
 use crate::reward::{MarkovianReward, OracleReward};
+use crate::sac::Sac;
 use crate::td::TwoPhase;
 use crate::value_net::{Iql, Xql};
 use ipl_core::nn::Rng;
@@ -28,6 +31,9 @@ pub enum BackendConfig {
     Xql(XqlConfig),
     /// AWAC (no value network).
     Awac(AwacConfig),
+    /// SAC (no value network; soft value at a policy sample, learned temperature). Offline it is
+    /// the same backend the online loop uses.
+    Sac(SacConfig),
 }
 
 /// How the critic is trained.
@@ -77,6 +83,7 @@ impl MethodConfig {
             BackendConfig::Iql(_) => "IQL",
             BackendConfig::Xql(_) => "XQL",
             BackendConfig::Awac(_) => "AWAC",
+            BackendConfig::Sac(_) => "SAC",
         };
         match self.learner {
             LearnerConfig::Ipl { .. } => format!("IPL-{b}"),
@@ -106,6 +113,9 @@ impl MethodConfig {
             BackendConfig::Awac(c) => {
                 self.with_backend(obs_dim, act_dim, seed, |_, _, _| Awac::new(c.clone()))
             }
+            BackendConfig::Sac(c) => self.with_backend(obs_dim, act_dim, seed, |_, lr, _| {
+                Sac::new(c.clone(), act_dim, lr)
+            }),
         }
     }
 

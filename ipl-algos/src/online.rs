@@ -456,7 +456,7 @@ where
     let mut episode = 0u64;
     let mut episode_return = 0f64;
     let mut episode_len = 0usize;
-    let mut obs = train_env.reset(env_rng.gen());
+    let mut obs = train_env.reset(env_rng.gen())?;
     for step in 0..cfg.total_steps {
         // 1. A feedback round when one is due and labels are left.
         let mut round_done = None;
@@ -507,7 +507,7 @@ where
             train_returns.push(episode_return);
             episode += 1;
             (episode_return, episode_len) = (0.0, 0);
-            obs = train_env.reset(env_rng.gen());
+            obs = train_env.reset(env_rng.gen())?;
         } else {
             obs = st.obs;
         }

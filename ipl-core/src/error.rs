@@ -76,6 +76,14 @@ pub enum IplError {
     /// The tensor backend failed (allocation).
     #[error("tensor backend: {0}")]
     Backend(String),
+    /// An external simulator (MuJoCo, a Python environment) is missing or failed.
+    #[error("simulator {env}: {reason}")]
+    Simulator {
+        /// The environment (e.g. `Hopper-v5`, `metaworld drawer-open`).
+        env: String,
+        /// What failed, with the simulator's own message (a Python traceback's last line).
+        reason: String,
+    },
 }
 
 /// Shorthand for results in ipl.

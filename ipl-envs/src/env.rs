@@ -109,8 +109,8 @@ pub trait Env {
     /// The time limit in steps.
     fn max_episode_steps(&self) -> usize;
     /// Starts a new episode whose initial state is a pure function of `seed`; returns the first
-    /// observation.
-    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    /// observation. Errors when the simulator behind the environment fails.
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>>;
     /// Advances one step.
     ///
     /// Errors with [`IplError::Shape`] on an action of the wrong length and with

@@ -40,7 +40,7 @@ pub fn evaluate(
     let mut successes = 0usize;
     let mut total_len = 0usize;
     for i in 0..episodes {
-        let mut obs = env.reset(seed.wrapping_add(i as u64));
+        let mut obs = env.reset(seed.wrapping_add(i as u64))?;
         let (mut ret, mut len, mut success) = (0.0f64, 0usize, false);
         loop {
             let mut action = policy(&obs)?;

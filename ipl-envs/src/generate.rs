@@ -185,7 +185,7 @@ fn rollout(
 ) -> Result<Episode> {
     let noise = Normal::new(0.0f32, noise_std)
         .map_err(|e| IplError::config("generator noise", e.to_string()))?;
-    let mut obs = env.reset(rng.gen());
+    let mut obs = env.reset(rng.gen())?;
     let cfg = env.config();
     let true_goal = observed_goal(&obs)?;
     let goal = match kind {

@@ -2,15 +2,30 @@
 //! [`PointReach`] with its scripted expert, a MetaWorld-style offline dataset generator
 //! (reference §7.4), a scripted preference labeller on discounted segment returns, and the
 //! evaluation loop of reference §1.4.
+//!
+//! Real simulators sit behind features (none is on by default): `mujoco` (native Hopper,
+//! Walker2d, HalfCheetah on MuJoCo 3.17.0), `gym` (any Gymnasium environment through an embedded
+//! Python), `metaworld` (MT1 v3 tasks, scripted experts, the data-scaling dataset generator) and
+//! `robosuite` (Lift and PickPlaceCan). `scripts/setup-python.sh` installs what they need.
 #![warn(missing_docs)]
 
 pub mod env;
 pub mod evaluate;
 pub mod expert;
 pub mod generate;
+#[cfg(feature = "gym")]
+pub mod gym;
 pub mod label;
+#[cfg(feature = "metaworld")]
+pub mod metaworld;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod point_reach;
+#[cfg(feature = "python")]
+pub mod python;
 pub mod rank;
+#[cfg(feature = "robosuite")]
+pub mod robosuite;
 
 pub use env::{BoxSpace, Env, Step};
 pub use evaluate::{evaluate, EvalStats};

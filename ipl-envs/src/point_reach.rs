@@ -187,7 +187,7 @@ impl PointReach {
             goal: [0.0; 2],
             t: 0,
         };
-        env.reset(0);
+        env.reset(0)?;
         Ok(env)
     }
 
@@ -247,7 +247,7 @@ impl Env for PointReach {
         self.config.horizon
     }
 
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let half = f64::from(self.config.spawn_half_width);
         self.pos = [rng.gen_range(-half..=half), rng.gen_range(-half..=half)];
@@ -259,7 +259,7 @@ impl Env for PointReach {
         );
         self.vel = [0.0; 2];
         self.t = 0;
-        self.observation()
+        Ok(self.observation())
     }
 
     /// Out-of-range actions are clipped to `[-1, 1]` (the actuator limit); wrong-length or
@@ -343,7 +343,7 @@ mod tests {
     fn reset_respects_spawn_box_and_min_distance() {
         let mut env = PointReach::new(PointReachConfig::default()).unwrap();
         for seed in 0..200 {
-            let obs = env.reset(seed);
+            let obs = env.reset(seed).unwrap();
             assert!(obs.iter().all(|x| x.abs() <= 1.0));
             assert_eq!(&obs[2..4], &[0.0, 0.0]);
             assert!(env.distance_to_goal() >= 0.5);
@@ -353,7 +353,7 @@ mod tests {
     #[test]
     fn zero_action_keeps_the_point_still_and_reward_is_minus_distance() {
         let mut env = PointReach::new(PointReachConfig::default()).unwrap();
-        let obs = env.reset(3);
+        let obs = env.reset(3).unwrap();
         let step = env.step(&[0.0, 0.0]).unwrap();
         assert_eq!(&step.obs[..], &obs[..]);
         let d = f64::from(obs[0] - obs[4]).hypot(f64::from(obs[1] - obs[5]));
@@ -367,7 +367,7 @@ mod tests {
             ..Default::default()
         };
         let mut env = PointReach::new(cfg).unwrap();
-        env.reset(0);
+        env.reset(0).unwrap();
         let flags: Vec<_> = (0..3)
             .map(|_| env.step(&[1.0, 1.0]).unwrap())
             .map(|s| (s.terminated, s.truncated))
@@ -383,7 +383,7 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        env.reset(0);
+        env.reset(0).unwrap();
         let mut last = Vec::new();
         for _ in 0..500 {
             last = env.step(&[1.0, -1.0]).unwrap().obs;

@@ -27,10 +27,10 @@ impl Env for Toy {
     fn max_episode_steps(&self) -> usize {
         10
     }
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>> {
         self.len = 1 + (seed % 3) as usize;
         self.t = 0;
-        vec![0.0]
+        Ok(vec![0.0])
     }
     fn step(&mut self, action: &[f32]) -> Result<Step> {
         self.t += 1;

@@ -59,7 +59,7 @@ fn expert_reaches_the_goal_well_within_the_horizon() {
     let mut env = env();
     let (mut reached, mut first_hits) = (0, Vec::new());
     for seed in 0..100 {
-        let mut obs = env.reset(seed);
+        let mut obs = env.reset(seed).unwrap();
         let mut first = None;
         for t in 1..=35 {
             let a = expert_action(&obs, observed_goal(&obs).unwrap()).unwrap();
@@ -82,7 +82,7 @@ fn expert_reaches_the_goal_well_within_the_horizon() {
 
 fn rollout(seed: u64) -> Vec<Vec<f32>> {
     let mut env = env();
-    let mut obs = vec![env.reset(seed)];
+    let mut obs = vec![env.reset(seed).unwrap()];
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     for _ in 0..50 {
         let a = [rng.gen_range(-1.0..=1.0), rng.gen_range(-1.0..=1.0)];
@@ -98,16 +98,16 @@ fn same_seed_same_trajectory_bit_for_bit_and_different_seed_differs() {
     assert_ne!(bits(rollout(42)), bits(rollout(43)));
     // Reset is a pure function of the seed, whatever happened before.
     let mut env = env();
-    let first = env.reset(5);
-    env.reset(6);
+    let first = env.reset(5).unwrap();
+    env.reset(6).unwrap();
     env.step(&[1.0, 1.0]).unwrap();
-    assert_eq!(env.reset(5), first);
+    assert_eq!(env.reset(5).unwrap(), first);
 }
 
 #[test]
 fn step_rejects_wrong_length_and_non_finite_actions() {
     let mut env = env();
-    env.reset(0);
+    env.reset(0).unwrap();
     assert!(matches!(env.step(&[0.0]), Err(IplError::Shape { .. })));
     assert!(matches!(
         env.step(&[0.0, 0.0, 0.0]),

@@ -1,0 +1,73 @@
+//! MetaWorld (v3) from Rust (feature `metaworld`): evaluates the scripted expert and uniform
+//! random actions in an MT1 task (reference §1.4: 500-step episodes, success = any successful
+//! step, the task sequence seeded with 0), and with `--generate DIR` writes the data-scaling
+//! datasets of reference §7.4 for the paper's five tasks.
+//!
+//! ```text
+//! scripts/setup-python.sh && source .sim/env.sh
+//! cargo run --release --features metaworld --example metaworld [-- --task drawer-open
+//!     --episodes 20] [-- --generate data/metaworld --episodes-per-kind 100 --pairs 10000]
+//! ```
+
+use anyhow::{bail, Context, Result};
+use ipl::envs::metaworld::{self, DatasetConfig, ExpertPolicy, PAPER_TASKS};
+use ipl::envs::{evaluate, Env};
+use rand::SeedableRng;
+
+fn main() -> Result<()> {
+    let (mut task, mut episodes, mut out) = ("drawer-open".to_string(), 20usize, None);
+    let mut data = DatasetConfig::default();
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let value = it.next().with_context(|| format!("{flag} needs a value"))?;
+        match flag.as_str() {
+            "--task" => task = value,
+            "--episodes" => episodes = value.parse().context("--episodes")?,
+            "--generate" => out = Some(std::path::PathBuf::from(value)),
+            "--episodes-per-kind" => data.episodes_per_kind = value.parse().context("count")?,
+            "--pairs" => data.pairs = value.parse().context("--pairs")?,
+            _ => bail!("unknown flag {flag}"),
+        }
+    }
+    if let Some(dir) = out {
+        println!("| task | kind | episodes | success | mean length | mean return |");
+        println!("|---|---|---:|---:|---:|---:|");
+        for task in PAPER_TASKS {
+            let (report, _) = metaworld::generate_dataset(task, &data, 0, &dir)?;
+            for k in &report.kinds {
+                println!(
+                    "| {task} | {} | {} | {:.2} | {:.0} | {:.1} |",
+                    k.kind.name(),
+                    k.episodes,
+                    k.success_rate,
+                    k.mean_length,
+                    k.mean_return
+                );
+            }
+            eprintln!(
+                "{task}: wrote {} in {:.1} min",
+                report.path.display(),
+                report.seconds / 60.0
+            );
+        }
+        return Ok(());
+    }
+    let mut env = metaworld::make(&task, true, 0)?;
+    let expert = ExpertPolicy::new(&task)?;
+    let space = env.action_space().clone();
+    println!("{task}-v3 (goal observable), {episodes} episodes\n");
+    println!("| policy | success | return | length |\n|---|---:|---:|---:|");
+    let s = evaluate(&mut env, &mut |o| expert.act(o), episodes, 0)?;
+    println!(
+        "| scripted expert | {:.2} | {:.1} | {:.0} |",
+        s.success_rate, s.mean_return, s.mean_length
+    );
+    let mut env = metaworld::make(&task, true, 0)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let s = evaluate(&mut env, &mut |_| Ok(space.sample(&mut rng)), episodes, 0)?;
+    println!(
+        "| uniform random | {:.2} | {:.1} | {:.0} |",
+        s.success_rate, s.mean_return, s.mean_length
+    );
+    Ok(())
+}

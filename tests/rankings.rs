@@ -1,0 +1,167 @@
+//! IPL on K-way rankings (the paper's appendix "IPL with Rankings"): the ranking update with
+//! K = 2 is the pairwise update with hard labels, and IPL-IQL learns the built-in task from
+//! scripted 4-way rankings alone.
+
+use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
+use ipl::algos::value_net::Iql;
+use ipl::algos::InversePreference;
+use ipl::builtin::{evaluate_agent, BuiltinData};
+use ipl::core::nn::CheckpointReader;
+use ipl::core::{Batch, OfflineRL, PlackettLuce, PreferenceBatch, RankingBatch, Transitions, L2};
+use ipl::data::TransitionDataset;
+use ipl::envs::{evaluate, generate_episodes, rank_segments, BoxSpace, PointReach};
+use ndarray::{Array1, Array2, Array4, Axis};
+use rand::{Rng, SeedableRng};
+
+type IplRank = InversePreference<Iql, PlackettLuce, L2>;
+
+fn learner(width: usize, obs: usize, act: usize, seed: u64) -> IplRank {
+    let cfg = IplConfig {
+        network: NetworkConfig {
+            hidden: vec![width, width],
+            ..NetworkConfig::default()
+        },
+        ..IplConfig::default()
+    };
+    InversePreference::new(
+        cfg,
+        obs,
+        act,
+        seed,
+        |c, o, rng| {
+            Iql::iql(
+                IqlConfig::default(),
+                o,
+                &c.network.hidden,
+                c.network.lr,
+                rng,
+            )
+        },
+        PlackettLuce,
+        L2 {
+            replay_weight: Some(0.5),
+        },
+    )
+    .unwrap()
+}
+
+fn tensors(agent: &IplRank, dir: &std::path::Path) -> Vec<(String, Vec<f32>)> {
+    let path = dir.join("t.safetensors");
+    agent.save(&path).unwrap();
+    let r = CheckpointReader::open(&path).unwrap();
+    r.names()
+        .into_iter()
+        .map(|n| (n.to_string(), r.tensor_any(n).unwrap().1.to_vec()))
+        .collect()
+}
+
+#[test]
+fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
+    let (obs, act, pairs, seg, replay) = (3, 2, 5, 4, 16);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut rand4 = |d| Array4::from_shape_fn((pairs, 2, seg, d), |_| rng.gen_range(-1.0..1.0));
+    let (o, a) = (rand4(obs), rand4(act));
+    // segment 2 preferred in pairs 0, 2, 4; segment 1 in pairs 1, 3
+    let label = Array1::from_shape_fn(pairs, |i| if i % 2 == 0 { 1.0 } else { 0.0 });
+    let order = Array2::from_shape_fn((pairs, 2), |(i, k)| {
+        let best = if i % 2 == 0 { 1 } else { 0 };
+        if k == 0 {
+            best
+        } else {
+            1 - best
+        }
+    });
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+    let mut rand2 = |d| Array2::from_shape_fn((replay, d), |_| rng.gen_range(-1.0..1.0));
+    let transitions = Transitions {
+        obs: rand2(obs),
+        action: rand2(act),
+        next_obs: rand2(obs),
+        discount: Array1::from_elem(replay, 0.99),
+        reward: None,
+    };
+    let pair_batch = Batch {
+        replay: Some(transitions.clone()),
+        preference: Some(PreferenceBatch {
+            obs_1: o.index_axis(Axis(1), 0).to_owned(),
+            action_1: a.index_axis(Axis(1), 0).to_owned(),
+            obs_2: o.index_axis(Axis(1), 1).to_owned(),
+            action_2: a.index_axis(Axis(1), 1).to_owned(),
+            label,
+            discount: 0.99,
+        }),
+    };
+    let ranking = RankingBatch {
+        obs: o,
+        action: a,
+        order,
+        discount: 0.99,
+    };
+    let (mut by_pairs, mut by_rank) = (learner(16, obs, act, 3), learner(16, obs, act, 3));
+    let mp = by_pairs.update(&pair_batch).unwrap();
+    let mr = by_rank
+        .update_rankings(&ranking, Some(&transitions))
+        .unwrap();
+    assert!(
+        (mp["q_loss"] - mr["q_loss"]).abs() < 1e-6,
+        "{mp:?} vs {mr:?}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let (tp, tr) = (
+        tensors(&by_pairs, dir.path()),
+        tensors(&by_rank, dir.path()),
+    );
+    assert_eq!(tp.len(), tr.len());
+    for ((name, x), (_, y)) in tp.iter().zip(&tr) {
+        let worst = x
+            .iter()
+            .zip(y)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-6, "{name} differs by {worst}");
+    }
+    // and a ranking that disagrees with the labels gives a different update
+    let mut flipped = ranking.clone();
+    flipped.order.invert_axis(Axis(1));
+    let mut other = learner(16, obs, act, 3);
+    let mf = other.update_rankings(&flipped, Some(&transitions)).unwrap();
+    assert!((mf["q_loss"] - mr["q_loss"]).abs() > 1e-4);
+}
+
+#[test]
+fn ipl_learns_point_reach_from_four_way_rankings() {
+    let recipe = BuiltinData::default();
+    let episodes = generate_episodes(&recipe.env, &recipe.generator, 0).unwrap();
+    let (queries, k, seg, window) = (250, 4, 25, 16);
+    let ranks = rank_segments(&episodes, queries, k, seg, recipe.gamma, 7).unwrap();
+    let replay = TransitionDataset::from_episodes(&episodes, recipe.gamma).unwrap();
+    let (o, a) = (replay.obs_dim(), replay.act_dim());
+    let mut agent = learner(64, o, a, 0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut last = Default::default();
+    for _ in 0..3000 {
+        // 8 rankings of 4 segments = 32 segments per step, as 16 pairs in tests/learning.rs
+        let idx: Vec<usize> = (0..8).map(|_| rng.gen_range(0..queries)).collect();
+        let start = rng.gen_range(0..=seg - window);
+        let batch = ranks.batch(&idx, start, window, recipe.gamma).unwrap();
+        let rows: Vec<usize> = (0..256).map(|_| rng.gen_range(0..replay.len())).collect();
+        last = agent
+            .update_rankings(&batch, Some(&replay.gather(&rows).unwrap()))
+            .unwrap();
+    }
+    let eval = evaluate_agent(&mut agent, &recipe.env, 30, 500).unwrap();
+    let mut env = PointReach::new(recipe.env.clone()).unwrap();
+    let space = BoxSpace::symmetric_unit(2);
+    let random = evaluate(&mut env, &mut |_| Ok(space.sample(&mut rng)), 30, 500).unwrap();
+    eprintln!(
+        "rankings: return {:.2} (success {:.2}), random {:.2}; last metrics {last:?}",
+        eval.mean_return, eval.success_rate, random.mean_return
+    );
+    // the same bars as the pairwise learning test (tests/learning.rs)
+    assert!(eval.mean_return > random.mean_return + 25.0);
+    assert!(eval.success_rate >= 0.5, "success {}", eval.success_rate);
+    assert!(
+        last["rank_top1_accuracy"] > 0.25,
+        "top-1 above chance (1/K)"
+    );
+}
