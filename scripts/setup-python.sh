@@ -26,7 +26,7 @@ sim="$(cd "$sim" && pwd)"
 # metaworld 3.1.1 + robosuite 1.5.2 + gymnasium 1.4.0 resolve to.
 main_reqs=(metaworld==3.1.1 robosuite==1.5.2 "gymnasium[mujoco]==1.4.0" mujoco==3.3.0
            numpy==1.26.4 h5py)
-mj317_reqs=(mujoco==3.17.0 gymnasium==1.4.0)
+mj317_reqs=(mujoco==3.17.0 "gymnasium[mujoco]==1.4.0" numpy==2.4.6)
 
 # --- base interpreter: absolute path, resolved through shims (pyenv) to the real binary.
 base_py="$("${PYTHON:-python3}" -c 'import sys; print(getattr(sys, "_base_executable", "") or sys.executable)')"
@@ -72,10 +72,10 @@ make_venv() {
 }
 
 make_venv "$sim/venv" \
-    'import mujoco, metaworld, robosuite, gymnasium, h5py, numpy; assert mujoco.__version__ == "3.3.0", mujoco.__version__' \
+    'import mujoco, metaworld, robosuite, gymnasium, h5py, numpy; assert mujoco.__version__ == "3.3.0", mujoco.__version__; gymnasium.make("Hopper-v5")' \
     "${main_reqs[@]}"
 make_venv "$sim/venv-mj317" \
-    'import mujoco, gymnasium; assert mujoco.__version__ == "3.17.0", mujoco.__version__' \
+    'import mujoco, gymnasium; assert mujoco.__version__ == "3.17.0", mujoco.__version__; gymnasium.make("Hopper-v5")' \
     "${mj317_reqs[@]}"
 
 # --- libmujoco 3.17.0 under the names mujoco-rs looks for.

@@ -188,12 +188,13 @@ class MetaWorldCollector:
       * "wrong_goal": as "expert", but the twin's target is moved sideways: its x coordinate
         (see `_WRONG_GOAL_X`) is shifted by U(0.1, 0.2) towards and past the table centre
         (x − sign(x)·U, sign(0) = +1), everything else as in the data env. The reference's
-        "within-env" kind (the twin draws an independent rand_vec, kind "within_env" here) often
+        "within-env" kind (the twin draws an independent rand_vec; kind "within_env" here) often
         puts the twin's target within a few cm of the true one, or further along the push
-        direction, so drawer-open and button-press stay solvable; sideways shifts of >= 0.1
-        make the noise-free expert fail in all five paper tasks (measured 0-5 %, see
-        ipl-envs/python/README or the measurement log). For other tasks "wrong_goal" falls back
-        to "within_env".
+        direction, so the task is still solved: with epsilon 1, 100 episodes, seed 0,
+        within_env succeeds in 46/59/18/48/2 % (button-press/drawer-open/sweep-into/
+        plate-slide/assembly; noise-free 49/64/12/48/17 %), wrong_goal in 0/0/0/4/0 %
+        (noise-free 0 % everywhere; scripts/mw_kind_success.py). For other tasks "wrong_goal"
+        falls back to "within_env".
       * "cross_env": the scripted policy of a uniformly chosen *other* v3 task acts in its own
         goal-observable env (new goal each episode); the same noisy action drives the data env.
       * "random": uniform actions in [-1, 1]^4.
