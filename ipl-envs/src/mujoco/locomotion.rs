@@ -532,8 +532,10 @@ impl Locomotion {
             }
         }
         for (array, values) in [("qpos", self.data.qpos()), ("qvel", self.data.qvel())] {
-            // `!(|x| <= max)` is also true for NaN.
-            if let Some(index) = values.iter().position(|x| !x.is_finite() || x.abs() > mjMAXVAL) {
+            if let Some(index) = values
+                .iter()
+                .position(|x| !x.is_finite() || x.abs() > mjMAXVAL)
+            {
                 return Some(IplError::Simulator {
                     env: id.to_string(),
                     reason: format!(
