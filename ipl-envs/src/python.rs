@@ -249,7 +249,8 @@ impl Env for PyTask {
     }
 }
 
-/// Calls a shim function and hands its result to `read` (for the MetaWorld generator).
+/// Calls a shim function with the shim module at hand (the MetaWorld generator and expert).
+#[cfg(feature = "metaworld")]
 pub(crate) fn call_shim<T>(
     env: &str,
     f: impl for<'py> FnOnce(Python<'py>, &Bound<'py, PyModule>) -> PyResult<T>,
