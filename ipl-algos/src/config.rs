@@ -154,7 +154,7 @@ impl IplConfig {
         check_weight(self.policy_replay_weight, "ipl.policy_replay_weight")
     }
 
-    /// MetaWorld preset (paper Table 5): [256]×3, λ 0.5, no target clipping.
+    /// MetaWorld preset (paper Table 5): `[256]×3`, λ 0.5, no target clipping.
     pub fn metaworld() -> Self {
         Self {
             network: NetworkConfig {

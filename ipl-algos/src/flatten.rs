@@ -1,4 +1,4 @@
-//! Turns a [`Batch`] into the flat, row-major transition arrays one update works on.
+//! Turns a [`Batch`](ipl_core::Batch) into the flat, row-major transition arrays one update works on.
 
 use ipl_core::{Layout, PreferenceBatch, RankingBatch, Transitions};
 use ndarray::{s, Array3, Array4};

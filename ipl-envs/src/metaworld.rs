@@ -30,7 +30,7 @@ pub type MetaWorldEnv = PyTask;
 
 /// The MT1 task `task` (e.g. `drawer-open`; the `-v3` suffix is added), goal observable or
 /// hidden, seeded with `seed`. `reset(seed)` re-seeds MetaWorld's RNG before drawing the new
-/// object/goal position, so episode `i` of [`evaluate`](crate::evaluate) (seed `seed + i`) is the
+/// object/goal position, so episode `i` of [`evaluate`](fn@crate::evaluate) (seed `seed + i`) is the
 /// same in every evaluation: the fixed evaluation seeding of §1.4.
 pub fn make(task: &str, goal_observable: bool, seed: u64) -> Result<MetaWorldEnv> {
     PyTask::build(

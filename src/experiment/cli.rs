@@ -16,7 +16,7 @@ pub struct TrainArgs {
     /// Override a field: `--set method.learner.ipl.lambda=0.3` (value parsed as TOML).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Run directory (default: runs/<config stem>/seed<N>).
+    /// Run directory (default: `runs/<config stem>/seed<N>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Continue from the run directory's last checkpoint (starts afresh if there is none).

@@ -591,7 +591,7 @@ impl Env for Locomotion {
     ///
     /// Errors:
     /// * [`IplError::Shape`] for an action of the wrong length and [`IplError::InvalidValue`]
-    ///   for a non-finite entry ([`check_action`]);
+    ///   for a non-finite entry (the checks every env in this crate makes);
     /// * [`IplError::InvalidValue`] for a step after the episode ended (terminated or
     ///   truncated) without a reset;
     /// * [`IplError::Simulator`] if the simulation went unstable (NaN or |x| > 1e10 in
