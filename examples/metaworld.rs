@@ -62,7 +62,7 @@ fn main() -> Result<()> {
         "| scripted expert | {:.2} | {:.1} | {:.0} |",
         s.success_rate, s.mean_return, s.mean_length
     );
-    let mut env = metaworld::make(&task, true, 0)?;
+    // `reset(seed)` re-seeds the task, so the same env gives the random policy the same episodes
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let s = evaluate(&mut env, &mut |_| Ok(space.sample(&mut rng)), episodes, 0)?;
     println!(

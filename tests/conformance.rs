@@ -2,16 +2,17 @@
 //! learner (IPL, MR, oracle) × each backend (IQL, XQL, AWAC, SAC), built from config alone and
 //! checked through the public `OfflineRL` interface and its checkpoint only.
 
+mod common;
+
+use common::checkpoint_tensors;
 use ipl::algos::config::{IplConfig, NetworkConfig, RewardModelConfig, TdConfig};
 use ipl::algos::{BackendConfig, LearnerConfig, MethodConfig};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
-use ipl::core::nn::CheckpointReader;
-use ipl::core::{Batch, IplError, OfflineRL, PreferenceBatch, Transitions};
+use ipl::core::{Batch, IplError, PreferenceBatch, Transitions};
 use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, BoxSpace, PointReach};
 use ndarray::{Array1, Array2, Array3};
 use rand::{Rng, SeedableRng};
-use std::collections::BTreeMap;
 
 const OBS: usize = 4;
 const ACT: usize = 2;
@@ -91,29 +92,15 @@ fn batch(rng: &mut impl Rng, pairs: usize, seg: usize, replay: usize) -> Batch {
     }
 }
 
-fn snapshot(
-    agent: &dyn OfflineRL,
-    dir: &std::path::Path,
-    name: &str,
-) -> BTreeMap<String, Vec<f32>> {
-    let path = dir.join(name);
-    agent.save(&path).unwrap();
-    let r = CheckpointReader::open(&path).unwrap();
-    r.names()
-        .into_iter()
-        .map(|n| (n.to_string(), r.tensor_any(n).unwrap().1.to_vec()))
-        .collect()
-}
-
 #[test]
 fn one_update_changes_every_trainable_tensor_and_targets_only_by_polyak() {
     let dir = tempfile::tempdir().unwrap();
     for m in methods(16) {
         let mut agent = m.build(OBS, ACT, 1).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let before = snapshot(agent.as_ref(), dir.path(), "a.safetensors");
+        let before = checkpoint_tensors(agent.as_ref(), dir.path(), "a.safetensors");
         agent.update(&batch(&mut rng, 4, 6, 32)).unwrap();
-        let after = snapshot(agent.as_ref(), dir.path(), "b.safetensors");
+        let after = checkpoint_tensors(agent.as_ref(), dir.path(), "b.safetensors");
         assert_eq!(
             before.keys().collect::<Vec<_>>(),
             after.keys().collect::<Vec<_>>(),
@@ -202,8 +189,8 @@ fn save_load_round_trip_gives_identical_actions_and_next_update() {
             m.label()
         );
         assert_eq!(
-            snapshot(agent.as_ref(), dir.path(), "x"),
-            snapshot(restored.as_ref(), dir.path(), "y"),
+            checkpoint_tensors(agent.as_ref(), dir.path(), "x"),
+            checkpoint_tensors(restored.as_ref(), dir.path(), "y"),
             "{}",
             m.label()
         );

@@ -2,11 +2,13 @@
 //! K = 2 is the pairwise update with hard labels, and IPL-IQL learns the built-in task from
 //! scripted 4-way rankings alone.
 
+mod common;
+
+use common::checkpoint_tensors;
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
 use ipl::builtin::{evaluate_agent, BuiltinData};
-use ipl::core::nn::CheckpointReader;
 use ipl::core::{Batch, OfflineRL, PlackettLuce, PreferenceBatch, RankingBatch, Transitions, L2};
 use ipl::data::TransitionDataset;
 use ipl::envs::{evaluate, generate_episodes, rank_segments, BoxSpace, PointReach};
@@ -43,16 +45,6 @@ fn learner(width: usize, obs: usize, act: usize, seed: u64) -> IplRank {
         },
     )
     .unwrap()
-}
-
-fn tensors(agent: &IplRank, dir: &std::path::Path) -> Vec<(String, Vec<f32>)> {
-    let path = dir.join("t.safetensors");
-    agent.save(&path).unwrap();
-    let r = CheckpointReader::open(&path).unwrap();
-    r.names()
-        .into_iter()
-        .map(|n| (n.to_string(), r.tensor_any(n).unwrap().1.to_vec()))
-        .collect()
 }
 
 #[test]
@@ -107,12 +99,10 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
         "{mp:?} vs {mr:?}"
     );
     let dir = tempfile::tempdir().unwrap();
-    let (tp, tr) = (
-        tensors(&by_pairs, dir.path()),
-        tensors(&by_rank, dir.path()),
-    );
-    assert_eq!(tp.len(), tr.len());
-    for ((name, x), (_, y)) in tp.iter().zip(&tr) {
+    let tp = checkpoint_tensors(&by_pairs, dir.path(), "pairs.safetensors");
+    let tr = checkpoint_tensors(&by_rank, dir.path(), "rank.safetensors");
+    assert_eq!(tp.keys().collect::<Vec<_>>(), tr.keys().collect::<Vec<_>>());
+    for ((name, x), y) in tp.iter().zip(tr.values()) {
         let worst = x
             .iter()
             .zip(y)

@@ -133,20 +133,16 @@ impl<V: ValueUpdate, P: RankingModel, R: Regularizer> InversePreference<V, P, R>
         let order: Vec<usize> = rankings.order.iter().copied().collect();
         let (model, k) = (&self.preference, flat.layout.segments);
         let objective = |r: T2<GradTape>, layout: &Layout| {
-            let (e, n) = *r.shape();
-            let values = r.as_vec();
+            let (e, values) = (r.shape().0, r.as_vec());
             let loss = model.ranking_loss(r, layout, &order)?;
             // top-1 accuracy: the segment ranked first has the largest implicit return
-            let ret = |row: usize, q: usize, seg: usize| -> f32 {
-                (0..layout.steps)
-                    .map(|t| values[row * n + layout.column(q, seg, t)])
-                    .sum()
-            };
             let top1 = (0..e)
                 .flat_map(|row| (0..layout.queries).map(move |q| (row, q)))
                 .filter(|&(row, q)| {
                     let best = order[q * k];
-                    (0..k).all(|j| j == best || ret(row, q, j) < ret(row, q, best))
+                    let ret = |seg| layout.segment_return(&values, row, q, seg);
+                    let best_return = ret(best);
+                    (0..k).all(|j| j == best || ret(j) < best_return)
                 })
                 .count();
             let mut m = Metrics::new();

@@ -36,6 +36,15 @@ impl Layout {
         (segment * self.queries + query) * self.steps + step
     }
 
+    /// One row's return of one segment, `Σ_t values[row, column(query, segment, t)]`, from a
+    /// row-major `[rows, len()]` matrix of per-step rewards (a row per critic).
+    pub fn segment_return(&self, values: &[f32], row: usize, query: usize, segment: usize) -> f32 {
+        let n = self.len();
+        (0..self.steps)
+            .map(|t| values[row * n + self.column(query, segment, t)])
+            .sum()
+    }
+
     /// All transitions.
     pub fn len(&self) -> usize {
         self.pref_len() + self.replay

@@ -176,19 +176,15 @@ impl PreferenceModel for PlackettLuce {
         let one_first: Vec<usize> = (0..b).flat_map(|_| [0, 1]).collect();
         let w2: Vec<f32> = labels.iter().map(|y| y / b as f32).collect();
         let w1: Vec<f32> = labels.iter().map(|y| (1.0 - y) / b as f32).collect();
+        let (e, r) = (rewards.shape().0, rewards.as_vec());
+        // the likelihoods check the rewards' shape against the layout before `r` is indexed
+        let l2 = self.weighted_nll(rewards.with_empty_tape(), layout, &two_first, &w2)?;
+        let l1 = self.weighted_nll(rewards, layout, &one_first, &w1)?;
         // per-critic logits R2 − R1 for metrics, from the values
-        let (e, n) = *rewards.shape();
-        let r = rewards.as_vec();
-        let ret = |row: usize, q: usize, seg: usize| -> f32 {
-            (0..layout.steps)
-                .map(|t| r[row * n + layout.column(q, seg, t)])
-                .sum()
-        };
+        let ret = |row, q, seg| layout.segment_return(&r, row, q, seg);
         let logits = (0..e)
             .flat_map(|row| (0..b).map(move |q| ret(row, q, 1) - ret(row, q, 0)))
             .collect();
-        let l2 = self.weighted_nll(rewards.with_empty_tape(), layout, &two_first, &w2)?;
-        let l1 = self.weighted_nll(rewards, layout, &one_first, &w1)?;
         Ok((l2.try_add(l1).map_err(backend_err)?, logits))
     }
 }

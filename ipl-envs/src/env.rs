@@ -120,18 +120,22 @@ pub trait Env {
 
 /// Checks an action's length and finiteness; shared by the environments in this crate.
 pub(crate) fn check_action(env: &str, action: &[f32], act_dim: usize) -> Result<()> {
-    if action.len() != act_dim {
-        return Err(IplError::shape(
-            format!("{env} action"),
-            format!("[{act_dim}]"),
-            [action.len()],
-        ));
+    check_vector(&format!("{env} action"), action, act_dim)
+}
+
+/// Checks that `values` (named `what` in the error) has `len` entries, all finite.
+pub(crate) fn check_vector<T>(what: &str, values: &[T], len: usize) -> Result<()>
+where
+    T: Copy + Into<f64> + std::fmt::Display,
+{
+    if values.len() != len {
+        return Err(IplError::shape(what, format!("[{len}]"), [values.len()]));
     }
-    if let Some(index) = action.iter().position(|a| !a.is_finite()) {
+    if let Some(index) = values.iter().position(|&v| !v.into().is_finite()) {
         return Err(IplError::InvalidValue {
-            what: format!("{env} action"),
+            what: what.to_string(),
             index,
-            reason: format!("expected a finite number, got {}", action[index]),
+            reason: format!("expected a finite number, got {}", values[index]),
         });
     }
     Ok(())

@@ -6,7 +6,7 @@
 //! each reset, the task sequence fixed by the construction seed (the reference always uses 0).
 
 use crate::label::label_pairs;
-use crate::python::{call_shim, PyTask};
+use crate::python::{call_shim, sim_err, PyTask};
 use ipl_core::{IplError, Result};
 use ipl_data::{write_preferences_npz, Episode, PreferenceDataset};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2};
@@ -151,7 +151,7 @@ pub struct DatasetReport {
     pub path: PathBuf,
     /// One row per kind.
     pub kinds: Vec<KindStats>,
-    /// Wall-clock seconds for the episodes and for the labelling.
+    /// Wall-clock seconds for the whole dataset: episodes, labelling and writing.
     pub seconds: f64,
 }
 
@@ -257,26 +257,26 @@ pub fn generate_dataset(
 /// solve it.
 #[derive(Debug)]
 pub struct ExpertPolicy {
-    task: String,
+    /// `metaworld <task>`, the name errors carry.
+    name: String,
     policy: Py<PyAny>,
 }
 
 impl ExpertPolicy {
     /// The expert of `task` (e.g. `drawer-open`).
     pub fn new(task: &str) -> Result<Self> {
-        let policy = call_shim(&format!("metaworld {task}"), |_, shim| {
+        let name = format!("metaworld {task}");
+        let policy = call_shim(&name, |_, shim| {
             Ok(shim.getattr("expert_policy")?.call1((task,))?.unbind())
         })?;
-        Ok(Self {
-            task: task.to_string(),
-            policy,
-        })
+        Ok(Self { name, policy })
     }
 
     /// The expert's action for a goal-observable observation.
     pub fn act(&self, obs: &[f32]) -> Result<Vec<f32>> {
         let obs: Vec<f64> = obs.iter().map(|&v| f64::from(v)).collect();
-        call_shim(&format!("metaworld {}", self.task), |py, _| {
+        // no import happens here, so no import lock: this runs once per environment step
+        Python::attach(|py| -> PyResult<Vec<f32>> {
             let a = self
                 .policy
                 .bind(py)
@@ -284,5 +284,6 @@ impl ExpertPolicy {
             let a: Vec<f64> = a.extract()?;
             Ok(a.into_iter().map(|v| v as f32).collect())
         })
+        .map_err(sim_err(&self.name))
     }
 }

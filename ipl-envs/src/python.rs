@@ -50,7 +50,7 @@ fn venv() -> Option<PathBuf> {
 }
 
 /// `PyErr` → [`IplError::Simulator`] naming `env`, with the exception's type and message.
-fn sim_err(env: &str) -> impl Fn(PyErr) -> IplError + '_ {
+pub(crate) fn sim_err(env: &str) -> impl Fn(PyErr) -> IplError + '_ {
     move |e: PyErr| {
         let reason = Python::attach(|py| {
             let tb = e
@@ -70,17 +70,14 @@ fn sim_err(env: &str) -> impl Fn(PyErr) -> IplError + '_ {
 fn shim<'py>(py: Python<'py>) -> PyResult<&'py Bound<'py, PyModule>> {
     let m = SHIM_MODULE.get_or_try_init(py, || -> PyResult<Py<PyModule>> {
         if let Some(v) = venv() {
+            let version = py.version_info();
+            let site_packages = v
+                .join("lib")
+                .join(format!("python{}.{}", version.major, version.minor))
+                .join("site-packages");
             // `site.addsitedir` also runs the venv's .pth files (editable installs, namespaces)
-            let code = CString::new(
-                "import glob, os, site, sys\n\
-                 def add(venv):\n\
-                 \x20   ver = 'python%d.%d' % sys.version_info[:2]\n\
-                 \x20   for p in glob.glob(os.path.join(venv, 'lib', ver, 'site-packages')):\n\
-                 \x20       site.addsitedir(p)\n",
-            )?;
-            let m = PyModule::from_code(py, &code, c"ipl_venv.py", c"ipl_venv")?;
-            m.getattr("add")?
-                .call1((v.to_string_lossy().to_string(),))?;
+            py.import("site")?
+                .call_method1("addsitedir", (site_packages.to_string_lossy().to_string(),))?;
         }
         check_one_mujoco(py)?;
         let code = CString::new(SHIM)?;
@@ -181,17 +178,6 @@ impl PyTask {
                 PyArray1::from_slice(py, qvel),
             );
             self.call_obs(py, "set_state", (p, v))
-        })
-        .map_err(sim_err(&self.name))
-    }
-
-    /// Calls a method of the task that takes no argument and returns a float64 vector (e.g.
-    /// `qpos`); for tests and diagnostics.
-    pub fn vector(&self, method: &str) -> Result<Vec<f64>> {
-        Python::attach(|py| -> PyResult<Vec<f64>> {
-            let v = self.task.bind(py).call_method0(method)?;
-            let v: PyReadonlyArray1<f64> = v.extract()?;
-            Ok(v.as_slice()?.to_vec())
         })
         .map_err(sim_err(&self.name))
     }

@@ -42,6 +42,8 @@
 
 #![cfg(all(feature = "mujoco", feature = "gym"))]
 
+mod common;
+
 use ipl_envs::gym::GymEnv;
 use ipl_envs::mujoco::{Locomotion, LocomotionTask};
 use ipl_envs::Env;
@@ -54,20 +56,6 @@ const VENV_VAR: &str = "IPL_MJ317_VENV";
 const STEPS: usize = 200;
 const REL_TOL: f64 = 1e-6;
 const ABS_TOL: f64 = 1e-6;
-
-fn mj317_venv(test: &str) -> Option<String> {
-    match std::env::var(VENV_VAR) {
-        Ok(v) if !v.is_empty() => Some(v),
-        _ => {
-            eprintln!(
-                "skipping {test}: {VENV_VAR} is unset. Point it at a venv with mujoco==3.17.0 \
-                 and gymnasium==1.4.0 (scripts/setup-python.sh creates .sim/venv-mj317; \
-                 `source .sim/env.sh` exports it)."
-            );
-            None
-        }
-    }
-}
 
 fn assert_close(what: &str, native: f64, gym: f64) {
     let tol = ABS_TOL + REL_TOL * native.abs().max(gym.abs());
@@ -102,12 +90,11 @@ fn restart(native: &mut Locomotion, gym: &mut GymEnv, rng: &mut ChaCha8Rng, epis
 
 fn cross_check(task: LocomotionTask, seed: u64) {
     let id = task.gym_id();
-    let Some(venv) = mj317_venv(id) else {
+    // Selected before the first Python env is built: the interpreter must import mujoco 3.17.0
+    // (see the module docs).
+    let Some(venv) = common::venv(VENV_VAR, id) else {
         return;
     };
-    // Before the first Python env is built: the interpreter must import mujoco 3.17.0 (see the
-    // module docs).
-    ipl_envs::python::use_venv(&venv);
     let mut native = Locomotion::new(task).unwrap();
     let mut gym =
         ipl_envs::gym::make(id, seed).unwrap_or_else(|e| panic!("Gymnasium {id} from {venv}: {e}"));

@@ -3,7 +3,7 @@
 //! Each step below names the Gymnasium code it reproduces: `mujoco_env.py` (`MujocoEnv`) and
 //! `hopper_v5.py`, `walker2d_v5.py`, `half_cheetah_v5.py`.
 
-use crate::env::{check_action, BoxSpace, Env, Step};
+use crate::env::{check_action, check_vector, BoxSpace, Env, Step};
 use ipl_core::{IplError, Result};
 use mujoco_rs::mujoco_c::mjMAXVAL;
 use mujoco_rs::wrappers::mj_data::{MjData, MjtWarning};
@@ -476,20 +476,7 @@ impl Locomotion {
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f32>> {
         let id = self.task.gym_id();
         for (name, values, len) in [("qpos", qpos, self.nq), ("qvel", qvel, self.nv)] {
-            if values.len() != len {
-                return Err(IplError::shape(
-                    format!("{id} {name}"),
-                    format!("[{len}]"),
-                    [values.len()],
-                ));
-            }
-            if let Some(index) = values.iter().position(|x| !x.is_finite()) {
-                return Err(IplError::InvalidValue {
-                    what: format!("{id} {name}"),
-                    index,
-                    reason: format!("expected a finite number, got {}", values[index]),
-                });
-            }
+            check_vector(&format!("{id} {name}"), values, len)?;
         }
         self.write_state(qpos, qvel);
         Ok(self.observation())
