@@ -9,7 +9,9 @@ use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
 use ipl::builtin::{evaluate_agent, BuiltinData};
-use ipl::core::{Batch, OfflineRL, PlackettLuce, PreferenceBatch, RankingBatch, Transitions, L2};
+use ipl::core::{
+    Batch, IplError, OfflineRL, PlackettLuce, PreferenceBatch, RankingBatch, Transitions, L2,
+};
 use ipl::data::TransitionDataset;
 use ipl::envs::{evaluate, generate_episodes, rank_segments, BoxSpace, PointReach};
 use ndarray::{Array1, Array2, Array4, Axis};
@@ -116,6 +118,17 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
     let mut other = learner(16, obs, act, 3);
     let mf = other.update_rankings(&flipped, Some(&transitions)).unwrap();
     assert!((mf["q_loss"] - mr["q_loss"]).abs() > 1e-4);
+    // replay rows wider than the segments are a shape error, not a panic or a silent mix
+    let mut wide = transitions.clone();
+    wide.obs = Array2::zeros((replay, obs + 1));
+    wide.next_obs = Array2::zeros((replay, obs + 1));
+    let mut fresh = learner(16, obs + 1, act, 3);
+    let err = fresh.update_rankings(&ranking, Some(&wide)).unwrap_err();
+    assert!(
+        matches!(err, IplError::Shape { .. }) && err.to_string().contains("replay vs ranking"),
+        "{err}"
+    );
+    assert_eq!(fresh.steps(), 0);
 }
 
 #[test]

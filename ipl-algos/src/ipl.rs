@@ -128,6 +128,15 @@ impl<V: ValueUpdate, P: RankingModel, R: Regularizer> InversePreference<V, P, R>
         rankings.validate()?;
         if let Some(r) = replay {
             r.validate()?;
+            // as `Batch::validate` does for pairs: the flat arrays take one width for all rows
+            let (o, a) = (rankings.obs.shape()[3], rankings.action.shape()[3]);
+            if r.obs_dim() != o || r.act_dim() != a {
+                return Err(IplError::shape(
+                    "replay vs ranking batch",
+                    format!("obs/act widths {o}/{a}"),
+                    (r.obs_dim(), r.act_dim()),
+                ));
+            }
         }
         let flat = flatten_rankings(rankings, replay);
         let order: Vec<usize> = rankings.order.iter().copied().collect();

@@ -75,6 +75,16 @@ fn shim<'py>(py: Python<'py>) -> PyResult<&'py Bound<'py, PyModule>> {
                 .join("lib")
                 .join(format!("python{}.{}", version.major, version.minor))
                 .join("site-packages");
+            if !site_packages.is_dir() {
+                return Err(pyo3::exceptions::PyImportError::new_err(format!(
+                    "the venv {} has no {} for this interpreter (Python {}.{}): run \
+                     scripts/setup-python.sh, or point IPL_SIM_VENV at a venv made by it",
+                    v.display(),
+                    site_packages.display(),
+                    version.major,
+                    version.minor
+                )));
+            }
             // `site.addsitedir` also runs the venv's .pth files (editable installs, namespaces)
             py.import("site")?
                 .call_method1("addsitedir", (site_packages.to_string_lossy().to_string(),))?;
