@@ -28,6 +28,7 @@ fn arrays(with_next: bool) -> D4rlArrays {
 
 #[test]
 fn episode_view_splits_masks_clips_and_drops_the_trailing_episode() {
+    let _children = common::hdf5_io();
     let dir = tempfile::tempdir().unwrap();
     for with_next in [true, false] {
         let path = dir.path().join(format!("d4rl_{with_next}.hdf5"));
@@ -78,6 +79,7 @@ fn episode_view_splits_masks_clips_and_drops_the_trailing_episode() {
 
 #[test]
 fn episode_view_rejects_bad_options_and_files_without_episodes() {
+    let _children = common::hdf5_io();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("d.hdf5");
     arrays(true).write(&path).unwrap();
@@ -136,6 +138,7 @@ fn episode_view_rejects_bad_options_and_files_without_episodes() {
 
 #[test]
 fn qlearning_view_skips_timeout_rows_and_the_last_row() {
+    let _children = common::hdf5_io();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("d.hdf5");
     arrays(true).write(&path).unwrap();
@@ -163,6 +166,7 @@ fn qlearning_view_skips_timeout_rows_and_the_last_row() {
 
 #[test]
 fn written_files_read_back_identically_and_from_episodes_round_trips() {
+    let _children = common::hdf5_io();
     let dir = tempfile::tempdir().unwrap();
     let a = arrays(true);
     let path = dir.path().join("d.hdf5");
@@ -193,6 +197,7 @@ fn written_files_read_back_identically_and_from_episodes_round_trips() {
 
 #[test]
 fn h5py_reads_what_we_write() {
+    let _children = common::spawning();
     let Some(py) = common::python("h5py_reads_what_we_write") else {
         return;
     };
@@ -245,6 +250,7 @@ print(json.dumps(out))
 
 #[test]
 fn python_written_d4rl_file_reads_with_bool_flags_and_ignored_infos() {
+    let _children = common::spawning();
     let Some(py) =
         common::python("python_written_d4rl_file_reads_with_bool_flags_and_ignored_infos")
     else {

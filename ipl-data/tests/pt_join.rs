@@ -33,6 +33,7 @@ fn assert_same(got: &PreferenceDataset, want: &PreferenceDataset) {
 
 #[test]
 fn pt_join_matches_python_and_the_raw_rows_index_by_index() {
+    let _children = common::spawning();
     let Some(dir) = fixtures("pt_join_matches_python_and_the_raw_rows_index_by_index") else {
         return;
     };
@@ -107,6 +108,7 @@ fn pt_join_matches_python_and_the_raw_rows_index_by_index() {
 
 #[test]
 fn uni_rlhf_join_matches_python() {
+    let _children = common::spawning();
     let Some(dir) = fixtures("uni_rlhf_join_matches_python") else {
         return;
     };
@@ -122,6 +124,7 @@ fn uni_rlhf_join_matches_python() {
 
 #[test]
 fn robomimic_follows_h5py_key_order_and_the_reference_episode_view() {
+    let _children = common::spawning();
     let Some(dir) = fixtures("robomimic_follows_h5py_key_order_and_the_reference_episode_view")
     else {
         return;

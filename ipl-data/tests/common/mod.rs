@@ -4,14 +4,35 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+/// HDF5 takes an `flock` on every file it opens, on a descriptor without close-on-exec. A Python
+/// child started while another test thread has an HDF5 file open inherits that descriptor and
+/// holds the lock until it exits, so the thread's next open of the file fails with EAGAIN
+/// ("unable to lock file"). Tests of one binary run as parallel threads: in a binary that both
+/// starts Python and does HDF5 I/O, each test holds this lock, shared ([`hdf5_io`]) while it only
+/// does HDF5 I/O, exclusive ([`spawning`]) for the whole of a test that starts a process.
+static CHILDREN: RwLock<()> = RwLock::new(());
+
+/// Held by a test that does HDF5 I/O and starts no process (see [`CHILDREN`]).
+pub fn hdf5_io() -> RwLockReadGuard<'static, ()> {
+    CHILDREN.read().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Held for the whole of a test that starts a process (see [`CHILDREN`]); never together with
+/// [`hdf5_io`] in one test, which would deadlock.
+pub fn spawning() -> RwLockWriteGuard<'static, ()> {
+    CHILDREN.write().unwrap_or_else(PoisonError::into_inner)
+}
 
 /// The workspace root (the parent of `ipl-data`).
 pub fn workspace() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }
 
-/// A Python interpreter that imports numpy and h5py: `$IPL_PYTHON`, the CI venv
-/// (`${TMPDIR:-/tmp}/ipl-ci-venv`), `/tmp/ipl-venv`, or `python3`. `None` (after printing why)
+/// A Python interpreter that imports numpy and h5py: `$IPL_PYTHON` (`.ci/run` sets it to the
+/// venv of `scripts/setup-python.sh`), `${TMPDIR:-/tmp}/ipl-ci-venv`, `/tmp/ipl-venv`, or
+/// `python3`. `None` (after printing why)
 /// when none does, so the caller can skip.
 pub fn python(test: &str) -> Option<PathBuf> {
     let tmp = std::env::var_os("TMPDIR").map_or(PathBuf::from("/tmp"), PathBuf::from);
