@@ -1,20 +1,29 @@
 //! Online preference-based RL on the built-in task: IPL-SAC (no reward network) next to PEBBLE
-//! (SAC on a learned reward ensemble), same seed, same environment steps, same query budget,
+//! (SAC on a learned reward ensemble), same seeds, same environment steps, same query budget,
 //! both taught by the scripted teacher `1[R1 < R2]` on undiscounted segment returns
 //! (IPL-REFERENCE §4). Evaluated deterministically over 50 episodes next to the scripted expert.
 //!
 //! ```text
-//! cargo run --release --example online [-- --seed S --steps N --budget Q --per-round K
-//!     --every F --hidden W --lambda λ --lr LR --segment L --subsample S (0: none)
-//!     --pref-batch B --methods ipl,pebble[,oracle] --min-target B --soft-target B
-//!     --unbounded B]
+//! cargo run --release --example online [-- --seeds 0,1,2 --steps N --budget Q --per-round K
+//!     --every F --random-steps N --hidden W --critics E --lambda λ --lr LR --segment L
+//!     --subsample S (0: none) --pref-batch B --query-window N (none: whole buffer)
+//!     --chi2-replay-weight W (none: no split)
+//!     --methods ipl,pebble[,oracle] --min-target B --soft-target B --unbounded B
+//!     --init-alpha A --learn-alpha B --target-entropy H (none: −|A|)]
 //! ```
 //!
-//! The defaults are the tuned recipe: 20 000 env steps (1 000 random), a query budget of 400
-//! (25 per round every 1 000 steps, so the last round is at step 16 000), segments of 25 cut to
-//! windows of 13 in IPL's preference batches, `[64, 64]` networks, 3 critics for IPL-SAC (its
-//! disagreement ensemble) and 2 for PEBBLE (plus a 3-member reward ensemble), IPL's χ² weight
-//! λ = 0.03. `oracle` adds SAC on the true reward as a reference row.
+//! The defaults are the recipe of the README's table, the reference's online IPL-SAC config
+//! (IPL-REFERENCE §4.2) scaled to this task: 20 000 env steps (1 000 random), a query budget of
+//! 1 600 (100 per round every 1 000 steps, so the last round is at step 16 000), segments of 25
+//! cut to windows of 13 in IPL's preference batches of 32 pairs, `[64, 64]` networks, 3 critics
+//! for IPL-SAC (its disagreement ensemble) and 2 for PEBBLE (plus a 3-member reward ensemble),
+//! IPL's χ² weight λ = 0.5 (the reference's `chi2_coeff` 0.5 in its old 1/(4c) form) with D_o
+//! weighted 0.5, seeds 0, 1, 2.
+//! `oracle` adds SAC on the true reward as a reference row.
+//!
+//! Per method the table gives, over the seeds, the mean ± std of the final evaluation's mean
+//! return and success rate, and the best point of the seed-mean learning curve (evaluations
+//! every 2 000 steps and the final one; the paper's Table 2 statistic, DECISIONS.md §9).
 
 use anyhow::{bail, Context, Result};
 use ipl::algos::config::{
@@ -30,78 +39,118 @@ use rand::SeedableRng;
 use std::time::Instant;
 
 struct Args {
-    seed: u64,
+    seeds: Vec<u64>,
     online: OnlineConfig,
     hidden: usize,
+    critics: usize,
     methods: Vec<String>,
     sac: SacConfig,
     lambda: f32,
     lr: f64,
+    /// Weight of D_o in IPL's χ² average (`None`: one average over all transitions).
+    chi2_replay_weight: Option<f32>,
 }
 
 fn parse_args() -> Result<Args> {
     let mut a = Args {
-        seed: 0,
+        seeds: vec![0, 1, 2],
         online: OnlineConfig {
             total_steps: 20_000,
             random_steps: 1_000,
             feedback_every: 1_000,
-            queries_per_round: 25,
-            max_feedback: 400,
+            queries_per_round: 100,
+            max_feedback: 1_600,
             segment_len: 25,
             subsample: Some(13),
             uniform_rounds: 1,
             candidate_multiplier: 10,
+            query_window: None,
             replay_batch: 256,
-            pref_batch: 16,
+            pref_batch: 32,
             discount: 0.99,
             eval_every: Some(2_000),
             eval_episodes: 50,
             eval_seed: 1_000_000,
         },
         hidden: 64,
+        critics: 3,
         methods: vec!["ipl".into(), "pebble".into()],
         sac: SacConfig::default(),
-        lambda: 0.03,
+        lambda: 0.5,
         lr: 3e-4,
+        chi2_replay_weight: Some(0.5),
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         let value = it.next().with_context(|| format!("{flag} needs a value"))?;
         let o = &mut a.online;
+        let ctx = || flag.clone();
         match flag.as_str() {
-            "--seed" => a.seed = value.parse().context("--seed")?,
-            "--steps" => o.total_steps = value.parse().context("--steps")?,
-            "--budget" => o.max_feedback = value.parse().context("--budget")?,
-            "--per-round" => o.queries_per_round = value.parse().context("--per-round")?,
-            "--every" => o.feedback_every = value.parse().context("--every")?,
-            "--hidden" => a.hidden = value.parse().context("--hidden")?,
-            "--lambda" => a.lambda = value.parse().context("--lambda")?,
-            "--lr" => a.lr = value.parse().context("--lr")?,
-            "--segment" => o.segment_len = value.parse().context("--segment")?,
-            "--subsample" => o.subsample = value.parse().ok().filter(|s: &usize| *s > 0),
-            "--pref-batch" => o.pref_batch = value.parse().context("--pref-batch")?,
+            "--seed" => a.seeds = vec![value.parse().with_context(ctx)?],
+            "--seeds" => {
+                a.seeds = value
+                    .split(',')
+                    .map(str::parse)
+                    .collect::<Result<_, _>>()
+                    .with_context(ctx)?
+            }
+            "--steps" => o.total_steps = value.parse().with_context(ctx)?,
+            "--random-steps" => o.random_steps = value.parse().with_context(ctx)?,
+            "--budget" => o.max_feedback = value.parse().with_context(ctx)?,
+            "--per-round" => o.queries_per_round = value.parse().with_context(ctx)?,
+            "--every" => o.feedback_every = value.parse().with_context(ctx)?,
+            "--segment" => o.segment_len = value.parse().with_context(ctx)?,
+            "--subsample" => {
+                o.subsample = Some(value.parse().with_context(ctx)?).filter(|s| *s > 0)
+            }
+            "--pref-batch" => o.pref_batch = value.parse().with_context(ctx)?,
+            "--query-window" => {
+                o.query_window = match value.as_str() {
+                    "none" => None,
+                    v => Some(v.parse().with_context(ctx)?),
+                }
+            }
+            "--hidden" => a.hidden = value.parse().with_context(ctx)?,
+            "--critics" => a.critics = value.parse().with_context(ctx)?,
+            "--lambda" => a.lambda = value.parse().with_context(ctx)?,
+            "--lr" => a.lr = value.parse().with_context(ctx)?,
+            "--chi2-replay-weight" => {
+                a.chi2_replay_weight = match value.as_str() {
+                    "none" => None,
+                    v => Some(v.parse().with_context(ctx)?),
+                }
+            }
             "--methods" => a.methods = value.split(',').map(str::to_string).collect(),
-            "--min-target" => a.sac.use_min_target = value.parse().context("--min-target")?,
-            "--soft-target" => a.sac.use_soft_target = value.parse().context("--soft-target")?,
+            "--min-target" => a.sac.use_min_target = value.parse().with_context(ctx)?,
+            "--soft-target" => a.sac.use_soft_target = value.parse().with_context(ctx)?,
             "--unbounded" => {
-                if value.parse().context("--unbounded")? {
+                if value.parse().with_context(ctx)? {
                     a.sac.action_bound = None;
                 }
             }
-            _ => bail!(
-                "unknown flag {flag} (known: --seed --steps --budget --per-round --every \
-                 --hidden --methods ipl,pebble,oracle --soft-target B --unbounded B)"
-            ),
+            "--init-alpha" => a.sac.init_alpha = value.parse().with_context(ctx)?,
+            "--learn-alpha" => a.sac.learn_alpha = value.parse().with_context(ctx)?,
+            "--target-entropy" => {
+                a.sac.target_entropy = match value.as_str() {
+                    "none" => None,
+                    v => Some(v.parse().with_context(ctx)?),
+                }
+            }
+            _ => bail!("unknown flag {flag} (the flags are listed in examples/online.rs)"),
         }
     }
+    if a.seeds.is_empty() {
+        bail!("--seeds needs at least one seed");
+    }
     a.online.validate()?;
+    a.sac.validate()?;
     Ok(a)
 }
 
+/// One method's runs, one per seed.
 struct Row {
     method: &'static str,
-    run: OnlineRun,
+    runs: Vec<OnlineRun>,
     seconds: f64,
     /// Whether the method learns from the labels (the oracle row reads the true reward).
     uses_labels: bool,
@@ -111,10 +160,10 @@ fn train<A: OfflineRL + QueryScorer>(
     name: &'static str,
     agent: &mut A,
     env: &PointReach,
-    args: &Args,
-) -> Result<Row> {
-    let start = Instant::now();
-    let run = run_online(agent, env, &args.online, args.seed, |p| {
+    online: &OnlineConfig,
+    seed: u64,
+) -> Result<OnlineRun> {
+    let run = run_online(agent, env, online, seed, |p| {
         if let Some(r) = p.round {
             let extra = r
                 .metrics
@@ -122,7 +171,7 @@ fn train<A: OfflineRL + QueryScorer>(
                 .map(|a| format!(", reward accuracy {a:.3}"))
                 .unwrap_or_default();
             eprintln!(
-                "{name:>8} step {:>6}: {:?} round, {} queries ({} used){extra}",
+                "{name:>8} seed {seed} step {:>6}: {:?} round, {} queries ({} used){extra}",
                 p.step, r.mode, r.queries, p.queries_used
             );
         }
@@ -130,22 +179,45 @@ fn train<A: OfflineRL + QueryScorer>(
             let m = p.metrics.cloned().unwrap_or_default();
             let get = |k: &str| m.get(k).copied().unwrap_or(f64::NAN);
             eprintln!(
-                "{name:>8} step {:>6}: return {:>7.2}, success {:.2} (α {:.3}, entropy {:.2}, q {:.2})",
+                "{name:>8} seed {seed} step {:>6}: return {:>7.2}, success {:.2} (α {:.3}, \
+                 entropy {:.2}, q {:.2}, implicit-vs-true reward correlation {:.3})",
                 p.step,
                 e.mean_return,
                 e.success_rate,
                 get("alpha"),
                 get("entropy"),
                 get("q"),
+                get("reward_correlation"),
             );
         }
     })?;
-    Ok(Row {
-        method: name,
-        run,
-        seconds: start.elapsed().as_secs_f64(),
-        uses_labels: true,
-    })
+    Ok(run)
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// The best point `(step, mean return)` of the seed-mean learning curve (intermediate
+/// evaluations and the final one; every run has the same evaluation steps).
+fn best_of_mean_curve(runs: &[OnlineRun]) -> (u64, f64) {
+    let curve = |r: &OnlineRun| -> Vec<(u64, f64)> {
+        r.evals
+            .iter()
+            .map(|(s, e)| (*s, e.mean_return))
+            .chain([(r.env_steps, r.final_eval.mean_return)])
+            .collect()
+    };
+    let curves: Vec<_> = runs.iter().map(curve).collect();
+    (0..curves[0].len())
+        .map(|i| {
+            let m = curves.iter().map(|c| c[i].1).sum::<f64>() / curves.len() as f64;
+            (curves[0][i].0, m)
+        })
+        .fold((0, f64::NEG_INFINITY), |b, p| if p.1 > b.1 { p } else { b })
 }
 
 fn main() -> Result<()> {
@@ -162,7 +234,7 @@ fn main() -> Result<()> {
         o.eval_episodes,
         o.eval_seed,
     )?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let space = BoxSpace::symmetric_unit(act_dim);
     let random = evaluate(
         &mut eval_env,
@@ -173,69 +245,87 @@ fn main() -> Result<()> {
 
     let network = NetworkConfig {
         hidden: vec![args.hidden, args.hidden],
-        critic_ensemble: 3,
+        critic_ensemble: args.critics,
         lr: args.lr,
         ..NetworkConfig::default()
     };
+    let td = TdConfig {
+        network: NetworkConfig {
+            critic_ensemble: 2,
+            ..network.clone()
+        },
+        actor_cosine_steps: None,
+    };
     let mut rows = Vec::new();
     let wants = |m: &str| args.methods.iter().any(|x| x == m);
+    let mut each_seed = |method: &'static str,
+                         uses_labels: bool,
+                         one: &mut dyn FnMut(u64) -> Result<OnlineRun>|
+     -> Result<()> {
+        let start = Instant::now();
+        let runs = args.seeds.iter().map(|s| one(*s)).collect::<Result<_>>()?;
+        rows.push(Row {
+            method,
+            runs,
+            seconds: start.elapsed().as_secs_f64(),
+            uses_labels,
+        });
+        Ok(())
+    };
     if wants("ipl") {
         let cfg = IplConfig {
             network: network.clone(),
             lambda: args.lambda,
             ..IplConfig::default()
         };
-        let mut agent = ipl_sac(
-            cfg,
-            args.sac.clone(),
-            Some(0.5),
-            obs_dim,
-            act_dim,
-            args.seed,
-        )?;
-        rows.push(train("IPL-SAC", &mut agent, &env, &args)?);
+        each_seed("IPL-SAC", true, &mut |seed| {
+            let mut agent = ipl_sac(
+                cfg.clone(),
+                args.sac.clone(),
+                args.chi2_replay_weight,
+                obs_dim,
+                act_dim,
+                seed,
+            )?;
+            train("IPL-SAC", &mut agent, &env, o, seed)
+        })?;
     }
     if wants("pebble") {
-        let td = TdConfig {
-            network: NetworkConfig {
-                critic_ensemble: 2,
-                ..network.clone()
-            },
-            actor_cosine_steps: None,
-        };
         let reward = RewardEnsembleConfig {
             hidden: vec![args.hidden, args.hidden],
             ..RewardEnsembleConfig::default()
         };
-        let mut agent = pebble(td, args.sac.clone(), reward, obs_dim, act_dim, args.seed)?;
-        rows.push(train("PEBBLE", &mut agent, &env, &args)?);
+        each_seed("PEBBLE", true, &mut |seed| {
+            let mut agent = pebble(
+                td.clone(),
+                args.sac.clone(),
+                reward.clone(),
+                obs_dim,
+                act_dim,
+                seed,
+            )?;
+            train("PEBBLE", &mut agent, &env, o, seed)
+        })?;
     }
     if wants("oracle") {
-        let td = TdConfig {
-            network: NetworkConfig {
-                critic_ensemble: 2,
-                ..network.clone()
-            },
-            actor_cosine_steps: None,
-        };
-        let mut agent = TwoPhase::new(
-            td,
-            obs_dim,
-            act_dim,
-            args.seed,
-            |c, _, _| Sac::new(args.sac.clone(), act_dim, c.network.lr),
-            |_| Ok(OracleReward),
-        )?;
-        let mut row = train("SAC (true reward)", &mut agent, &env, &args)?;
-        row.uses_labels = false;
-        rows.push(row);
+        each_seed("SAC (true reward)", false, &mut |seed| {
+            let mut agent = TwoPhase::new(
+                td.clone(),
+                obs_dim,
+                act_dim,
+                seed,
+                |c, _, _| Sac::new(args.sac.clone(), act_dim, c.network.lr),
+                |_| Ok(OracleReward),
+            )?;
+            train("SAC", &mut agent, &env, o, seed)
+        })?;
     }
 
     println!(
-        "\nPointReach, seed {}, {} env steps ({} random), query budget {} ({} per round every {} \
-         steps, segments of {}, first round uniform then disagreement among {}× candidates), \
+        "\nPointReach, seeds {:?}, {} env steps ({} random), query budget {} ({} per round every \
+         {} steps, segments of {}, first round uniform then disagreement among {}× candidates), \
          hidden [{}, {}], IPL λ {}, {} deterministic eval episodes\n",
-        args.seed,
+        args.seeds,
         o.total_steps,
         o.random_steps,
         o.max_feedback,
@@ -248,40 +338,38 @@ fn main() -> Result<()> {
         args.lambda,
         o.eval_episodes,
     );
-    println!("| method | queries used | env steps | return | success | wall time (s) |");
-    println!("|---|---:|---:|---:|---:|---:|");
-    let line = |name: &str, q: String, steps: String, e: &EvalStats, t: String| {
+    println!(
+        "| method | queries used | env steps | final return | final success | best of seed-mean \
+         curve (step) | per-seed final returns | wall time (s) |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---|---:|");
+    for r in &rows {
+        let finals: Vec<f64> = r.runs.iter().map(|x| x.final_eval.mean_return).collect();
+        let success: Vec<f64> = r.runs.iter().map(|x| x.final_eval.success_rate).collect();
+        let ((m, s), (sm, ss)) = (mean_std(&finals), mean_std(&success));
+        let (best_step, best) = best_of_mean_curve(&r.runs);
+        let per_seed: Vec<String> = finals.iter().map(|v| format!("{v:.2}")).collect();
+        let queries = if r.uses_labels {
+            r.runs[0].queries_used.to_string()
+        } else {
+            "– (true reward)".into()
+        };
         println!(
-            "| {name} | {q} | {steps} | {:.2} ± {:.2} | {:.2} | {t} |",
+            "| {} | {queries} | {} | {m:.2} ± {s:.2} | {sm:.2} ± {ss:.2} | {best:.2} ({best_step}) \
+             | {} | {:.1} |",
+            r.method,
+            r.runs[0].env_steps,
+            per_seed.join(", "),
+            r.seconds
+        );
+    }
+    let line = |name: &str, e: &EvalStats| {
+        println!(
+            "| {name} | – | – | {:.2} ± {:.2} (episodes) | {:.2} | – | – | – |",
             e.mean_return, e.std_return, e.success_rate
         );
     };
-    for r in &rows {
-        line(
-            r.method,
-            if r.uses_labels {
-                r.run.queries_used.to_string()
-            } else {
-                "– (true reward)".into()
-            },
-            r.run.env_steps.to_string(),
-            &r.run.final_eval,
-            format!("{:.1}", r.seconds),
-        );
-    }
-    line(
-        "scripted expert",
-        "–".into(),
-        "–".into(),
-        &expert,
-        "–".into(),
-    );
-    line(
-        "uniform random",
-        "–".into(),
-        "–".into(),
-        &random,
-        "–".into(),
-    );
+    line("scripted expert", &expert);
+    line("uniform random", &random);
     Ok(())
 }

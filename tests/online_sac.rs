@@ -245,6 +245,7 @@ fn schedule_config() -> OnlineConfig {
         subsample: Some(6),
         uniform_rounds: 2,
         candidate_multiplier: 4,
+        query_window: None,
         replay_batch: 32,
         pref_batch: 4,
         discount: 0.99,
@@ -377,6 +378,34 @@ fn pebble_query_schedule_budget_teacher_labels_and_reward_training() {
 }
 
 #[test]
+fn a_query_window_keeps_candidates_among_the_newest_transitions() {
+    // rounds at steps 100..500 (= replay length then); a window of 60 is 6 segments of 10
+    let cfg = OnlineConfig {
+        query_window: Some(60),
+        ..schedule_config()
+    };
+    let (run, _) = short_run(ipl_agent(3), 3, cfg.clone());
+    check_schedule(&run, &cfg);
+    check_labels(&run, cfg.segment_len);
+    for q in &run.queries {
+        let newest = run.rounds[q.round].step as usize;
+        for s in [q.start_1, q.start_2] {
+            assert!(
+                s >= newest - 60 && s + cfg.segment_len <= newest,
+                "round {} at step {newest} queried a segment at {s}",
+                q.round
+            );
+        }
+    }
+    // without the window some queries reach further back
+    let (whole, _) = short_run(ipl_agent(3), 3, schedule_config());
+    assert!(whole
+        .queries
+        .iter()
+        .any(|q| q.start_1.min(q.start_2) + 60 < whole.rounds[q.round].step as usize));
+}
+
+#[test]
 fn online_runs_are_deterministic_from_the_seed() {
     let cfg = OnlineConfig {
         total_steps: 300,
@@ -416,6 +445,7 @@ fn online_ipl_sac_beats_random_actions_on_point_reach() {
         subsample: Some(13),
         uniform_rounds: 1,
         candidate_multiplier: 10,
+        query_window: None,
         replay_batch: 128,
         pref_batch: 8,
         discount: 0.99,
@@ -475,6 +505,10 @@ fn online_config_rejects_bad_values() {
         },
         OnlineConfig {
             discount: 1.5,
+            ..ok.clone()
+        },
+        OnlineConfig {
+            query_window: Some(9),
             ..ok.clone()
         },
     ];

@@ -463,6 +463,10 @@ pub struct OnlineConfig {
     /// A disagreement round scores `candidate_multiplier × queries` uniform candidates and
     /// keeps the most disputed (the reference's `feedback_sample_multiplier`).
     pub candidate_multiplier: usize,
+    /// Candidate segments lie within the newest `query_window` transitions, so that queries
+    /// compare what the current policy does (PEBBLE's reward model keeps its last 100 episodes
+    /// for this); `None`: the whole replay buffer, as the reference's IPL does.
+    pub query_window: Option<usize>,
     /// Transitions per replay batch.
     pub replay_batch: usize,
     /// Segment pairs per preference batch.
@@ -489,6 +493,7 @@ impl Default for OnlineConfig {
             subsample: Some(13),
             uniform_rounds: 1,
             candidate_multiplier: 10,
+            query_window: None,
             replay_batch: 256,
             pref_batch: 16,
             discount: 0.99,
@@ -501,8 +506,8 @@ impl Default for OnlineConfig {
 
 impl OnlineConfig {
     /// Rejects zero counts, `random_steps` shorter than a segment (the first round needs one
-    /// whole segment) or not below `total_steps`, a subsample outside `2..=segment_len`, and a
-    /// discount outside [0, 1].
+    /// whole segment) or not below `total_steps`, a query window shorter than a segment, a
+    /// subsample outside `2..=segment_len`, and a discount outside [0, 1].
     pub fn validate(&self) -> Result<()> {
         let positive = |v: u64, field: &str| check(v >= 1, field, || "must be at least 1".into());
         positive(self.feedback_every, "online.feedback_every")?;
@@ -539,6 +544,14 @@ impl OnlineConfig {
                 )
             },
         )?;
+        if let Some(w) = self.query_window {
+            check(w >= self.segment_len, "online.query_window", || {
+                format!(
+                    "must hold a segment (at least segment_len {}), got {w}",
+                    self.segment_len
+                )
+            })?;
+        }
         if let Some(s) = self.subsample {
             check(
                 (2..=self.segment_len).contains(&s),

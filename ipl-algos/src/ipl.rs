@@ -288,6 +288,9 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
         "reward".into(),
         r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64,
     );
+    if let Some(c) = replay_reward_correlation(&r_values, e, n, flat) {
+        m.insert("reward_correlation".into(), c);
+    }
     check_finite(&m, ac.steps)?;
     Ok(m)
 }
@@ -373,6 +376,30 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
     }
 }
 
+/// Pearson correlation between the ensemble-mean implicit reward and the true reward on the
+/// replay rows, when they carry one (a diagnostic: IPL never reads the true reward). `None`
+/// with fewer than two replay rows or a constant series.
+fn replay_reward_correlation(r: &[f32], e: usize, n: usize, flat: &Flat) -> Option<f64> {
+    let truth = flat.replay_reward.as_ref()?;
+    let from = flat.layout.pref_len();
+    if truth.len() < 2 || from + truth.len() != n {
+        return None;
+    }
+    let implicit: Vec<f64> = (from..n)
+        .map(|i| (0..e).map(|k| f64::from(r[k * n + i])).sum::<f64>() / e as f64)
+        .collect();
+    let truth: Vec<f64> = truth.iter().map(|v| f64::from(*v)).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mx, my) = (mean(&implicit), mean(&truth));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in implicit.iter().zip(&truth) {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
 /// Turns a non-finite metric into [`IplError::Diverged`] naming it and the step.
 pub(crate) fn check_finite(m: &Metrics, step: u64) -> Result<()> {
     match m.iter().find(|(_, v)| !v.is_finite()) {
@@ -382,5 +409,32 @@ pub(crate) fn check_finite(m: &Metrics, step: u64) -> Result<()> {
             step,
         }),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipl_core::Layout;
+
+    #[test]
+    fn reward_correlation_reads_only_replay_rows_of_the_ensemble_mean() {
+        // one pair of 1-step segments (columns 0, 1), then 3 replay rows; 2 members
+        let flat = Flat {
+            replay_reward: Some(vec![0.0, 1.0, 2.0]),
+            layout: Layout::pairs(1, 1, 3),
+            ..Flat::default()
+        };
+        let r = [9.0, -9.0, 1.0, 2.0, 3.0, -9.0, 9.0, 3.0, 2.0, 7.0];
+        // member mean on replay [2, 2, 5] against [0, 1, 2]: 3 / √(6 · 2) by hand
+        let c = replay_reward_correlation(&r, 2, 5, &flat).unwrap();
+        assert!((c - 3.0 / 12f64.sqrt()).abs() < 1e-12, "{c}");
+        let constant = [0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
+        assert_eq!(replay_reward_correlation(&constant, 2, 5, &flat), None);
+        let unlabelled = Flat {
+            replay_reward: None,
+            ..flat
+        };
+        assert_eq!(replay_reward_correlation(&r, 2, 5, &unlabelled), None);
     }
 }

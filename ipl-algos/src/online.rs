@@ -582,11 +582,21 @@ fn feedback_round<A: QueryScorer + ?Sized>(
 ) -> Result<FeedbackRound> {
     let len = cfg.segment_len;
     let k = cfg.queries_per_round.min(cfg.max_feedback - queries.len());
-    let starts = replay.segment_starts(len);
+    let mut starts = replay.segment_starts(len);
+    if let Some(window) = cfg.query_window {
+        let oldest = replay.len().saturating_sub(window);
+        starts.retain(|&s| s >= oldest);
+    }
     if starts.is_empty() {
+        let (field, place) = match cfg.query_window {
+            Some(w) => ("online.query_window", format!("the newest {w} transitions")),
+            None => ("online.random_steps", "the replay buffer".to_string()),
+        };
         return Err(IplError::config(
-            "online.random_steps",
-            format!("no whole segment of {len} steps in the replay buffer at step {step}"),
+            field,
+            format!(
+                "no whole segment of {len} steps (inside one episode) in {place} at step {step}"
+            ),
         ));
     }
     let mode = if index < cfg.uniform_rounds {
