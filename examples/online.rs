@@ -35,7 +35,9 @@ use ipl::core::OfflineRL;
 use ipl::envs::{
     evaluate, expert_action, observed_goal, BoxSpace, EvalStats, PointReach, PointReachConfig,
 };
+use ipl::experiment::report::{aggregate, mean_std, Curve};
 use rand::SeedableRng;
+use std::path::PathBuf;
 use std::time::Instant;
 
 struct Args {
@@ -194,30 +196,24 @@ fn train<A: OfflineRL + QueryScorer>(
     Ok(run)
 }
 
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
-}
-
 /// The best point `(step, mean return)` of the seed-mean learning curve (intermediate
-/// evaluations and the final one; every run has the same evaluation steps).
-fn best_of_mean_curve(runs: &[OnlineRun]) -> (u64, f64) {
-    let curve = |r: &OnlineRun| -> Vec<(u64, f64)> {
-        r.evals
-            .iter()
-            .map(|(s, e)| (*s, e.mean_return))
-            .chain([(r.env_steps, r.final_eval.mean_return)])
-            .collect()
-    };
-    let curves: Vec<_> = runs.iter().map(curve).collect();
-    (0..curves[0].len())
-        .map(|i| {
-            let m = curves.iter().map(|c| c[i].1).sum::<f64>() / curves.len() as f64;
-            (curves[0][i].0, m)
+/// evaluations and the final one), by the aggregation `ipl report` uses.
+fn best_of_mean_curve(method: &str, runs: &[OnlineRun]) -> Option<(u64, f64)> {
+    let curves: Vec<Curve> = runs
+        .iter()
+        .map(|r| Curve {
+            dir: PathBuf::new(),
+            label: method.to_string(),
+            points: r
+                .evals
+                .iter()
+                .map(|(s, e)| (*s, e.mean_return))
+                .chain([(r.env_steps, r.final_eval.mean_return)])
+                .collect(),
         })
-        .fold((0, f64::NEG_INFINITY), |b, p| if p.1 > b.1 { p } else { b })
+        .collect();
+    let best = aggregate(&curves).first()?.max_of_mean()?;
+    Some((best.0, best.1))
 }
 
 fn main() -> Result<()> {
@@ -347,7 +343,8 @@ fn main() -> Result<()> {
         let finals: Vec<f64> = r.runs.iter().map(|x| x.final_eval.mean_return).collect();
         let success: Vec<f64> = r.runs.iter().map(|x| x.final_eval.success_rate).collect();
         let ((m, s), (sm, ss)) = (mean_std(&finals), mean_std(&success));
-        let (best_step, best) = best_of_mean_curve(&r.runs);
+        let (best_step, best) =
+            best_of_mean_curve(r.method, &r.runs).context("a method without evaluations")?;
         let per_seed: Vec<String> = finals.iter().map(|v| format!("{v:.2}")).collect();
         let queries = if r.uses_labels {
             r.runs[0].queries_used.to_string()
