@@ -7,6 +7,7 @@
 //! cargo run --release --example online [-- --seeds 0,1,2 --steps N --budget Q --per-round K
 //!     --every F --random-steps N --hidden W --critics E --lambda λ --lr LR --segment L
 //!     --subsample S (0: none) --pref-batch B --query-window N (none: whole buffer)
+//!     --updates-per-step U --discount γ
 //!     --chi2-replay-weight W (none: no split)
 //!     --methods ipl,pebble[,oracle] --min-target B --soft-target B --unbounded B
 //!     --init-alpha A --learn-alpha B --target-entropy H (none: −|A|)]
@@ -67,6 +68,7 @@ fn parse_args() -> Result<Args> {
             uniform_rounds: 1,
             candidate_multiplier: 10,
             query_window: None,
+            updates_per_step: 1,
             replay_batch: 256,
             pref_batch: 32,
             discount: 0.99,
@@ -106,6 +108,8 @@ fn parse_args() -> Result<Args> {
                 o.subsample = Some(value.parse().with_context(ctx)?).filter(|s| *s > 0)
             }
             "--pref-batch" => o.pref_batch = value.parse().with_context(ctx)?,
+            "--updates-per-step" => o.updates_per_step = value.parse().with_context(ctx)?,
+            "--discount" => o.discount = value.parse().with_context(ctx)?,
             "--query-window" => {
                 o.query_window = match value.as_str() {
                     "none" => None,

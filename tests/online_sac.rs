@@ -246,6 +246,7 @@ fn schedule_config() -> OnlineConfig {
         uniform_rounds: 2,
         candidate_multiplier: 4,
         query_window: None,
+        updates_per_step: 1,
         replay_batch: 32,
         pref_batch: 4,
         discount: 0.99,
@@ -315,7 +316,10 @@ fn check_schedule(run: &OnlineRun, cfg: &OnlineConfig) {
         run.queries.iter().map(|q| q.round).collect::<Vec<_>>(),
         expect
     );
-    assert_eq!(run.updates, cfg.total_steps - cfg.random_steps);
+    assert_eq!(
+        run.updates,
+        (cfg.total_steps - cfg.random_steps) * cfg.updates_per_step as u64
+    );
     assert_eq!(run.evals.iter().map(|e| e.0).collect::<Vec<_>>(), vec![300]);
 }
 
@@ -406,6 +410,27 @@ fn a_query_window_keeps_candidates_among_the_newest_transitions() {
 }
 
 #[test]
+fn several_updates_per_step_keep_the_schedule_and_change_the_run() {
+    let cfg = OnlineConfig {
+        updates_per_step: 3,
+        ..schedule_config()
+    };
+    let (run, _) = short_run(ipl_agent(6), 6, cfg.clone());
+    // the query schedule, the labels and the update count (3 per step) hold
+    check_schedule(&run, &cfg);
+    check_labels(&run, cfg.segment_len);
+    // the environment is the same but the policy has been trained harder: its actions differ
+    let (one, _) = short_run(ipl_agent(6), 6, schedule_config());
+    let first_policy_step = cfg.random_steps as usize * ACT_DIM;
+    assert_eq!(
+        run.replay.actions()[..first_policy_step],
+        one.replay.actions()[..first_policy_step],
+        "the random phase depends only on the seed"
+    );
+    assert_ne!(run.replay.actions(), one.replay.actions());
+}
+
+#[test]
 fn online_runs_are_deterministic_from_the_seed() {
     let cfg = OnlineConfig {
         total_steps: 300,
@@ -446,6 +471,7 @@ fn online_ipl_sac_beats_random_actions_on_point_reach() {
         uniform_rounds: 1,
         candidate_multiplier: 10,
         query_window: None,
+        updates_per_step: 1,
         replay_batch: 128,
         pref_batch: 8,
         discount: 0.99,
@@ -509,6 +535,10 @@ fn online_config_rejects_bad_values() {
         },
         OnlineConfig {
             query_window: Some(9),
+            ..ok.clone()
+        },
+        OnlineConfig {
+            updates_per_step: 0,
             ..ok.clone()
         },
     ];

@@ -437,8 +437,8 @@ impl RewardEnsembleConfig {
 }
 
 /// The online preference-learning loop (IPL-REFERENCE §4.1): environment steps, feedback
-/// rounds and batch sizes. Every count is in environment steps; one gradient update is made per
-/// step once `random_steps` have been collected.
+/// rounds and batch sizes. Every count is in environment steps; `updates_per_step` gradient
+/// updates are made per step once `random_steps` have been collected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OnlineConfig {
@@ -467,6 +467,9 @@ pub struct OnlineConfig {
     /// compare what the current policy does (PEBBLE's reward model keeps its last 100 episodes
     /// for this); `None`: the whole replay buffer, as the reference's IPL does.
     pub query_window: Option<usize>,
+    /// Gradient updates per environment step once `random_steps` are collected (the
+    /// update-to-data ratio; the reference makes one).
+    pub updates_per_step: usize,
     /// Transitions per replay batch.
     pub replay_batch: usize,
     /// Segment pairs per preference batch.
@@ -494,6 +497,7 @@ impl Default for OnlineConfig {
             uniform_rounds: 1,
             candidate_multiplier: 10,
             query_window: None,
+            updates_per_step: 1,
             replay_batch: 256,
             pref_batch: 16,
             discount: 0.99,
@@ -518,6 +522,7 @@ impl OnlineConfig {
             self.candidate_multiplier as u64,
             "online.candidate_multiplier",
         )?;
+        positive(self.updates_per_step as u64, "online.updates_per_step")?;
         positive(self.replay_batch as u64, "online.replay_batch")?;
         positive(self.pref_batch as u64, "online.pref_batch")?;
         positive(self.eval_episodes as u64, "online.eval_episodes")?;

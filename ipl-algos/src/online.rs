@@ -399,8 +399,8 @@ fn stream(seed: u64, id: u64) -> Rng {
 /// Per environment step: a feedback round first when one is due (steps `random_steps + k ·
 /// feedback_every` while labels are left); then an action (uniform random for the first
 /// `random_steps` steps, else sampled from the policy; clamped to the action space and stored
-/// as executed); then, from step `random_steps` on, one update on a replay batch and a
-/// preference batch.
+/// as executed); then, from step `random_steps` on, `updates_per_step` updates, each on a
+/// replay batch and a preference batch.
 /// Training episodes are reset with seeds drawn from the run's RNG; evaluations are
 /// deterministic and reset episode `i` with `cfg.eval_seed + i`.
 ///
@@ -512,16 +512,18 @@ where
             obs = st.obs;
         }
 
-        // 3. One update on (replay batch, preference batch).
+        // 3. `updates_per_step` updates, each on a fresh (replay batch, preference batch).
         let mut updated = false;
         if step >= cfg.random_steps {
-            let preference = sampler.as_mut().and_then(|s| s.next_batch().preference);
-            let batch = Batch {
-                replay: Some(replay.sample(&mut replay_rng, cfg.replay_batch)?),
-                preference,
-            };
-            last_metrics = agent.update(&batch)?;
-            updates += 1;
+            for _ in 0..cfg.updates_per_step {
+                let preference = sampler.as_mut().and_then(|s| s.next_batch().preference);
+                let batch = Batch {
+                    replay: Some(replay.sample(&mut replay_rng, cfg.replay_batch)?),
+                    preference,
+                };
+                last_metrics = agent.update(&batch)?;
+                updates += 1;
+            }
             updated = true;
         }
 
