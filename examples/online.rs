@@ -13,8 +13,8 @@
 //! ```
 //!
 //! The defaults are the recipe of the README's table: the reference's online IPL-SAC config
-//! (IPL-REFERENCE §4.2) with its horizon-dependent settings scaled to this 50-step task, and
-//! three IPL settings chosen on seeds 1 and 2 (README). 20 000 env steps (1 000 random), a
+//! (IPL-REFERENCE §4.2) with four settings chosen on seeds 1 and 2 for this 50-step task
+//! (the discount, λ, the χ² split and the segment length; README). 20 000 env steps (1 000 random), a
 //! query budget of 4 000 (250 per round every 1 000 steps, so the last round is at step
 //! 16 000) on segments of 10 used whole, discount γ = 0.9 (an effective horizon of a fifth of
 //! the episode, as 0.99 is for MetaWorld's 500 steps; SAC on the true reward does better with

@@ -421,10 +421,10 @@ fn several_updates_per_step_keep_the_schedule_and_change_the_run() {
     check_labels(&run, cfg.segment_len);
     // the environment is the same but the policy has been trained harder: its actions differ
     let (one, _) = short_run(ipl_agent(6), 6, schedule_config());
-    let first_policy_step = cfg.random_steps as usize * ACT_DIM;
+    let random_phase = cfg.random_steps as usize * ACT_DIM;
     assert_eq!(
-        run.replay.actions()[..first_policy_step],
-        one.replay.actions()[..first_policy_step],
+        run.replay.actions()[..random_phase],
+        one.replay.actions()[..random_phase],
         "the random phase depends only on the seed"
     );
     assert_ne!(run.replay.actions(), one.replay.actions());
