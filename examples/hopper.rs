@@ -1,6 +1,6 @@
 //! Evaluates a policy in native MuJoCo Hopper-v5 (feature `mujoco`): uniform random actions
 //! and a zero-torque policy by default, or an agent checkpoint trained on 11-d Hopper
-//! observations, reporting returns and D4RL normalised scores (reference §1.4: deterministic
+//! observations, reporting returns and D4RL normalised scores (docs/algorithm.md §6.1: deterministic
 //! actions, 10 episodes, the 1000-step limit).
 //!
 //! ```text

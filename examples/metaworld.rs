@@ -1,7 +1,7 @@
 //! MetaWorld (v3) from Rust (feature `metaworld`): evaluates the scripted expert and uniform
-//! random actions in an MT1 task (reference §1.4: 500-step episodes, success = any successful
+//! random actions in an MT1 task (docs/algorithm.md §6.1: 500-step episodes, success = any successful
 //! step, the task sequence seeded with 0), and with `--generate DIR` writes the data-scaling
-//! datasets of reference §7.4 for the paper's five tasks.
+//! datasets of docs/algorithm.md §5.5 for the paper's five tasks.
 //!
 //! ```text
 //! scripts/setup-python.sh && source .sim/env.sh

@@ -1,7 +1,7 @@
 //! Online preference-based RL on the built-in task: IPL-SAC (no reward network) next to PEBBLE
 //! (SAC on a learned reward ensemble), same seeds, same environment steps, same query budget,
 //! both taught by the scripted teacher `1[R1 < R2]` on undiscounted segment returns
-//! (IPL-REFERENCE §4). Evaluated deterministically over 50 episodes next to the scripted expert.
+//! (docs/algorithm.md §3.4, §4). Evaluated deterministically over 50 episodes next to the scripted expert.
 //!
 //! ```text
 //! cargo run --release --example online [-- --seeds 0,1,2,3,4 --steps N --budget Q
@@ -13,7 +13,7 @@
 //! ```
 //!
 //! The defaults are the recipe of the README's table: the reference's online IPL-SAC config
-//! (IPL-REFERENCE §4.2) with four settings chosen on seeds 1 and 2 for this 50-step task
+//! (docs/algorithm.md §7.3) with four settings chosen on seeds 1 and 2 for this 50-step task
 //! (the discount, λ, the χ² split and the segment length; README). 20 000 env steps (1 000 random), a
 //! query budget of 4 000 (250 per round every 1 000 steps, so the last round is at step
 //! 16 000) on segments of 10 used whole, discount γ = 0.9 (an effective horizon of a fifth of
@@ -27,19 +27,19 @@
 //!
 //! Per method the table gives, over the seeds, the mean ± std of the final evaluation's mean
 //! return and success rate, and the best point of the seed-mean learning curve (evaluations
-//! every 2 000 steps and the final one; the paper's Table 2 statistic, DECISIONS.md §9).
+//! every 2 000 steps and the final one; the paper's Table 2 statistic, docs/algorithm.md D9).
 
 use anyhow::{bail, Context, Result};
 use ipl::algos::config::{
     IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
 };
-use ipl::algos::online::{ipl_sac, pebble, run_online, OnlineRun, QueryScorer};
 use ipl::algos::{OracleReward, Sac, TwoPhase};
 use ipl::core::OfflineRL;
 use ipl::envs::{
     evaluate, expert_action, observed_goal, BoxSpace, EvalStats, PointReach, PointReachConfig,
 };
 use ipl::experiment::report::{aggregate, mean_std, Curve};
+use ipl::online::{ipl_sac, pebble, run_online, OnlineRun, QueryScorer};
 use rand::SeedableRng;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -211,6 +211,7 @@ fn best_of_mean_curve(method: &str, runs: &[OnlineRun]) -> Option<(u64, f64)> {
         .map(|r| Curve {
             dir: PathBuf::new(),
             label: method.to_string(),
+            metric: "return".to_string(),
             points: r
                 .evals
                 .iter()

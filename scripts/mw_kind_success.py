@@ -4,7 +4,7 @@
     $IPL_PYTHON scripts/mw_kind_success.py [--episodes 100] [--seed 0] [TASK ...]
 
 Prints one JSON line per (task, kind, epsilon) with the rate, mean length and wall time.
-Kinds: the four of reference §7.4 at epsilon 1.0, the reference's "within_env" wrong goal for
+Kinds: the four of docs/algorithm.md §5.5 at epsilon 1.0, the reference's "within_env" wrong goal for
 comparison, and the noise-free expert (epsilon 0).
 """
 import argparse

@@ -4,7 +4,7 @@
 use ipl_core::{Metrics, OfflineRL, Result};
 use ipl_data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
 use ipl_envs::{
-    evaluate, generate_episodes, label_pairs, EvalStats, GeneratorConfig, PointReach,
+    evaluate_lockstep, generate_episodes, label_pairs, EvalStats, GeneratorConfig, PointReach,
     PointReachConfig,
 };
 use serde::{Deserialize, Serialize};
@@ -79,16 +79,17 @@ pub fn train(
     Ok(last)
 }
 
-/// Deterministic evaluation of `agent` on `episodes` PointReach episodes seeded from `seed`.
+/// Deterministic evaluation of `agent` on `episodes` PointReach episodes seeded from `seed`,
+/// all stepped in lockstep (one batched actor forward per time step).
 pub fn evaluate_agent(
     agent: &mut dyn OfflineRL,
     env: &PointReachConfig,
     episodes: usize,
     seed: u64,
 ) -> Result<EvalStats> {
-    let mut env = PointReach::new(env.clone())?;
-    evaluate(
-        &mut env,
+    let mut envs = vec![PointReach::new(env.clone())?; episodes];
+    evaluate_lockstep(
+        &mut envs,
         &mut |obs: &[f32]| agent.act(obs, true),
         episodes,
         seed,

@@ -13,6 +13,7 @@
 
 pub mod builtin;
 pub mod experiment;
+pub mod online;
 
 pub use ipl_algos as algos;
 pub use ipl_core as core;

@@ -4,7 +4,7 @@ use ipl::experiment::plot::plot;
 use ipl::experiment::report::{aggregate, read_curve, report};
 use std::path::{Path, PathBuf};
 
-fn fake_run(root: &Path, name: &str, seed: u64, returns: &[f64]) -> PathBuf {
+fn fake_run(root: &Path, name: &str, seed: u64, scores: &[f64]) -> PathBuf {
     let dir = root.join(format!("{name}-{seed}"));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = ipl::experiment::config::load(
@@ -15,9 +15,14 @@ fn fake_run(root: &Path, name: &str, seed: u64, returns: &[f64]) -> PathBuf {
     std::fs::write(dir.join("config.toml"), cfg.to_toml().unwrap()).unwrap();
     let mut csv = String::from(ipl::experiment::run::EVAL_HEADER);
     csv.push('\n');
-    for (i, r) in returns.iter().enumerate() {
+    // The report reads the paper's metric (score_mean), not the return: make them differ.
+    for (i, r) in scores.iter().enumerate() {
         let step = i as u64 * 10;
-        csv.push_str(&format!("{step},{},{r},0,0,50\n", step + 1));
+        let ret = r - 1000.0;
+        csv.push_str(&format!(
+            "{step},{},{ret},0,0,50,{r},0,d4rl_score\n",
+            step + 1
+        ));
     }
     std::fs::write(dir.join("eval.csv"), csv).unwrap();
     dir
@@ -41,11 +46,11 @@ fn report_gives_final_value_and_max_of_the_seed_mean_with_std() {
     assert_eq!(a.max_of_mean(), Some((10, 4.0, 2.0)));
     let table = report(&dirs).unwrap();
     assert!(
-        table.contains("| A | 2 | 3.00 ± 1.00 | 4.00 ± 2.00 | 10 |"),
+        table.contains("| A | 2 | d4rl_score | 3.00 ± 1.00 | 4.00 ± 2.00 | 10 |"),
         "{table}"
     );
     assert!(
-        table.contains("| B | 1 | 1.00 ± 0.00 | 1.00 ± 0.00 |"),
+        table.contains("| B | 1 | d4rl_score | 1.00 ± 0.00 | 1.00 ± 0.00 |"),
         "{table}"
     );
     // A folder that is not a run is named.
@@ -53,6 +58,30 @@ fn report_gives_final_value_and_max_of_the_seed_mean_with_std() {
     assert!(
         format!("{err:#}").contains("not a run directory"),
         "{err:#}"
+    );
+}
+
+#[test]
+fn report_reads_runs_written_before_the_score_columns_as_returns() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = fake_run(tmp.path(), "Old", 1, &[0.0]);
+    let old = "step,updates,return_mean,return_std,success_rate,length_mean\n0,1,-7.5,0,0,50\n";
+    std::fs::write(dir.join("eval.csv"), old).unwrap();
+    let c = read_curve(&dir).unwrap();
+    assert_eq!(
+        (c.metric.as_str(), c.points.as_slice()),
+        ("return", &[(0, -7.5)][..])
+    );
+    // A row with a column missing names the file, the line and the expected columns.
+    std::fs::write(
+        dir.join("eval.csv"),
+        format!("{}\n0", ipl::experiment::run::EVAL_HEADER),
+    )
+    .unwrap();
+    let err = format!("{:#}", read_curve(&dir).unwrap_err());
+    assert!(
+        err.contains("eval.csv line 2") && err.contains("score_mean"),
+        "{err}"
     );
 }
 

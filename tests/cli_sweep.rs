@@ -33,8 +33,18 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
             sweeps += 1;
             continue;
         }
+        // Without the simulator features the paper presets are refused naming the feature
+        // (docs/algorithm.md §6); with evaluation off they get as far as the missing data.
         let cfg = config::load(f, &[]).unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
         presets += 1;
+        if let Err(e) = cfg.eval_task() {
+            assert!(
+                format!("{e:#}").contains("--features"),
+                "{}: {e:#}",
+                f.display()
+            );
+        }
+        let cfg = config::load(f, &["eval.env=\"none\"".to_string()]).unwrap();
         if matches!(cfg.data, config::DataConfig::Files { .. }) {
             let tmp = tempfile::tempdir().unwrap();
             let err = run::train(
@@ -68,6 +78,9 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
         .len(),
         10 * 4 * 5
     );
+    // The parameter-efficiency table: 5 tasks × 4 models × 4 query budgets × 5 seeds.
+    let pe = expand(Path::new("configs/sweeps/parameter_efficiency.toml"), None).unwrap();
+    assert_eq!(pe.runs.len(), 5 * 4 * 4 * 5);
 }
 
 fn write_sweep(dir: &Path, body: &str) -> PathBuf {

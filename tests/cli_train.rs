@@ -101,7 +101,7 @@ fn a_run_writes_config_git_logs_evals_and_checkpoints() {
         .trim()
         .is_empty());
     assert_eq!(config::load(&out.join("config.toml"), &[]).unwrap(), cfg);
-    // DECISIONS 3: eval after step 0, every multiple of eval_every, and after the last step.
+    // docs/algorithm.md D3: eval after step 0, every multiple of eval_every, and after the last step.
     let eval = std::fs::read_to_string(out.join("eval.csv")).unwrap();
     let steps: Vec<&str> = eval
         .lines()
@@ -144,7 +144,7 @@ fn a_run_writes_config_git_logs_evals_and_checkpoints() {
         .skip(1)
         .map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap())
         .fold(f64::NEG_INFINITY, f64::max);
-    assert_eq!(best["best_return"].parse::<f64>().unwrap(), max);
+    assert_eq!(best["best_score"].parse::<f64>().unwrap(), max);
     // A second run into the same folder without --resume is refused.
     assert!(run::train(&cfg, &opts(&out)).is_err());
 }

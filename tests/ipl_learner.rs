@@ -26,7 +26,7 @@ fn ipl_with(hidden: Vec<usize>, obs: usize, act: usize, seed: u64) -> IplIql {
 
 #[test]
 fn parameter_counts_equal_the_papers() {
-    // IPL-REFERENCE Appendix B: twin critics + V + Gaussian actor (+ reward net for MR).
+    // docs/algorithm.md §8.1: twin critics + V + Gaussian actor (+ reward net for MR).
     assert_eq!(
         ipl_with(vec![256, 256], 11, 3, 0).num_params(),
         278_537,

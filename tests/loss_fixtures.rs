@@ -198,8 +198,20 @@ fn linex_matches_numpy() {
     for c in fixtures()["linex"].as_array().unwrap() {
         let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
         let u = vec![1.0 / pred.len() as f32; pred.len()];
-        let v = t1(&dev, pred).retaped::<GradTape>();
-        let loss = linex_loss(v, &target, num(&c["alpha"]), num(&c["max_z"]), &u).unwrap();
+        let v = t1(&dev, pred);
+        let loss = linex_loss(
+            v.retaped::<GradTape>(),
+            &target,
+            num(&c["alpha"]),
+            num(&c["max_z"]),
+            &u,
+        )
+        .unwrap();
         close(loss.array(), num(&c["loss"]), "linex");
+        let g = loss.backward();
+        let analytic = g.get(&v).as_vec();
+        for (a, e) in analytic.iter().zip(vec1(&c["grad_pred"])) {
+            close(*a, e, "linex gradient");
+        }
     }
 }

@@ -1,4 +1,4 @@
-//! The SAC backend and the online preference-learning loop (IPL-REFERENCE §4): the soft value
+//! The SAC backend and the online preference-learning loop (docs/algorithm.md §3.4, §4): the soft value
 //! target against hand-computed values, the temperature's direction, the query schedule and
 //! budget, the scripted teacher's labels, determinism, and a short run on the built-in task that
 //! beats random actions. (The reparameterised loss's gradient is checked against finite
@@ -7,13 +7,11 @@
 use ipl::algos::config::{
     IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
 };
-use ipl::algos::online::{
-    ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode, QueryScorer,
-};
 use ipl::algos::{ActorCritic, Sac};
 use ipl::core::nn::Rng;
 use ipl::core::{Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
 use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
+use ipl::online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode, QueryScorer};
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
 

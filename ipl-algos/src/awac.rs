@@ -1,7 +1,7 @@
 //! The AWAC backend (Nair et al. 2020) of the parameter-efficient IPL variant: no value
 //! network. `V_targ(s')` is the target critic at one action sampled from the policy, and the
 //! advantage compares the data action with a policy action under the online critic
-//! (IPL-REFERENCE §3.1).
+//! (docs/algorithm.md §3.3).
 
 use crate::config::AwacConfig;
 use crate::flatten::concat_rows;
@@ -80,7 +80,7 @@ impl ValueUpdate for Awac {
     ) -> Result<Vec<f32>> {
         let n = step.len();
         let (obs_dim, act_dim) = (step.obs.len() / n, nets.actor.act_dim());
-        // Q(s, a) with the critics before their step when the learner kept it (quirk 9)
+        // Q(s, a) with the critics before their step when the learner kept it (docs/algorithm.md §9 Q5)
         let q_data = match step.q_online {
             Some(q) => q.to_vec(),
             None => reduce(

@@ -1,10 +1,10 @@
 //! Hyper-parameters as plain, validated data. Defaults and presets follow the paper's tables
-//! (DECISIONS.md 7); every constructor validates before building anything.
+//! (docs/algorithm.md D7); every constructor validates before building anything.
 
 use ipl_core::{IplError, Result};
 use serde::{Deserialize, Serialize};
 
-/// Networks and optimisation shared by every learner (IPL-REFERENCE §1.1, §6.1).
+/// Networks and optimisation shared by every learner (docs/algorithm.md §1.1, §7.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {
@@ -117,7 +117,7 @@ impl IqlConfig {
 pub struct IplConfig {
     /// Networks and optimisation.
     pub network: NetworkConfig,
-    /// Regularisation strength λ: critic loss = preference loss + λ·ψ(r) (DECISIONS.md 2).
+    /// Regularisation strength λ: critic loss = preference loss + λ·ψ(r) (docs/algorithm.md D2).
     pub lambda: f32,
     /// Clamp `V(s')` to `±1/(λ(1 − γ))` before forming implicit rewards.
     pub target_clipping: bool,
@@ -190,7 +190,7 @@ impl TdConfig {
     }
 }
 
-/// The Markovian reward model (MR baseline, IPL-REFERENCE §5.1).
+/// The Markovian reward model (MR baseline, docs/algorithm.md §4.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardModelConfig {
@@ -232,7 +232,7 @@ impl RewardModelConfig {
 pub struct XqlConfig {
     /// Temperature α of the Gumbel regression and of the policy weights `exp(A/α)`.
     pub alpha: f32,
-    /// Upper clip of `z = (q̂ − V)/α` inside the exponential.
+    /// Upper clip of `z = (q̂ − V)/α` inside the exponential (the XQL authors' `max_clip`, 7).
     pub max_z: f32,
     /// Upper clip of the policy weights.
     pub clip_score: f32,
@@ -269,7 +269,7 @@ impl XqlConfig {
     }
 }
 
-/// AWAC's hyper-parameters (IPL-REFERENCE §3).
+/// AWAC's hyper-parameters (docs/algorithm.md §3.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AwacConfig {
@@ -306,7 +306,7 @@ impl AwacConfig {
     }
 }
 
-/// SAC's hyper-parameters (IPL-SAC, IPL-REFERENCE §4.2; and the PEBBLE baseline's TD backend).
+/// SAC's hyper-parameters (IPL-SAC, docs/algorithm.md §3.4; and the PEBBLE baseline's TD backend).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SacConfig {
@@ -370,7 +370,7 @@ impl SacConfig {
     }
 }
 
-/// PEBBLE's reward ensemble (IPL-REFERENCE §4.3): trained on the whole preference buffer after
+/// PEBBLE's reward ensemble (docs/algorithm.md §4.4): trained on the whole preference buffer after
 /// every feedback round.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -436,7 +436,7 @@ impl RewardEnsembleConfig {
     }
 }
 
-/// The online preference-learning loop (IPL-REFERENCE §4.1): environment steps, feedback
+/// The online preference-learning loop (docs/algorithm.md §4.3): environment steps, feedback
 /// rounds and batch sizes. Every count is in environment steps; `updates_per_step` gradient
 /// updates are made per step once `random_steps` have been collected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

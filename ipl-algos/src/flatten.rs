@@ -92,7 +92,7 @@ fn append_replay(f: &mut Flat, replay: Option<&Transitions>) {
 }
 
 /// Flattens the S − 1 transitions of each segment (obs = seg[:, :-1], next = seg[:, 1:]; the last
-/// action is never used, IPL-REFERENCE §2.1) followed by the replay transitions.
+/// action is never used, docs/algorithm.md §2.1) followed by the replay transitions.
 pub fn flatten(pref: Option<&PreferenceBatch>, replay: Option<&Transitions>) -> Flat {
     let mut f = Flat::default();
     if let Some(p) = pref {
@@ -112,7 +112,7 @@ pub fn flatten(pref: Option<&PreferenceBatch>, replay: Option<&Transitions>) -> 
 }
 
 /// All S steps of both segments (`[seg1 (B·S), seg2 (B·S)]`) as `[s, a]` rows, with their layout:
-/// what a reward model sees (the reference's MR sums over S steps, quirk 7).
+/// what a reward model sees (the reference's MR sums over S steps, docs/algorithm.md §9 Q3).
 pub fn segment_steps(p: &PreferenceBatch) -> (Vec<f32>, Layout) {
     let (b, s) = (p.pairs(), p.segment_len());
     let mut sa = Vec::new();

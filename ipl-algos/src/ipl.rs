@@ -14,7 +14,7 @@ use ipl_core::{
 };
 use std::path::Path;
 
-/// The generic inverse preference learner `InversePreference<V, P, R>` (IPL-REFERENCE §2.2).
+/// The generic inverse preference learner `InversePreference<V, P, R>` (docs/algorithm.md §2.2).
 #[derive(Debug, Clone)]
 pub struct InversePreference<V, P, R> {
     cfg: IplConfig,
@@ -246,8 +246,8 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     ac.critic_step(critic_loss)?;
 
     // 5. Actor on D_p ∪ D_o: advantage-weighted log-likelihood with the backend's weights
-    //    (IQL: exp(β(q̂ − V(s))) with the updated V, IPL-REFERENCE §2.2.6), or SAC's
-    //    reparameterised objective against the just-updated critics (§4.2).
+    //    (IQL: exp(β(q̂ − V(s))) with the updated V, docs/algorithm.md §2.6), or SAC's
+    //    reparameterised objective against the just-updated critics (docs/algorithm.md §3.4).
     let u = layout.mean_weights(cfg.policy_replay_weight);
     let (actor_loss, temperature) = match backend.policy_objective() {
         PolicyObjective::WeightedLikelihood => {

@@ -5,8 +5,9 @@
 //!   oracle IQL ([`OracleReward`]) and MR ([`MarkovianReward`]).
 //! - backends: [`Iql`] and [`Xql`] (a learned `V`, [`ValueNet`]) and [`Awac`] (no `V`).
 //! - [`methods`]: one-call constructors for every method.
-//! - [`Sac`] (soft values, reparameterised actor, learned temperature) and [`online`]: online
-//!   preference learning, IPL-SAC ([`ipl_sac`]) and the PEBBLE baseline ([`pebble`]).
+//! - [`Sac`] (soft values, reparameterised actor, learned temperature) for online preference
+//!   learning: IPL-SAC ([`ipl_sac`]) and the PEBBLE baseline ([`pebble`]), trained by the
+//!   online loop of the `ipl` crate (`ipl::online`).
 #![warn(missing_docs)]
 
 pub mod actor_critic;
@@ -15,7 +16,6 @@ pub mod config;
 pub mod flatten;
 pub mod ipl;
 pub mod methods;
-pub mod online;
 pub mod reward;
 pub mod sac;
 pub mod td;
@@ -28,8 +28,7 @@ pub use config::{
     RewardModelConfig, SacConfig, TdConfig, XqlConfig,
 };
 pub use ipl::InversePreference;
-pub use methods::{BackendConfig, LearnerConfig, MethodConfig};
-pub use online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryScorer};
+pub use methods::{ipl_sac, pebble, BackendConfig, IplSac, LearnerConfig, MethodConfig, Pebble};
 pub use reward::{MarkovianReward, OracleReward, RewardEnsemble, RewardSource};
 pub use sac::Sac;
 pub use td::TwoPhase;

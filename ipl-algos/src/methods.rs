@@ -3,10 +3,11 @@
 
 use crate::awac::Awac;
 use crate::config::{
-    AwacConfig, IplConfig, IqlConfig, RewardModelConfig, SacConfig, TdConfig, XqlConfig,
+    AwacConfig, IplConfig, IqlConfig, RewardEnsembleConfig, RewardModelConfig, SacConfig, TdConfig,
+    XqlConfig,
 };
 use crate::ipl::InversePreference;
-use crate::reward::{MarkovianReward, OracleReward};
+use crate::reward::{MarkovianReward, OracleReward, RewardEnsemble};
 use crate::sac::Sac;
 use crate::td::TwoPhase;
 use crate::value_net::{Iql, Xql};
@@ -220,5 +221,51 @@ pub fn oracle_iql(
         seed,
         |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         |_| Ok(OracleReward),
+    )
+}
+
+/// IPL with the SAC backend (online IPL-SAC, docs/algorithm.md §4).
+pub type IplSac = InversePreference<Sac, BradleyTerry, L2>;
+/// PEBBLE: SAC on the mean reward of a reward ensemble (docs/algorithm.md §4).
+pub type Pebble = TwoPhase<Sac, RewardEnsemble>;
+
+/// Builds IPL-SAC; `chi2_replay_weight` is the L2 regulariser's D_o weight.
+pub fn ipl_sac(
+    cfg: IplConfig,
+    sac: SacConfig,
+    chi2_replay_weight: Option<f32>,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+) -> Result<IplSac> {
+    InversePreference::new(
+        cfg,
+        obs_dim,
+        act_dim,
+        seed,
+        |c, _, _| Sac::new(sac, act_dim, c.network.lr),
+        BradleyTerry,
+        L2 {
+            replay_weight: chi2_replay_weight,
+        },
+    )
+}
+
+/// Builds PEBBLE: SAC with TD on the mean of a reward ensemble.
+pub fn pebble(
+    cfg: TdConfig,
+    sac: SacConfig,
+    reward: RewardEnsembleConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+) -> Result<Pebble> {
+    TwoPhase::new(
+        cfg,
+        obs_dim,
+        act_dim,
+        seed,
+        |c, _, _| Sac::new(sac, act_dim, c.network.lr),
+        |rng| RewardEnsemble::new(reward, obs_dim, act_dim, rng),
     )
 }

@@ -29,7 +29,7 @@ pub trait RewardSource {
     fn load(&mut self, r: &CheckpointReader) -> Result<()>;
 }
 
-/// The dataset's own reward (oracle IQL, IPL-REFERENCE §5.2).
+/// The dataset's own reward (oracle IQL, docs/algorithm.md §4.2).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct OracleReward;
 
@@ -65,7 +65,7 @@ impl RewardSource for OracleReward {
 
 /// A Markovian reward network `r̂(s, a)` fit by Bradley-Terry on all S steps of both segments
 /// during the first `reward_steps` updates, read live by the TD step (the reference's MR,
-/// IPL-REFERENCE §5.1 and quirk 7).
+/// docs/algorithm.md §4.1 and §9 Q3).
 #[derive(Debug, Clone)]
 pub struct MarkovianReward {
     cfg: RewardModelConfig,
@@ -153,7 +153,7 @@ impl RewardSource for MarkovianReward {
     }
 }
 
-/// PEBBLE's reward ensemble `r̂_e(s, a)` (IPL-REFERENCE §4.3): `E` Markovian reward networks
+/// PEBBLE's reward ensemble `r̂_e(s, a)` (docs/algorithm.md §4.4): `E` Markovian reward networks
 /// fit together by Bradley-Terry on all S steps of both segments, the BCE averaged over pairs
 /// and **summed** over members. It trains on the whole preference buffer after each feedback
 /// round ([`RewardEnsemble::fit`]), not during the TD updates; the TD step reads the members'

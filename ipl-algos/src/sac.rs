@@ -1,9 +1,9 @@
 //! The SAC backend (Haarnoja et al. 2018) of online IPL-SAC and of the PEBBLE baseline: no value
 //! network, a soft value `V_targ(s') = mean_e (or min_e) Q̄_e(s', a') − α·log π(a'|s')` at one
 //! policy sample `a' ~ π(s')`, policy extraction by the reparameterised objective, and a learned
-//! entropy temperature α (IPL-REFERENCE §4.2).
+//! entropy temperature α (docs/algorithm.md §3.4).
 //!
-//! The policy is the reference's plain Gaussian `N(tanh(MLP(s)), σ)` (not tanh-squashed, §1.1),
+//! The policy is the reference's plain Gaussian `N(tanh(MLP(s)), σ)` (not tanh-squashed, docs/algorithm.md §1.1),
 //! so `log π` is that Gaussian's log-density.
 
 use crate::config::SacConfig;

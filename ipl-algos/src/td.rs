@@ -1,5 +1,5 @@
 //! The two-phase path: TD learning on a known (oracle) or learned (MR) reward, with the same
-//! backends as inverse preference learning (IPL-REFERENCE §5.1, §5.2).
+//! backends as inverse preference learning (docs/algorithm.md §4.1, §4.2).
 
 use crate::actor_critic::ActorCritic;
 use crate::config::TdConfig;
@@ -121,7 +121,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
             self.backend.update_value(&step, &nets, rng)?
         };
 
-        // 2. Actor with the pre-update V (IPL-REFERENCE quirk 8), cosine-scheduled learning rate:
+        // 2. Actor with the pre-update V (docs/algorithm.md §9 Q4), cosine-scheduled learning rate:
         //    weighted log-likelihood, or SAC's reparameterised objective on the current critics.
         let lr = self.actor_lr();
         self.ac.actor_opt.set_lr(lr);

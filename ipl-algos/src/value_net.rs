@@ -169,8 +169,9 @@ impl ValueLoss for Expectile {
     }
 }
 
-/// XQL's Gumbel (linex) loss `e^z − z − 1`, `z = min((q̂ − V)/α, max_z)`, weights
-/// `min(exp(A/α), clip)` (Garg et al. 2023; the paper's Algorithm 1).
+/// XQL's Gumbel (linex) loss `(e^z − z − 1)·e^{−max(max z, −1)}`, `z = min((q̂ − V)/α, max_z)`
+/// (the XQL authors' batch-rescaled form), weights `min(exp(A/α), clip)` (Garg et al. 2023; the
+/// paper's Algorithm 1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gumbel(pub crate::config::XqlConfig);
 

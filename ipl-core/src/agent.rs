@@ -81,7 +81,7 @@ impl StepData<'_> {
 #[derive(Debug, Clone, Default)]
 pub struct ValueStep {
     /// `V(s)` computed before the step, for learners whose actor uses the pre-update value
-    /// (reward-supervised IQL, IPL-REFERENCE §5.1); `None` for backends without a V network.
+    /// (reward-supervised IQL, docs/algorithm.md §4.1); `None` for backends without a V network.
     pub v_before: Option<Vec<f32>>,
     /// Metrics of the step (e.g. `value_loss`).
     pub metrics: Metrics,

@@ -34,7 +34,7 @@ pub struct PreferenceBatch {
     pub action_2: Array3<f32>,
     /// `y = P(segment 2 preferred)` in `[0, 1]`, `[B]`; ties are 0.5.
     pub label: Array1<f32>,
-    /// The constant discount γ used inside segments (no terminal masking, DECISIONS.md 5).
+    /// The constant discount γ used inside segments (no terminal masking, docs/algorithm.md D5).
     pub discount: f32,
 }
 

@@ -2,7 +2,7 @@
 
 /// Column layout of one update's transitions: `[segment 1 of every query (B·T), segment 2 of
 /// every query (B·T), …, segment K of every query, replay (R)]`, with `T = S − 1` transitions per
-/// segment of `S` observations (IPL-REFERENCE §2.1). Pairwise preferences have `K = 2`.
+/// segment of `S` observations (docs/algorithm.md §2.1). Pairwise preferences have `K = 2`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Layout {
     /// Number of queries `B` (segment pairs, or rankings).
@@ -57,7 +57,7 @@ impl Layout {
 
     /// Coefficients `u` with `Σ u_i x_i = (1 − w)·mean(x over D_p) + w·mean(x over D_o)` when a
     /// replay weight `w` is given and there are replay transitions, else `mean(x)`
-    /// (IPL-REFERENCE §2.2: with equal segment sizes ½(mean seg1 + mean seg2) is the D_p mean).
+    /// (docs/algorithm.md §0.2: with equal segment sizes ½(mean seg1 + mean seg2) is the D_p mean).
     pub fn mean_weights(&self, replay_weight: Option<f32>) -> Vec<f32> {
         let (np, nr) = (self.pref_len(), self.replay);
         match replay_weight {

@@ -5,11 +5,15 @@
 //! - [`ValueUpdate`]: what an off-policy backend (IQL, …) contributes.
 //! - [`PreferenceModel`]: how rewards explain preference labels ([`BradleyTerry`]).
 //! - [`Regularizer`]: ψ over implicit rewards ([`L2`]).
+//! - [`Env`]: the environment interface, and the evaluation protocol ([`evaluate`],
+//!   [`evaluate_lockstep`]) that every learner is measured with.
 #![warn(missing_docs)]
 
 pub mod agent;
 pub mod batch;
+pub mod env;
 pub mod error;
+pub mod evaluate;
 pub mod layout;
 pub mod losses;
 pub mod nn;
@@ -19,7 +23,9 @@ pub mod regularizer;
 
 pub use agent::{Metrics, Nets, OfflineRL, PolicyObjective, StepData, ValueStep, ValueUpdate};
 pub use batch::{Batch, PreferenceBatch, Transitions};
+pub use env::{BoxSpace, Env, Step};
 pub use error::{IplError, Result};
+pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
 pub use preference::{BradleyTerry, PreferenceModel};
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};

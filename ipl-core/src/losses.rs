@@ -36,7 +36,7 @@ pub fn expectile_loss(
 }
 
 /// Advantage-weighted-regression weights `min(exp(β·A), clip)` (β the paper's inverse
-/// temperature, DECISIONS.md 7).
+/// temperature, docs/algorithm.md D7).
 pub fn awr_weights(advantages: &[f32], beta: f32, clip: f32) -> Vec<f32> {
     advantages
         .iter()
@@ -65,9 +65,12 @@ pub fn bce_with_logits_mean(
         .map_err(backend_err)
 }
 
-/// XQL's Gumbel regression `Σ_i u_i·(e^{z_i} − z_i − 1)` with `z = min((t − v)/α, max_z)` for a
-/// taped prediction `v` `[N]`: clipping `z` from above keeps the exponential finite (gradient 0
-/// where the clip is active, as `torch.clamp`).
+/// XQL's Gumbel regression with the XQL authors' batch rescaling (docs/algorithm.md §3.2):
+/// `Σ_i u_i·(e^{z_i} − z_i − 1)·e^{−m}` with `z = min((t − v)/α, max_z)` for a taped
+/// prediction `v` `[N]` and `m = max(max_i z_i, −1)` held constant (no gradient through the
+/// scale). The rescaling keeps the loss and its gradient of order one however large the batch's
+/// largest `z`; clipping `z` from above keeps the exponential finite (gradient 0 where the clip is active,
+/// as `torch.clamp`).
 pub fn linex_loss(
     pred: T1<GradTape>,
     target: &[f32],
@@ -82,11 +85,16 @@ pub fn linex_loss(
         .and_then(|d| d.try_div(alpha))
         .and_then(|z| z.try_clamp(f32::NEG_INFINITY, max_z))
         .map_err(backend_err)?;
+    let z_max = z.as_vec().into_iter().fold(f32::NEG_INFINITY, f32::max);
+    let scale = (-z_max.max(-1.0)).exp();
+    let coeff: Vec<f32> = u.iter().map(|u| u * scale).collect();
+    // `z` feeds two terms; the second takes an empty tape of its own so the tape is not
+    // duplicated, and dfdx still sums both terms' gradients into `z`'s id.
     let z2 = z.with_empty_tape();
     z.try_exp()
         .and_then(|e| e.try_sub(z2))
         .and_then(|d| d.try_sub(1.0))
-        .and_then(|d| d.try_mul(t1(&dev, u.to_vec())))
+        .and_then(|d| d.try_mul(t1(&dev, coeff)))
         .and_then(|d| d.try_sum())
         .map_err(backend_err)
 }

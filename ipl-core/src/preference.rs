@@ -20,7 +20,7 @@ pub trait PreferenceModel {
 }
 
 /// Bradley-Terry over undiscounted segment sums: `logit = Σ_t r(seg2) − Σ_t r(seg1)`, BCE with
-/// logits on soft labels, averaged over critics and pairs (IPL-REFERENCE §2.2.3).
+/// logits on soft labels, averaged over critics and pairs (docs/algorithm.md §2.4).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct BradleyTerry;
 

@@ -13,7 +13,7 @@ pub trait Regularizer {
 
 /// The L2 (χ²) regulariser `ψ(r) = (1 − w)·mean_{D_p}(r²) + w·mean_{D_o}(r²)`, means taken over the
 /// critic ensemble too; without a replay weight (or replay data) the plain mean of `r²`
-/// (IPL-REFERENCE §2.2.4).
+/// (docs/algorithm.md §2.5).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct L2 {

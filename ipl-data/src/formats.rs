@@ -458,7 +458,7 @@ pub struct ConvertOptions {
     pub replay: Option<PathBuf>,
     /// For label sets: how to cut the segments.
     pub join: JoinOptions,
-    /// robomimic: observation keys to concatenate, in order (`None`: the IPL-REFERENCE §7.2
+    /// robomimic: observation keys to concatenate, in order (`None`: the docs/algorithm.md §5.3
     /// order, `ROBOMIMIC_OBS_KEYS` of the `hdf5` feature).
     pub obs_keys: Option<Vec<String>>,
 }

@@ -1,5 +1,5 @@
 //! Human preference labels as the Preference Transformer (PT) and Uni-RLHF releases ship them,
-//! and their join with the replay data into segment pairs (IPL-REFERENCE §7.2).
+//! and their join with the replay data into segment pairs (docs/algorithm.md §5.4).
 //!
 //! **Preference Transformer** (`human_label/<task>/`): three pickles, `indices_num{N}[_q{L}]`,
 //! `indices_2_num{N}[_q{L}]` (numpy int32/int64 arrays of segment starts) and `label_human` (a

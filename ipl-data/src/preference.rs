@@ -5,7 +5,7 @@ use ipl_core::{IplError, PreferenceBatch, Result};
 use ndarray::{s, Array1, Array3, ArrayView3};
 
 /// Bound applied to actions when a feedback file is loaded: `±(1 − 1e-5)`, as the reference
-/// buffer does (IPL-REFERENCE §7.1), so that `atanh`-based policies never see `±1`.
+/// buffer does (docs/algorithm.md §5.1), so that `atanh`-based policies never see `±1`.
 pub const ACTION_CLIP: f32 = 1.0 - 1e-5;
 
 /// Segment pairs with preference labels, validated on construction.
@@ -285,7 +285,7 @@ impl PreferenceDataset {
         counts
     }
 
-    /// Keeps the first `k` pairs (the reference's `capacity: K`, IPL-REFERENCE §7.1).
+    /// Keeps the first `k` pairs (the reference's `capacity: K`, docs/algorithm.md §5.1).
     ///
     /// Errors with [`IplError::InvalidConfig`] on field `capacity` when `k == 0` or `k > len()`.
     pub fn with_capacity(self, k: usize) -> Result<Self> {

@@ -1,6 +1,6 @@
 //! The `qlearning_dataset` view of replay data: flat, row-aligned `(s, a, r, s', terminal)`
 //! arrays that the Preference Transformer and Uni-RLHF segment indices address
-//! (IPL-REFERENCE §7.2). The HDF5 readers build it from D4RL files (timeout rows removed) and
+//! (docs/algorithm.md §5.4). The HDF5 readers build it from D4RL files (timeout rows removed) and
 //! robomimic files (last step of every demo removed).
 
 use crate::labels::{HumanLabels, JoinOptions};

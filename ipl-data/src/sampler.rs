@@ -1,6 +1,6 @@
 //! The seeded sampler that yields one [`Batch`] per update step: a preference batch drawn in
 //! epochs from D_p (with subsample augmentation) and a replay batch drawn with replacement from
-//! D_o (IPL-REFERENCE §7.1, §7.3; DECISIONS.md 4).
+//! D_o (docs/algorithm.md §5.1, §5.2, §5.3 and D4).
 
 use crate::preference::PreferenceDataset;
 use crate::transitions::TransitionDataset;
@@ -198,7 +198,7 @@ impl Sampler {
             let indices = &p.order[p.cursor..end];
             p.cursor = end;
             let l = p.data.segment_len();
-            // One start for the whole batch, uniform over all L − s + 1 windows (DECISIONS 4).
+            // One start for the whole batch, uniform over all L − s + 1 windows (docs/algorithm.md D4).
             let start = if p.window == l {
                 0
             } else {

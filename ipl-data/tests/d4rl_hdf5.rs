@@ -1,4 +1,4 @@
-//! D4RL HDF5: the episode view and the qlearning view follow IPL-REFERENCE §7.2/§7.3, what we
+//! D4RL HDF5: the episode view and the qlearning view follow docs/algorithm.md §5.4/§5.3, what we
 //! write reads back identically, and Python's h5py reads what we write.
 #![cfg(feature = "hdf5")]
 

@@ -57,7 +57,7 @@ fn hopper_medium_expert_human_train_has_documented_shape_and_labels() {
 
 #[test]
 fn hopper_eval_file_is_the_last_tenth_of_train() {
-    // IPL-REFERENCE §7.2: the eval split is train[90:100], labels identical.
+    // docs/algorithm.md §5.4: the eval split is train[90:100], labels identical.
     let train = read_preferences_npz(hopper_file("num100_human_train.npz")).unwrap();
     let eval = read_preferences_npz(hopper_file("num100_human_eval.npz")).unwrap();
     assert_eq!(eval.len(), 10);

@@ -167,7 +167,7 @@ fn windows_cover_every_start_and_are_shared_within_a_batch() {
             );
         }
     }
-    // DECISIONS.md 4: all L − s + 1 = 7 windows, including the last (start 6).
+    // docs/algorithm.md D4: all L − s + 1 = 7 windows, including the last (start 6).
     assert_eq!(
         starts.keys().copied().collect::<Vec<_>>(),
         (0..=l - sub).collect::<Vec<_>>()

@@ -8,7 +8,7 @@ back is a float64 numpy vector and every `step` returns
     MetaWorldTask(task, goal_observable, seed) one Meta-World v3 task, new goal at each reset
     RobosuiteTask(env_name, horizon, seed)   robosuite Lift / PickPlaceCan, Panda, sparse reward
     expert_policy(task)                      the scripted Sawyer<Task>V3Policy
-    MetaWorldCollector(task, seed, epsilon)  reference §7.4 step 1, one episode per call
+    MetaWorldCollector(task, seed, epsilon)  docs/algorithm.md §5.5 step 1, one episode per call
 
 Heavy packages are imported inside the classes, so that using gym does not import robosuite.
 Versions (scripts/setup-python.sh): metaworld 3.1.1, robosuite 1.5.2, gymnasium 1.4.0,
@@ -21,7 +21,7 @@ import numpy as np
 
 # Actions are clipped to +-(1 - 1e-5) after the noise, as the reference's datasets are.
 ACTION_EPS = 1e-5
-# Reference §7.4: an episode ends after its 25th step with info["success"].
+# docs/algorithm.md §5.5: an episode ends after its 25th step with info["success"].
 SUCCESS_STEPS_TO_END = 25
 
 
@@ -180,7 +180,7 @@ _WRONG_GOAL_SHIFT = (0.1, 0.2)
 
 
 class MetaWorldCollector:
-    """Reference §7.4 step 1, one episode per `episode(kind)` call.
+    """docs/algorithm.md §5.5 step 1, one episode per `episode(kind)` call.
 
     The data env is goal-hidden (seeded with `seed`, a new goal at each reset). Episode kinds:
       * "expert": the scripted policy acts on a goal-observable twin with the data env's

@@ -12,7 +12,7 @@ pub const EXPERT_KD: f32 = 2.0;
 /// The expert's action `clip(KP·(goal − p) − KD·v, −1, 1)` for a [`PointReach`] observation.
 ///
 /// `goal` is an argument rather than read from `obs` so that the same controller can be pointed
-/// at a wrong goal (the "wrong-goal expert" of reference §7.4); use
+/// at a wrong goal (the "wrong-goal expert" of docs/algorithm.md §5.5); use
 /// [`observed_goal`](crate::point_reach::observed_goal) for the true one.
 ///
 /// [`PointReach`]: crate::PointReach

@@ -1,4 +1,4 @@
-//! MetaWorld-style offline episodes for [`PointReach`] (reference §7.4): expert, noisy expert,
+//! MetaWorld-style offline episodes for [`PointReach`] (docs/algorithm.md §5.5): expert, noisy expert,
 //! wrong-goal expert and uniform-random rollouts.
 
 use crate::env::Env;
@@ -155,7 +155,7 @@ impl GeneratorConfig {
 /// Episode `j` of a kind draws everything (reset seed, wrong goal, noise) from ChaCha8 seeded
 /// with `seed` on a stream made of the kind and `j`, so it does not change when the counts of
 /// other kinds change. Actions are clipped to `±(1 − 1e-5)` after the noise, as in reference
-/// §7.4, and stored as clipped. Every episode runs to the horizon (`terminal = false`);
+/// (docs/algorithm.md §5.5), and stored as clipped. Every episode runs to the horizon (`terminal = false`);
 /// `success` is whether any step succeeded.
 pub fn generate_episodes(
     env_cfg: &PointReachConfig,

@@ -1,4 +1,6 @@
-//! Scripted preference labels on discounted segment returns (reference §7.4, step 2).
+//! The scripted teacher: preference labels on discounted segment returns (docs/algorithm.md
+//! §5). The offline labeller ([`label_pairs`]) and the online loop (`ipl::online`, undiscounted,
+//! γ = 1) both answer with [`teacher_label`].
 
 use ipl_core::{IplError, Result};
 use ipl_data::{Episode, PreferenceDataset};
@@ -16,6 +18,16 @@ pub fn discounted_return(rewards: impl IntoIterator<Item = f32>, gamma: f32) -> 
         weight *= gamma;
     }
     total
+}
+
+/// The scripted teacher's answer for segments with returns `return_1` and `return_2`:
+/// `1[R1 < R2]` (segment 2 preferred), ties → 0, as the reference's comparison script.
+pub fn teacher_label(return_1: f64, return_2: f64) -> f32 {
+    if return_1 < return_2 {
+        1.0
+    } else {
+        0.0
+    }
 }
 
 /// Checks one episode's internal shapes and its dims against the first episode's.
@@ -119,13 +131,7 @@ pub fn label_pairs(
         ));
     }
     let label: Array1<f32> = (0..pairs)
-        .map(|i| {
-            if returns[i] < returns[pairs + i] {
-                1.0
-            } else {
-                0.0
-            }
-        })
+        .map(|i| teacher_label(returns[i], returns[pairs + i]))
         .collect();
     let (obs_1, obs_2) = split_halves(obs, pairs);
     let (action_1, action_2) = split_halves(action, pairs);
@@ -149,5 +155,12 @@ mod tests {
         let r = discounted_return([1.0, 2.0, 4.0], 0.5);
         assert!((r - (1.0 + 1.0 + 1.0)).abs() < 1e-12);
         assert_eq!(discounted_return([3.0, 5.0], 0.0), 3.0);
+    }
+
+    #[test]
+    fn teacher_prefers_the_higher_return_and_breaks_ties_to_segment_one() {
+        assert_eq!(teacher_label(1.0, 2.0), 1.0);
+        assert_eq!(teacher_label(2.0, 1.0), 0.0);
+        assert_eq!(teacher_label(1.5, 1.5), 0.0);
     }
 }

@@ -1,7 +1,8 @@
-//! Environments for ipl: the [`Env`] interface, the built-in pure-Rust continuous-control task
+//! Environments for ipl: implementations of `ipl-core`'s [`Env`] interface (re-exported here
+//! with its evaluator), the built-in pure-Rust continuous-control task
 //! [`PointReach`] with its scripted expert, a MetaWorld-style offline dataset generator
-//! (reference §7.4), a scripted preference labeller on discounted segment returns, and the
-//! evaluation loop of reference §1.4.
+//! (docs/algorithm.md §5), and the scripted teacher that labels segment pairs (offline
+//! datasets and the online loop alike).
 //!
 //! Real simulators sit behind features (none is on by default): `mujoco` (native Hopper,
 //! Walker2d, HalfCheetah on MuJoCo 3.17.0), `gym` (any Gymnasium environment through an embedded
@@ -9,8 +10,6 @@
 //! `robosuite` (Lift and PickPlaceCan). `scripts/setup-python.sh` installs what they need.
 #![warn(missing_docs)]
 
-pub mod env;
-pub mod evaluate;
 pub mod expert;
 pub mod generate;
 #[cfg(feature = "gym")]
@@ -24,13 +23,15 @@ pub mod point_reach;
 #[cfg(feature = "python")]
 pub mod python;
 pub mod rank;
+pub mod registry;
 #[cfg(feature = "robosuite")]
 pub mod robosuite;
 
-pub use env::{BoxSpace, Env, Step};
-pub use evaluate::{evaluate, EvalStats};
 pub use expert::{expert_action, EXPERT_KD, EXPERT_KP};
 pub use generate::{generate_episodes, EpisodeKind, GeneratorConfig};
-pub use label::{discounted_return, label_pairs};
+pub use ipl_core::env::{self, BoxSpace, Env, Step};
+pub use ipl_core::evaluate::{self, evaluate, evaluate_lockstep, EvalStats};
+pub use label::{discounted_return, label_pairs, teacher_label};
 pub use point_reach::{observed_goal, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
 pub use rank::rank_segments;
+pub use registry::{EvalTask, Metric};

@@ -1,8 +1,8 @@
 //! MetaWorld MT1 v3 tasks (feature `metaworld`): the environment, its scripted expert, and the
-//! generator of the paper's data-scaling datasets (IPL-REFERENCE §7.4).
+//! generator of the paper's data-scaling datasets (docs/algorithm.md §5.5).
 //!
 //! MetaWorld on PyPI has only v3 tasks; the paper used v2, so every number produced here is a v3
-//! number (DECISIONS.md 10). Evaluation follows §1.4: 500-step episodes, a new random goal at
+//! number (docs/algorithm.md D10). Evaluation follows docs/algorithm.md §6.1: 500-step episodes, a new random goal at
 //! each reset, the task sequence fixed by the construction seed (the reference always uses 0).
 
 use crate::label::label_pairs;
@@ -31,7 +31,7 @@ pub type MetaWorldEnv = PyTask;
 /// The MT1 task `task` (e.g. `drawer-open`; the `-v3` suffix is added), goal observable or
 /// hidden, seeded with `seed`. `reset(seed)` re-seeds MetaWorld's RNG before drawing the new
 /// object/goal position, so episode `i` of [`evaluate`](fn@crate::evaluate) (seed `seed + i`) is the
-/// same in every evaluation: the fixed evaluation seeding of §1.4.
+/// same in every evaluation: the fixed evaluation seeding of docs/algorithm.md §6.1.
 pub fn make(task: &str, goal_observable: bool, seed: u64) -> Result<MetaWorldEnv> {
     PyTask::build(
         format!("metaworld {task}"),
@@ -40,7 +40,7 @@ pub fn make(task: &str, goal_observable: bool, seed: u64) -> Result<MetaWorldEnv
     )
 }
 
-/// What kind of behaviour produced an episode of the offline data (§7.4 step 1).
+/// What kind of behaviour produced an episode of the offline data (docs/algorithm.md §5.5 step 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DataKind {
@@ -74,7 +74,7 @@ impl DataKind {
     }
 }
 
-/// The generator's parameters (defaults: §7.4).
+/// The generator's parameters (defaults: docs/algorithm.md §5.5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetConfig {
@@ -193,7 +193,7 @@ fn stats(kind: DataKind, episodes: &[Episode]) -> KindStats {
     }
 }
 
-/// Generates the episodes of §7.4 step 1 for `task` (all kinds, `cfg.episodes_per_kind`
+/// Generates the episodes of docs/algorithm.md §5.5 step 1 for `task` (all kinds, `cfg.episodes_per_kind`
 /// each), in [`DataKind::ALL`] order, with their per-kind statistics.
 pub fn generate_episodes(
     task: &str,
@@ -218,7 +218,7 @@ pub fn generate_episodes(
     })
 }
 
-/// §7.4 steps 1 and 2 for `task`: the episodes, then `cfg.pairs` pairs of `cfg.segment_len`
+/// docs/algorithm.md §5.5 steps 1 and 2 for `task`: the episodes, then `cfg.pairs` pairs of `cfg.segment_len`
 /// steps labelled `1[R1 < R2]` on discounted returns, written to `dir/<task>_<pairs>.npz` in the
 /// project's preference format.
 pub fn generate_dataset(

@@ -1,8 +1,8 @@
 //! robosuite tasks with the Panda arm (feature `robosuite`): Lift and PickPlaceCan, the tasks of
 //! the paper's robomimic experiments, with the low-dimensional observation the robomimic data
-//! uses (IPL-REFERENCE §7.2): `object-state`, then the robot's joint positions, their cos and
+//! uses (docs/algorithm.md §5.3): `object-state`, then the robot's joint positions, their cos and
 //! sin, joint velocities, end-effector position and quaternion, gripper positions and
-//! velocities. Sparse reward; an episode ends at success or at the horizon (§1.4).
+//! velocities. Sparse reward; an episode ends at success or at the horizon (docs/algorithm.md §6.1).
 
 use crate::python::PyTask;
 use ipl_core::Result;
@@ -26,7 +26,7 @@ impl RobosuiteTask {
         }
     }
 
-    /// The observation width of §7.2 (49 for Lift, 53 for Can).
+    /// The observation width of docs/algorithm.md §5.3 (49 for Lift, 53 for Can).
     pub fn obs_dim(self) -> usize {
         match self {
             RobosuiteTask::Lift => 49,

@@ -1,5 +1,5 @@
 //! MetaWorld v3 through pyo3 (feature `metaworld`): the MT1 env, the scripted expert, and the
-//! §7.4 dataset generator on a few episodes. Skipped with a message when `IPL_SIM_VENV` is
+//! docs/algorithm.md §5.5 dataset generator on a few episodes. Skipped with a message when `IPL_SIM_VENV` is
 //! unset.
 #![cfg(feature = "metaworld")]
 

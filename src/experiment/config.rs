@@ -6,6 +6,7 @@ use crate::builtin::BuiltinData;
 use anyhow::{anyhow, bail, Context, Result};
 use ipl_algos::MethodConfig;
 use ipl_data::SamplerConfig;
+use ipl_envs::EvalTask;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,25 @@ pub struct RunConfig {
     /// Steps, logging, evaluation, seed.
     #[serde(default)]
     pub train: TrainConfig,
+    /// Where runs are evaluated.
+    #[serde(default)]
+    pub eval: EvalConfig,
+}
+
+/// The evaluation task (docs/algorithm.md §6: deterministic actions, `train.eval_episodes`
+/// episodes with the same episode seeds at every evaluation of a run).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// The task by name ([`ipl_envs::registry::TASK_NAMES`]: `builtin`, `hopper-v5`,
+    /// `metaworld/drawer-open`, `robosuite/lift`, …), or `none` to train without evaluating.
+    /// Unset: the built-in task for built-in data, else the simulator of `data.env`.
+    pub env: Option<String>,
+    /// robosuite only: steps before an episode is cut off (default 1000, robosuite's).
+    pub horizon: Option<usize>,
+    /// Environment copies stepped in lockstep, one batched actor forward per step for all of
+    /// them (default: every episode at once).
+    pub lanes: Option<usize>,
 }
 
 /// The data source, tagged by `source`.
@@ -51,8 +71,8 @@ pub enum DataConfig {
         /// Keep only the first N pairs (the MetaWorld data-scaling experiment).
         #[serde(default)]
         capacity: Option<usize>,
-        /// The environment the data comes from (recorded; evaluating it needs a simulator
-        /// feature, so runs on files are evaluated only when one is built in).
+        /// The data set's name (e.g. `hopper-medium-expert-v2`); it picks the evaluation task
+        /// when `eval.env` is unset ([`EvalTask::default_name_for_data`]).
         #[serde(default)]
         env: Option<String>,
     },
@@ -62,7 +82,7 @@ fn yes() -> bool {
     true
 }
 
-/// The schedule (DECISIONS 3: step ids 0..steps−1; evaluation after step 0, at every multiple
+/// The schedule (docs/algorithm.md D3: step ids 0..steps−1; evaluation after step 0, at every multiple
 /// of `eval_every`, and after the last step).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -97,6 +117,32 @@ impl RunConfig {
         self.name.clone().unwrap_or_else(|| self.method.label())
     }
 
+    /// The evaluation task, resolved from `eval.env` or the data, and checked against the
+    /// simulators this binary was built with; `None` when the run is not evaluated (`eval.env =
+    /// "none"`, or file data whose `data.env` names no known simulator).
+    pub fn eval_task(&self) -> Result<Option<EvalTask>> {
+        let name = match (&self.eval.env, &self.data) {
+            (Some(n), _) if n == "none" => return Ok(None),
+            (Some(n), _) => n.clone(),
+            (None, DataConfig::Builtin { task, .. }) => {
+                return Ok(Some(EvalTask::Builtin(task.env.clone())))
+            }
+            (None, DataConfig::Files { env, .. }) => {
+                match env.as_deref().and_then(EvalTask::default_name_for_data) {
+                    Some(n) => n,
+                    None => return Ok(None),
+                }
+            }
+        };
+        let mut task = EvalTask::parse(&name, self.eval.horizon)?;
+        if let (EvalTask::Builtin(cfg), DataConfig::Builtin { task: data, .. }) =
+            (&mut task, &self.data)
+        {
+            *cfg = data.env.clone();
+        }
+        Ok(Some(task))
+    }
+
     /// Checks what serde cannot: positive frequencies and episode counts.
     pub fn validate(&self) -> Result<()> {
         let t = &self.train;
@@ -109,6 +155,9 @@ impl RunConfig {
             if v == 0 {
                 bail!("invalid config: {k} must be at least 1");
             }
+        }
+        if self.eval.lanes == Some(0) {
+            bail!("invalid config: eval.lanes must be at least 1");
         }
         Ok(())
     }

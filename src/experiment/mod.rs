@@ -1,9 +1,11 @@
 //! Experiments: run configs, `ipl train` (logs, evaluation, checkpoints, resume), `ipl eval`,
 //! `ipl report`, `ipl plot`, `ipl sweep` and the TensorBoard writer. The `ipl` binary's subcommands are thin wrappers
-//! around [`cli`].
+//! around `cli` (feature `cli`, on by default).
 
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod config;
+#[cfg(feature = "cli")]
 pub mod plot;
 pub mod report;
 pub mod run;

@@ -42,6 +42,13 @@ const COLORS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+/// The y axis names the paper's metric of the curves (`eval d4rl_score`, …).
+fn y_label(aggs: &[Aggregate]) -> String {
+    let mut metrics: Vec<&str> = aggs.iter().map(|a| a.metric.as_str()).collect();
+    metrics.dedup();
+    format!("eval {}", metrics.join(" / "))
+}
+
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     aggs: &[Aggregate],
@@ -76,7 +83,7 @@ where
     let mut mesh = chart.configure_mesh();
     if text {
         mesh.x_desc("step")
-            .y_desc("eval return")
+            .y_desc(y_label(aggs))
             .x_label_formatter(&|x| format!("{x:.0}"))
             .y_label_formatter(&|y| format!("{y:.1}"));
     } else {

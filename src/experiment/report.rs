@@ -1,4 +1,4 @@
-//! `ipl report`: aggregate seeds into the paper's two statistics (DECISIONS 9): the final value
+//! `ipl report`: aggregate seeds into the paper's two statistics (docs/algorithm.md D9): the final value
 //! after training and the maximum over the learning curve of the seed mean, each with its std.
 
 use super::run::{CONFIG_FILE, EVAL_FILE};
@@ -6,14 +6,16 @@ use anyhow::{bail, Context, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// One run's learning curve: (step, mean return) per evaluation.
+/// One run's learning curve in the paper's metric: (step, mean score) per evaluation.
 #[derive(Debug, Clone)]
 pub struct Curve {
     /// The run directory.
     pub dir: PathBuf,
     /// The group label (config `name`, else the method label).
     pub label: String,
-    /// (step, return) per evaluation, in step order.
+    /// The metric's name (`d4rl_score`, `success_%`, `return`).
+    pub metric: String,
+    /// (step, mean score over the episodes) per evaluation, in step order.
     pub points: Vec<(u64, f64)>,
 }
 
@@ -24,17 +26,44 @@ pub fn read_curve(dir: &Path) -> Result<Curve> {
     let path = dir.join(EVAL_FILE);
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    // Runs written before the score columns existed report the return.
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let value_col = col("score_mean").or(col("return_mean")).unwrap_or(2);
+    let metric_col = col("metric");
+    let mut metric = "return".to_string();
     let mut points = Vec::new();
-    for line in text.lines().skip(1) {
+    for (i, line) in lines.enumerate() {
         let cols: Vec<&str> = line.split(',').collect();
-        if cols.len() < 3 {
-            bail!("{}: malformed row {line:?}", path.display());
+        let row = i + 2;
+        let (Some(step), Some(value)) = (cols.first(), cols.get(value_col)) else {
+            bail!(
+                "{} line {row}: expected {} columns ({}), got {line:?}",
+                path.display(),
+                header.len(),
+                header.join(",")
+            );
+        };
+        let step = step
+            .parse()
+            .with_context(|| format!("{} line {row}: step {step:?}", path.display()))?;
+        let value = value.parse().with_context(|| {
+            format!(
+                "{} line {row}: {} {value:?}",
+                path.display(),
+                header[value_col]
+            )
+        })?;
+        if let Some(m) = metric_col.and_then(|c| cols.get(c)) {
+            metric = m.to_string();
         }
-        points.push((cols[0].parse()?, cols[2].parse()?));
+        points.push((step, value));
     }
     Ok(Curve {
         dir: dir.to_path_buf(),
         label: cfg.label(),
+        metric,
         points,
     })
 }
@@ -56,6 +85,8 @@ pub struct Aggregate {
     pub label: String,
     /// Seeds (runs) in the group.
     pub seeds: usize,
+    /// The metric of the group's curves.
+    pub metric: String,
     /// (step, mean, std) at every step present in every run.
     pub curve: Vec<(u64, f64, f64)>,
 }
@@ -100,6 +131,7 @@ pub fn aggregate(curves: &[Curve]) -> Vec<Aggregate> {
             Aggregate {
                 label: label.to_string(),
                 seeds: cs.len(),
+                metric: cs[0].metric.clone(),
                 curve,
             }
         })
@@ -109,8 +141,8 @@ pub fn aggregate(curves: &[Curve]) -> Vec<Aggregate> {
 /// The Markdown table of [`aggregate`]d runs.
 pub fn markdown(aggs: &[Aggregate]) -> String {
     let mut s = String::from(
-        "| method | seeds | final return (mean ± std) | max of seed mean (± std) | at step |\n\
-         |---|---|---|---|---|\n",
+        "| method | seeds | metric | final (mean ± std) | max of seed mean (± std) | at step |\n\
+         |---|---|---|---|---|---|\n",
     );
     for a in aggs {
         let f = a
@@ -122,8 +154,8 @@ pub fn markdown(aggs: &[Aggregate]) -> String {
                 (format!("{m:.2} ± {sd:.2}"), st.to_string())
             });
         s.push_str(&format!(
-            "| {} | {} | {f} | {mx} | {at} |\n",
-            a.label, a.seeds
+            "| {} | {} | {} | {f} | {mx} | {at} |\n",
+            a.label, a.seeds, a.metric
         ));
     }
     s

@@ -5,9 +5,9 @@ use super::config::{DataConfig, RunConfig};
 use super::tensorboard::EventWriter;
 use crate::builtin;
 use anyhow::{anyhow, bail, Context, Result};
-use ipl_core::{IplError, Metrics, OfflineRL};
+use ipl_core::{evaluate_lockstep, Env, IplError, Metrics, OfflineRL};
 use ipl_data::{read_preferences_npz, read_transitions_npz, Sampler, SamplerState};
-use ipl_envs::PointReachConfig;
+use ipl_envs::EvalTask;
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -22,12 +22,13 @@ pub const METRICS_FILE: &str = "metrics.csv";
 pub const EVAL_FILE: &str = "eval.csv";
 /// The latest checkpoint (agent, sampler, step), written at every evaluation.
 pub const LAST_CKPT: &str = "last.safetensors";
-/// The checkpoint with the best evaluation return.
+/// The checkpoint with the best evaluation score (the paper's metric, [`EvalRow::score_mean`]).
 pub const BEST_CKPT: &str = "best.safetensors";
 /// Written when a run has finished all its steps (sweeps skip such runs).
 pub const DONE_FILE: &str = "done.json";
 /// The header of [`EVAL_FILE`].
-pub const EVAL_HEADER: &str = "step,updates,return_mean,return_std,success_rate,length_mean";
+pub const EVAL_HEADER: &str =
+    "step,updates,return_mean,return_std,success_rate,length_mean,score_mean,score_std,metric";
 
 /// How to run (what is not part of the experiment's definition).
 #[derive(Debug, Clone, Default)]
@@ -55,6 +56,29 @@ pub struct EvalRow {
     pub success_rate: f64,
     /// Mean episode length.
     pub length_mean: f64,
+    /// Mean over episodes of the paper's metric ([`ipl_envs::Metric`]).
+    pub score_mean: f64,
+    /// Population std over episodes of the paper's metric.
+    pub score_std: f64,
+    /// The metric's name (`d4rl_score`, `success_%`, `return`).
+    pub metric: &'static str,
+}
+
+impl EvalRow {
+    /// The row as `eval.csv` writes it ([`EVAL_HEADER`]), `updates` after the step.
+    pub fn csv(&self, updates: u64) -> String {
+        format!(
+            "{},{updates},{},{},{},{},{},{},{}",
+            self.step,
+            self.return_mean,
+            self.return_std,
+            self.success_rate,
+            self.length_mean,
+            self.score_mean,
+            self.score_std,
+            self.metric
+        )
+    }
 }
 
 /// What a finished (or stopped) run reports.
@@ -66,8 +90,8 @@ pub struct RunSummary {
     pub finished: bool,
     /// The last evaluation.
     pub last_eval: Option<EvalRow>,
-    /// The best evaluation return.
-    pub best_return: Option<f64>,
+    /// The best evaluation score (the paper's metric; the return on the built-in task).
+    pub best_score: Option<f64>,
 }
 
 /// The data, the sampler over it and the evaluation task of a run.
@@ -78,8 +102,77 @@ pub struct Prepared {
     pub obs_dim: usize,
     /// Action width.
     pub act_dim: usize,
-    /// The task evaluations run on (`None`: no simulator for this data).
-    pub eval_env: Option<PointReachConfig>,
+    /// The task evaluations run on (`None`: the run is not evaluated).
+    pub eval_task: Option<EvalTask>,
+}
+
+/// The environment copies a run evaluates with, made once per run (a Python simulator takes
+/// seconds to start) and reset with the run's fixed episode seeds at every evaluation.
+pub struct Evaluator {
+    task: EvalTask,
+    envs: Vec<Box<dyn Env>>,
+    episodes: usize,
+    seed: u64,
+}
+
+impl Evaluator {
+    /// `lanes` copies of `task` (default: one per episode) for `episodes`-episode evaluations;
+    /// episode `i` is reset with `seed + 1_000_003 + i` at every evaluation.
+    pub fn new(task: EvalTask, lanes: Option<usize>, episodes: usize, seed: u64) -> Result<Self> {
+        let lanes = lanes.unwrap_or(episodes).clamp(1, episodes.max(1));
+        let envs = (0..lanes)
+            .map(|j| task.make(seed.wrapping_add(j as u64)))
+            .collect::<ipl_core::Result<Vec<_>>>()?;
+        Ok(Self {
+            task,
+            envs,
+            episodes,
+            seed: seed.wrapping_add(1_000_003),
+        })
+    }
+
+    /// Checks that the task's widths are the data's.
+    pub fn check_widths(&self, obs_dim: usize, act_dim: usize) -> Result<()> {
+        let env = &self.envs[0];
+        if (env.obs_dim(), env.act_dim()) != (obs_dim, act_dim) {
+            bail!(
+                "evaluation task {:?} has obs/act widths {}/{}, the data {obs_dim}/{act_dim}; \
+                 set eval.env to the data's simulator (or \"none\")",
+                env.name(),
+                env.obs_dim(),
+                env.act_dim()
+            );
+        }
+        Ok(())
+    }
+
+    /// One deterministic evaluation of `agent`, reported as after step `step`.
+    pub fn run(&mut self, agent: &mut dyn OfflineRL, step: u64) -> Result<EvalRow> {
+        let s = evaluate_lockstep(
+            &mut self.envs,
+            &mut |obs: &[f32]| agent.act(obs, true),
+            self.episodes,
+            self.seed,
+        )?;
+        let metric = self.task.metric();
+        let scores: Vec<f64> = s
+            .returns
+            .iter()
+            .zip(&s.successes)
+            .map(|(&r, &ok)| metric.episode_score(r, ok))
+            .collect();
+        let (score_mean, score_std) = super::report::mean_std(&scores);
+        Ok(EvalRow {
+            step,
+            return_mean: s.mean_return,
+            return_std: s.std_return,
+            success_rate: s.success_rate,
+            length_mean: s.mean_length,
+            score_mean,
+            score_std,
+            metric: metric.name(),
+        })
+    }
 }
 
 fn need_file(p: &Path, key: &str) -> Result<()> {
@@ -95,6 +188,7 @@ fn need_file(p: &Path, key: &str) -> Result<()> {
 
 /// Builds the data and the sampler of `cfg` from `seed`.
 pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
+    let eval_task = cfg.eval_task()?;
     match &cfg.data {
         DataConfig::Builtin { task, replay } => {
             let data = task.generate(seed)?;
@@ -102,7 +196,7 @@ pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
                 obs_dim: data.transitions.obs_dim(),
                 act_dim: data.transitions.act_dim(),
                 sampler: builtin::sampler(&data, cfg.sampler.clone(), *replay, seed)?,
-                eval_env: Some(task.env.clone()),
+                eval_task,
             })
         }
         DataConfig::Files {
@@ -121,14 +215,17 @@ pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
             }
             let r = replay.as_ref().map(read_transitions_npz).transpose()?;
             let (obs_dim, act_dim) = (p.obs_dim(), p.act_dim());
-            if let Some(env) = env {
-                eprintln!("note: no simulator for {env:?} is built in; the run is not evaluated");
+            if eval_task.is_none() && cfg.eval.env.is_none() {
+                eprintln!(
+                    "note: data.env {env:?} names no known simulator and eval.env is unset; \
+                     the run is not evaluated"
+                );
             }
             Ok(Prepared {
                 sampler: Sampler::new(Some(p), r, cfg.sampler.clone(), seed)?,
                 obs_dim,
                 act_dim,
-                eval_env: None,
+                eval_task,
             })
         }
     }
@@ -211,24 +308,6 @@ fn append(path: &Path, header: &str, row: &str) -> Result<()> {
     Ok(())
 }
 
-/// Deterministic evaluation; the episode seeds are the same at every evaluation of a run.
-pub fn evaluate(
-    agent: &mut dyn OfflineRL,
-    env: &PointReachConfig,
-    episodes: usize,
-    seed: u64,
-    step: u64,
-) -> Result<EvalRow> {
-    let s = builtin::evaluate_agent(agent, env, episodes, seed.wrapping_add(1_000_003))?;
-    Ok(EvalRow {
-        step,
-        return_mean: s.mean_return,
-        return_std: s.std_return,
-        success_rate: s.success_rate,
-        length_mean: s.mean_length,
-    })
-}
-
 /// Runs (or resumes) `cfg` with seed `cfg.train.seed` into `opts.out`.
 pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
     let seed = cfg.train.seed;
@@ -254,6 +333,14 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
         }
     }
     let mut prep = prepare(cfg, seed)?;
+    let mut evaluator = prep
+        .eval_task
+        .clone()
+        .map(|task| Evaluator::new(task, cfg.eval.lanes, t.eval_episodes, seed))
+        .transpose()?;
+    if let Some(e) = &evaluator {
+        e.check_widths(prep.obs_dim, prep.act_dim)?;
+    }
     let mut agent = cfg.method.build(prep.obs_dim, prep.act_dim, seed)?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     std::fs::write(dir.join(CONFIG_FILE), &resolved)?;
@@ -274,7 +361,7 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
         start = get("updates")?.parse()?;
         let st: SamplerState = serde_json::from_str(get("sampler")?)?;
         prep.sampler.restore(&st)?;
-        best = meta.get("best_return").and_then(|s| s.parse().ok());
+        best = meta.get("best_score").and_then(|s| s.parse().ok());
         if let Some(w) = meta.get("window") {
             let (n, bits): (u64, std::collections::BTreeMap<String, u64>) =
                 serde_json::from_str(w)?;
@@ -377,21 +464,15 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
             window_n = 0;
         }
         if i % t.eval_every == 0 || updates == t.steps {
-            if let Some(env) = &prep.eval_env {
-                let e = evaluate(agent.as_mut(), env, t.eval_episodes, seed, i)?;
-                append(
-                    &dir.join(EVAL_FILE),
-                    EVAL_HEADER,
-                    &format!(
-                        "{i},{updates},{},{},{},{}",
-                        e.return_mean, e.return_std, e.success_rate, e.length_mean
-                    ),
-                )?;
+            if let Some(evaluator) = evaluator.as_mut() {
+                let e = evaluator.run(agent.as_mut(), i)?;
+                append(&dir.join(EVAL_FILE), EVAL_HEADER, &e.csv(updates))?;
                 tb.scalar("eval/return", i, e.return_mean as f32)?;
                 tb.scalar("eval/success_rate", i, e.success_rate as f32)?;
+                tb.scalar(&format!("eval/{}", e.metric), i, e.score_mean as f32)?;
                 bar.set_message(format!("eval {:.2} (step {i})", e.return_mean));
-                if best.is_none_or(|b| e.return_mean > b) {
-                    best = Some(e.return_mean);
+                if best.is_none_or(|b| e.score_mean > b) {
+                    best = Some(e.score_mean);
                     save_checkpoint(
                         agent.as_ref(),
                         &best_path,
@@ -413,7 +494,7 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
                     updates,
                     finished: false,
                     last_eval,
-                    best_return: best,
+                    best_score: best,
                 });
             }
         }
@@ -444,7 +525,7 @@ fn meta(
         ),
     ];
     if let Some(b) = best {
-        m.push(("best_return", b.to_string()));
+        m.push(("best_score", b.to_string()));
     }
     m
 }
@@ -459,14 +540,16 @@ fn finish(
     let done = serde_json::json!({
         "updates": updates,
         "final_return": last_eval.map(|e| e.return_mean),
-        "best_return": best,
+        "final_score": last_eval.map(|e| e.score_mean),
+        "metric": last_eval.map(|e| e.metric),
+        "best_score": best,
     });
     std::fs::write(dir.join(DONE_FILE), format!("{done}\n"))?;
     Ok(RunSummary {
         updates,
         finished: updates >= steps,
         last_eval,
-        best_return: best,
+        best_score: best,
     })
 }
 
@@ -478,20 +561,20 @@ pub fn eval_run(dir: &Path, which: &str, episodes: Option<usize>) -> Result<Eval
         bail!("{} does not exist", path.display());
     }
     let prep = prepare(&cfg, cfg.train.seed)?;
-    let env = prep
-        .eval_env
-        .clone()
-        .ok_or_else(|| anyhow!("no simulator is built in for this run's data"))?;
+    let task = prep.eval_task.clone().ok_or_else(|| {
+        anyhow!(
+            "{}: the run has no evaluation task (eval.env = \"none\", or data.env names no \
+             known simulator); set eval.env in its config",
+            dir.display()
+        )
+    })?;
+    let episodes = episodes.unwrap_or(cfg.train.eval_episodes);
+    let mut evaluator = Evaluator::new(task, cfg.eval.lanes, episodes, cfg.train.seed)?;
+    evaluator.check_widths(prep.obs_dim, prep.act_dim)?;
     let mut agent = cfg
         .method
         .build(prep.obs_dim, prep.act_dim, cfg.train.seed)?;
     agent.load(&path)?;
     let step = agent.steps().saturating_sub(1);
-    evaluate(
-        agent.as_mut(),
-        &env,
-        episodes.unwrap_or(cfg.train.eval_episodes),
-        cfg.train.seed,
-        step,
-    )
+    evaluator.run(agent.as_mut(), step)
 }

@@ -5,7 +5,7 @@
 //! ([`Adam`]), Polyak averaging ([`polyak`]), orthogonal initialisation and safetensors
 //! checkpoints ([`CheckpointWriter`], [`CheckpointReader`]). Ensembles are a leading dimension, so
 //! the twin critics run as one batched matmul. A faster kernel source can replace dfdx here
-//! without touching the algorithms (DECISIONS.md, "Performance facts").
+//! without touching the algorithms (docs/algorithm.md §11.1).
 
 mod actor;
 mod adam;

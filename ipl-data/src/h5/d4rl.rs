@@ -2,7 +2,7 @@
 //! `terminals [N]`, `timeouts [N]`, optionally `next_observations [N, o]`; `infos/*`,
 //! `metadata/*` and any other member are ignored.
 //!
-//! Two views (IPL-REFERENCE §7.2, §7.3):
+//! Two views (docs/algorithm.md §5.4, §5.3):
 //! * the **episode view** of the reference `D4RLDataset`: episodes end at `terminals` or
 //!   `timeouts`; every row of a complete episode is a transition with discount
 //!   `γ·(1 − terminal)`; the final next observation of an episode is `next_observations[i]`

@@ -4,10 +4,10 @@
 //!
 //! Demos are taken in the order h5py lists `f["data"].keys()` for these files — bytewise name
 //! order, `demo_0, demo_1, demo_10, demo_100, …` — and the low-dimensional observation keys are
-//! concatenated in a configurable order ([`ROBOMIMIC_OBS_KEYS`] by default, IPL-REFERENCE §7.2).
+//! concatenated in a configurable order ([`ROBOMIMIC_OBS_KEYS`] by default, docs/algorithm.md §5.3).
 //!
 //! Two views:
-//! * **episodes** (the reference `RobomimicDataset`, §7.3): observations `obs[0..T]` then the
+//! * **episodes** (the reference `RobomimicDataset`, docs/algorithm.md §5.3): observations `obs[0..T]` then the
 //!   final `next_obs[T − 1]`; actions clipped to `±(1 − 1e-5)`; the sparse reward as stored;
 //!   `done = dones` with `done[T − 1]` forced true; discount `γ·(1 − done)`;
 //! * the **`qlearning_robosuite_dataset` view** PT's robomimic indices address: the demos
@@ -82,7 +82,7 @@ impl RobomimicDemo {
         self.len() == 0
     }
 
-    /// The demo as an [`Episode`] ending in a terminal state (§7.3: the last step of every demo
+    /// The demo as an [`Episode`] ending in a terminal state (docs/algorithm.md §5.3: the last step of every demo
     /// is terminal); actions unclipped. An [`Episode`] cannot mark a `done` before its last
     /// step: use [`read_robomimic`] when mid-demo `dones` must give discount 0.
     pub fn to_episode(&self) -> Episode {

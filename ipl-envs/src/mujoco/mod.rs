@@ -55,11 +55,11 @@ pub use locomotion::{
 /// D4RL's reference returns `[random, expert]` for `task`: `REF_MIN_SCORE` and `REF_MAX_SCORE`
 /// in `d4rl/infos.py`. The same values cover the v0, v1 and v2 datasets of each task.
 pub fn d4rl_reference_returns(task: LocomotionTask) -> [f64; 2] {
-    match task {
-        LocomotionTask::Hopper => [-20.272305, 3234.3],
-        LocomotionTask::Walker2d => [1.629008, 4592.3],
-        LocomotionTask::HalfCheetah => [-280.178953, 12135.0],
-    }
+    crate::registry::D4RL_REFERENCE_RETURNS
+        .iter()
+        .find(|(name, _)| *name == task.name())
+        .map(|(_, r)| *r)
+        .expect("every locomotion task has D4RL reference returns")
 }
 
 /// D4RL's normalised score of an undiscounted episode return, on the scale **×100**:

@@ -1,6 +1,9 @@
-//! The environment interface every evaluator and generator in ipl drives.
+//! The environment interface every evaluator, generator and online loop in ipl drives.
+//!
+//! It lives in `ipl-core` because it is an interface: simulators implement it in `ipl-envs`
+//! (or in a user's crate), and the learners and the online loop only see the trait.
 
-use ipl_core::{IplError, Result};
+use crate::error::{IplError, Result};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -118,13 +121,38 @@ pub trait Env {
     fn step(&mut self, action: &[f32]) -> Result<Step>;
 }
 
-/// Checks an action's length and finiteness; shared by the environments in this crate.
-pub(crate) fn check_action(env: &str, action: &[f32], act_dim: usize) -> Result<()> {
+/// A boxed environment is an environment, so `Vec<Box<dyn Env>>` can be evaluated in lockstep.
+impl<E: Env + ?Sized> Env for Box<E> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn obs_dim(&self) -> usize {
+        (**self).obs_dim()
+    }
+    fn act_dim(&self) -> usize {
+        (**self).act_dim()
+    }
+    fn action_space(&self) -> &BoxSpace {
+        (**self).action_space()
+    }
+    fn max_episode_steps(&self) -> usize {
+        (**self).max_episode_steps()
+    }
+    fn reset(&mut self, seed: u64) -> Result<Vec<f32>> {
+        (**self).reset(seed)
+    }
+    fn step(&mut self, action: &[f32]) -> Result<Step> {
+        (**self).step(action)
+    }
+}
+
+/// Checks an action's length and finiteness: what every [`Env::step`] must do before stepping.
+pub fn check_action(env: &str, action: &[f32], act_dim: usize) -> Result<()> {
     check_vector(&format!("{env} action"), action, act_dim)
 }
 
 /// Checks that `values` (named `what` in the error) has `len` entries, all finite.
-pub(crate) fn check_vector<T>(what: &str, values: &[T], len: usize) -> Result<()>
+pub fn check_vector<T>(what: &str, values: &[T], len: usize) -> Result<()>
 where
     T: Copy + Into<f64> + std::fmt::Display,
 {

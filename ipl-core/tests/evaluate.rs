@@ -1,7 +1,7 @@
 //! The evaluator on a tiny environment whose statistics can be computed by hand.
 
+use ipl_core::{evaluate, evaluate_lockstep, BoxSpace, Env, Step};
 use ipl_core::{IplError, Result};
-use ipl_envs::{evaluate, BoxSpace, Env, Step};
 
 /// Episode length is `1 + seed % 3`; reward is the action received (so an unclamped action
 /// shows up in the return); success only at the second step.
@@ -84,4 +84,42 @@ fn policy_sees_each_observation_and_errors_propagate() {
     ));
     let mut ok = |_: &[f32]| -> Result<Vec<f32>> { Ok(vec![0.0]) };
     assert!(evaluate(&mut toy(), &mut ok, 0, 0).is_err());
+}
+
+#[test]
+fn lockstep_gives_the_sequential_statistics_with_one_batched_call_per_step() {
+    // A row-wise policy whose action depends on the observation: a = 0.1 · (obs + 1).
+    let row_policy = |obs: &[f32]| -> Vec<f32> { obs.iter().map(|o| 0.1 * (o + 1.0)).collect() };
+    let mut one = |obs: &[f32]| -> Result<Vec<f32>> { Ok(row_policy(obs)) };
+    let sequential = evaluate(&mut toy(), &mut one, 7, 4).unwrap();
+    for lanes in [1, 3, 7, 10] {
+        let mut envs: Vec<Toy> = (0..lanes).map(|_| toy()).collect();
+        let mut calls = 0usize;
+        let mut batch_sizes = Vec::new();
+        let mut batched = |obs: &[f32]| -> Result<Vec<f32>> {
+            calls += 1;
+            batch_sizes.push(obs.len());
+            Ok(row_policy(obs))
+        };
+        let stats = evaluate_lockstep(&mut envs, &mut batched, 7, 4).unwrap();
+        assert_eq!(stats, sequential, "lanes {lanes}");
+        // Episodes last at most 3 steps: each wave takes at most 3 calls, and the first call
+        // of a wave sees every copy of it.
+        let waves = 7usize.div_ceil(lanes.min(7));
+        assert!(calls <= 3 * waves, "lanes {lanes}: {calls} calls");
+        assert_eq!(batch_sizes[0], lanes.min(7), "lanes {lanes}");
+    }
+}
+
+#[test]
+fn lockstep_refuses_no_copy_and_a_wrong_length_action() {
+    let mut ok = |obs: &[f32]| -> Result<Vec<f32>> { Ok(vec![0.0; obs.len()]) };
+    let mut none: Vec<Toy> = Vec::new();
+    assert!(evaluate_lockstep(&mut none, &mut ok, 2, 0).is_err());
+    let mut short = |_: &[f32]| -> Result<Vec<f32>> { Ok(vec![0.0]) };
+    let mut envs = vec![toy(), toy()];
+    assert!(matches!(
+        evaluate_lockstep(&mut envs, &mut short, 2, 0),
+        Err(IplError::Shape { .. })
+    ));
 }

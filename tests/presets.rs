@@ -1,0 +1,159 @@
+//! Every shipped preset against the paper (docs/algorithm.md §7, §8.1): parameter counts of the
+//! built agent, and the hyper-parameters a comparison of methods must share, so a preset cannot
+//! drift from the paper silently.
+
+use ipl::algos::{BackendConfig, LearnerConfig};
+use ipl::experiment::config::{self, DataConfig, RunConfig};
+use std::path::{Path, PathBuf};
+
+fn tomls(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            tomls(&p, out);
+        } else if p.extension().is_some_and(|x| x == "toml") {
+            out.push(p);
+        }
+    }
+}
+
+/// Every run preset (not the sweeps), parsed without building its evaluation simulator (the
+/// default build has none).
+fn presets() -> Vec<(PathBuf, RunConfig)> {
+    let mut files = Vec::new();
+    tomls(Path::new("configs"), &mut files);
+    files.sort();
+    files
+        .into_iter()
+        .filter(|f| !f.starts_with("configs/sweeps"))
+        .map(|f| {
+            let cfg = config::load(&f, &["eval.env=\"none\"".to_string()])
+                .unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
+            (f, cfg)
+        })
+        .collect()
+}
+
+fn data_env(cfg: &RunConfig) -> Option<&str> {
+    match &cfg.data {
+        DataConfig::Files { env, .. } => env.as_deref(),
+        DataConfig::Builtin { .. } => None,
+    }
+}
+
+/// (obs, act) of a data set: D4RL hopper 11/3, walker2d 17/6; robomimic lift 49/7, can 53/7
+/// (the robomimic low-dimensional layout); MetaWorld 39/4.
+fn dims(env: &str) -> (usize, usize) {
+    if env.starts_with("hopper") {
+        (11, 3)
+    } else if env.starts_with("walker2d") {
+        (17, 6)
+    } else if env.starts_with("robomimic-lift") {
+        (49, 7)
+    } else if env.starts_with("robomimic-can") {
+        (53, 7)
+    } else if env.starts_with("metaworld") {
+        (39, 4)
+    } else {
+        panic!("no dims for {env}")
+    }
+}
+
+/// The paper's parameter counts (docs/algorithm.md §8.1) by (data set family, preset file).
+fn expected_params(env: &str, file: &str) -> usize {
+    let family = env.split('-').next().unwrap_or(env);
+    let family = if env.starts_with("robomimic") {
+        env.split('-').nth(1).unwrap_or(env)
+    } else {
+        family
+    };
+    match (family, file) {
+        ("hopper", "ipl_iql.toml" | "oracle_iql.toml") => 278_537,
+        ("hopper", "mr_iql.toml") => 348_426,
+        ("walker2d", "ipl_iql.toml" | "oracle_iql.toml") => 286_991,
+        ("walker2d", "mr_iql.toml") => 359_184,
+        ("lift", "ipl_iql.toml" | "oracle_iql.toml") => 320_529,
+        ("lift", "mr_iql.toml") => 401_170,
+        ("can", "ipl_iql.toml" | "oracle_iql.toml") => 324_625,
+        ("can", "mr_iql.toml") => 406_290,
+        ("metaworld", "ipl_iql.toml") => 571_147,
+        ("metaworld", "mr_iql.toml") => 714_252,
+        ("metaworld", "ipl_iql_64.toml") => 27_851,
+        ("metaworld", "mr_iql_64.toml") => 34_892,
+        ("metaworld", "mr_iql_35.toml") => 14_012,
+        ("metaworld", "ipl_awac_64.toml") => 14_025,
+        other => panic!("no expected count for {other:?}"),
+    }
+}
+
+#[test]
+fn every_paper_preset_has_the_papers_parameter_count() {
+    let mut checked = 0;
+    for (path, cfg) in presets() {
+        let Some(env) = data_env(&cfg) else { continue };
+        let file = path.file_name().unwrap().to_str().unwrap();
+        let (obs, act) = dims(env);
+        let agent = cfg.method.build(obs, act, 0).unwrap();
+        assert_eq!(
+            agent.num_params(),
+            expected_params(env, file),
+            "{}",
+            path.display()
+        );
+        checked += 1;
+    }
+    // 12 D4RL + 12 robomimic + 40 MetaWorld + 20 parameter-efficiency presets.
+    assert_eq!(checked, 84);
+}
+
+/// (expectile, β) of an IQL backend.
+fn iql(cfg: &RunConfig) -> Option<(f32, f32)> {
+    match &cfg.method.backend {
+        BackendConfig::Iql(c) => Some((c.expectile, c.beta)),
+        _ => None,
+    }
+}
+
+#[test]
+fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
+    for (path, cfg) in presets() {
+        let Some(env) = data_env(&cfg) else { continue };
+        let (tau, beta) = match (iql(&cfg), &cfg.method.backend) {
+            (Some(tb), _) => tb,
+            (None, BackendConfig::Awac(c)) => (f32::NAN, c.beta),
+            (None, other) => panic!("{}: unexpected backend {other:?}", path.display()),
+        };
+        // Paper Table 5 (docs/algorithm.md §7.2): τ 0.7 everywhere; β 3 locomotion, 0.5
+        // robomimic, 4 MetaWorld, for every method.
+        let want_beta = if env.starts_with("metaworld") {
+            4.0
+        } else if env.starts_with("robomimic") {
+            0.5
+        } else {
+            3.0
+        };
+        assert_eq!(beta, want_beta, "{}: β", path.display());
+        if !tau.is_nan() {
+            assert_eq!(tau, 0.7, "{}: expectile", path.display());
+        }
+        if let LearnerConfig::Ipl { ipl, .. } = &cfg.method.learner {
+            // Target clipping: on for locomotion and robomimic, off for MetaWorld, and never for
+            // AWAC (the authors' AWAC does not clip; docs/algorithm.md D7, D11b).
+            let awac = matches!(cfg.method.backend, BackendConfig::Awac(_));
+            let want_clip = !awac && !env.starts_with("metaworld");
+            assert_eq!(
+                ipl.target_clipping,
+                want_clip,
+                "{}: target clipping",
+                path.display()
+            );
+            // λ: 0.5 (paper; the authors' MetaWorld code has 3), robomimic 4.
+            let want_lambda = if env.starts_with("robomimic") {
+                4.0
+            } else {
+                0.5
+            };
+            assert_eq!(ipl.lambda, want_lambda, "{}: λ", path.display());
+        }
+    }
+}
