@@ -29,6 +29,7 @@ fn main() -> Result<()> {
     let td = TdConfig {
         network: network.clone(),
         actor_cosine_steps: Some(steps),
+        ..TdConfig::default()
     };
     let learners = [
         LearnerConfig::Ipl {

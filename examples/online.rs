@@ -258,7 +258,7 @@ fn main() -> Result<()> {
             critic_ensemble: 2,
             ..network.clone()
         },
-        actor_cosine_steps: None,
+        ..TdConfig::default()
     };
     let mut rows = Vec::new();
     let wants = |m: &str| args.methods.iter().any(|x| x == m);
@@ -299,10 +299,17 @@ fn main() -> Result<()> {
             hidden: vec![args.hidden, args.hidden],
             ..RewardEnsembleConfig::default()
         };
+        // PEBBLE as its authors run it: critics first, targets every 2, min over critics.
+        let pebble_td = TdConfig::pebble(td.network.clone());
+        let pebble_sac = SacConfig {
+            use_min_target: true,
+            use_min_actor: true,
+            ..args.sac.clone()
+        };
         each_seed("PEBBLE", true, &mut |seed| {
             let mut agent = pebble(
-                td.clone(),
-                args.sac.clone(),
+                pebble_td.clone(),
+                pebble_sac.clone(),
                 reward.clone(),
                 obs_dim,
                 act_dim,

@@ -119,6 +119,7 @@ fn main() -> Result<()> {
     let td = TdConfig {
         network: network.clone(),
         actor_cosine_steps: Some(args.steps),
+        ..TdConfig::default()
     };
     let mut rows = Vec::new();
     let mut agent = ipl_iql(

@@ -37,6 +37,7 @@ fn methods(width: usize) -> Vec<MethodConfig> {
     let td = TdConfig {
         network: network(width),
         actor_cosine_steps: Some(10_000),
+        ..TdConfig::default()
     };
     let learners = [
         LearnerConfig::Ipl {

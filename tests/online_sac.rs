@@ -118,7 +118,8 @@ fn sac_soft_value_target_matches_hand_computation() {
             sac.policy_objective(),
             PolicyObjective::Reparameterized {
                 alpha: sac.alpha(),
-                action_bound: bound
+                action_bound: bound,
+                min_over_critics: false,
             }
         );
     }
@@ -218,16 +219,13 @@ fn ipl_agent(seed: u64) -> IplSac {
 }
 
 fn pebble_agent(seed: u64) -> Pebble {
-    let td = TdConfig {
-        network: small_net(2),
-        actor_cosine_steps: None,
-    };
+    let td = TdConfig::pebble(small_net(2));
     let reward = RewardEnsembleConfig {
         hidden: vec![32, 32],
         max_epochs: 5,
         ..RewardEnsembleConfig::default()
     };
-    pebble(td, SacConfig::default(), reward, OBS_DIM, ACT_DIM, seed).unwrap()
+    pebble(td, SacConfig::pebble(), reward, OBS_DIM, ACT_DIM, seed).unwrap()
 }
 
 /// 600 steps; rounds at 100, 200, …, 500 of 7 queries but a budget of 30, so the last round
@@ -596,7 +594,7 @@ fn reparameterized_step_moves_the_actor_and_leaves_the_critics() {
     let before = ac.clone();
     let obs: Vec<f32> = (0..5 * OBS_DIM).map(|i| (i as f32 * 0.37).sin()).collect();
     let (loss, log_prob) = ac
-        .reparameterized_step(&obs, &[0.2; 5], 0.1, Some(1.0))
+        .reparameterized_step(&obs, &[0.2; 5], 0.1, Some(1.0), false)
         .unwrap();
     assert!(loss.is_finite() && log_prob.len() == 5);
     let params = |m: &ipl::core::nn::Mlp| m.params().iter().map(|p| p.as_vec()).collect::<Vec<_>>();
@@ -612,4 +610,36 @@ fn reparameterized_step_moves_the_actor_and_leaves_the_critics() {
     assert_ne!(before.actor.log_std.as_vec(), ac.actor.log_std.as_vec());
     assert_eq!(ac.actor_opt.steps(), 1);
     assert_eq!(ac.critic_opt.steps(), 0);
+}
+
+#[test]
+fn pebble_steps_critics_first_and_its_targets_every_second_update() {
+    // PEBBLE as its authors run it (docs/algorithm.md §4.4): targets move on updates 0, 2, 4, …
+    // and stay put in between; the critics are stepped before the actor.
+    let mut agent = pebble_agent(0);
+    assert!(agent.config().critic_first && agent.config().target_every == 2);
+    let mut rng = Rng::seed_from_u64(3);
+    let mut rows =
+        |d: usize| ndarray::Array2::from_shape_fn((32, d), |_| rng.gen_range(-1.0f32..1.0));
+    let batch = ipl::core::Batch {
+        replay: Some(ipl::core::Transitions {
+            obs: rows(OBS_DIM),
+            action: rows(ACT_DIM),
+            next_obs: rows(OBS_DIM),
+            discount: ndarray::Array1::from_elem(32, 0.99),
+            reward: None,
+        }),
+        preference: None,
+    };
+    let targets = |a: &Pebble| {
+        let t = &a.actor_critic().target_critic;
+        t.params().iter().map(|p| p.as_vec()).collect::<Vec<_>>()
+    };
+    let mut moved = Vec::new();
+    for _ in 0..4 {
+        let before = targets(&agent);
+        agent.update(&batch).unwrap();
+        moved.push(targets(&agent) != before);
+    }
+    assert_eq!(moved, [true, false, true, false]);
 }

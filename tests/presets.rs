@@ -91,7 +91,9 @@ fn every_paper_preset_has_the_papers_parameter_count() {
     let mut checked = 0;
     for (path, cfg) in presets() {
         let Some(env) = data_env(&cfg) else { continue };
+        // The labels-only variants (D_o = D_p) have the networks of their full preset.
         let file = path.file_name().unwrap().to_str().unwrap();
+        let file = &file.replace("_labels_only", "");
         let (obs, act) = dims(env);
         let agent = cfg.method.build(obs, act, 0).unwrap();
         assert_eq!(
@@ -102,8 +104,8 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         );
         checked += 1;
     }
-    // 12 D4RL + 12 robomimic + 40 MetaWorld + 20 parameter-efficiency presets.
-    assert_eq!(checked, 84);
+    // 12 D4RL (+ 2 labels-only) + 12 robomimic + 40 MetaWorld + 20 parameter-efficiency.
+    assert_eq!(checked, 86);
 }
 
 /// (expectile, β) of an IQL backend.
@@ -136,6 +138,22 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
         if !tau.is_nan() {
             assert_eq!(tau, 0.7, "{}: expectile", path.display());
         }
+        let network = match &cfg.method.learner {
+            LearnerConfig::Ipl { ipl, .. } => &ipl.network,
+            LearnerConfig::Mr { td, .. } | LearnerConfig::Oracle { td } => &td.network,
+        };
+        // The authors' robomimic actor has dropout 0.1 (docs/algorithm.md D11e); no other does.
+        let want_dropout = if env.starts_with("robomimic") {
+            0.1
+        } else {
+            0.0
+        };
+        assert_eq!(
+            network.actor_dropout,
+            want_dropout,
+            "{}: dropout",
+            path.display()
+        );
         if let LearnerConfig::Ipl { ipl, .. } = &cfg.method.learner {
             // Target clipping: on for locomotion and robomimic, off for MetaWorld, and never for
             // AWAC (the authors' AWAC does not clip; docs/algorithm.md D7, D11b).

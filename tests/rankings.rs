@@ -10,7 +10,8 @@ use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
 use ipl::builtin::{evaluate_agent, BuiltinData};
 use ipl::core::{
-    Batch, IplError, OfflineRL, PlackettLuce, PreferenceBatch, RankingBatch, Transitions, L2,
+    Batch, BradleyTerry, IplError, OfflineRL, PlackettLuce, PreferenceBatch, PreferenceModel,
+    RankingBatch, Transitions, L2,
 };
 use ipl::data::TransitionDataset;
 use ipl::envs::{evaluate, generate_episodes, rank_segments, BoxSpace, PointReach};
@@ -20,6 +21,16 @@ use rand::{Rng, SeedableRng};
 type IplRank = InversePreference<Iql, PlackettLuce, L2>;
 
 fn learner(width: usize, obs: usize, act: usize, seed: u64) -> IplRank {
+    learner_with(PlackettLuce, width, obs, act, seed)
+}
+
+fn learner_with<P: PreferenceModel>(
+    model: P,
+    width: usize,
+    obs: usize,
+    act: usize,
+    seed: u64,
+) -> InversePreference<Iql, P, L2> {
     let cfg = IplConfig {
         network: NetworkConfig {
             hidden: vec![width, width],
@@ -41,7 +52,7 @@ fn learner(width: usize, obs: usize, act: usize, seed: u64) -> IplRank {
                 rng,
             )
         },
-        PlackettLuce,
+        model,
         L2 {
             replay_weight: Some(0.5),
         },
@@ -91,15 +102,20 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
         order,
         discount: 0.99,
     };
-    let (mut by_pairs, mut by_rank) = (learner(16, obs, act, 3), learner(16, obs, act, 3));
-    let mp = by_pairs.update(&pair_batch).unwrap();
-    let mr = by_rank
-        .update_rankings(&ranking, Some(&transitions))
-        .unwrap();
-    assert!(
-        (mp["q_loss"] - mr["q_loss"]).abs() < 1e-6,
-        "{mp:?} vs {mr:?}"
-    );
+    // The real Bradley-Terry learner on pairs against the Plackett-Luce learner on the same
+    // queries as 2-way rankings, over several updates (the critics, V and actor all move).
+    let mut by_pairs = learner_with(BradleyTerry, 16, obs, act, 3);
+    let mut by_rank = learner(16, obs, act, 3);
+    for step in 0..4 {
+        let mp = by_pairs.update(&pair_batch).unwrap();
+        let mr = by_rank
+            .update_rankings(&ranking, Some(&transitions))
+            .unwrap();
+        assert!(
+            (mp["q_loss"] - mr["q_loss"]).abs() < 1e-5,
+            "step {step}: {mp:?} vs {mr:?}"
+        );
+    }
     let dir = tempfile::tempdir().unwrap();
     let tp = checkpoint_tensors(&by_pairs, dir.path(), "pairs.safetensors");
     let tr = checkpoint_tensors(&by_rank, dir.path(), "rank.safetensors");
@@ -110,14 +126,17 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
             .zip(y)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f32::max);
-        assert!(worst < 1e-6, "{name} differs by {worst}");
+        assert!(worst < 1e-5, "{name} differs by {worst}");
     }
     // and a ranking that disagrees with the labels gives a different update
     let mut flipped = ranking.clone();
     flipped.order.invert_axis(Axis(1));
     let mut other = learner(16, obs, act, 3);
+    let first = learner(16, obs, act, 3)
+        .update_rankings(&ranking, Some(&transitions))
+        .unwrap();
     let mf = other.update_rankings(&flipped, Some(&transitions)).unwrap();
-    assert!((mf["q_loss"] - mr["q_loss"]).abs() > 1e-4);
+    assert!((mf["q_loss"] - first["q_loss"]).abs() > 1e-4);
     // replay rows wider than the segments are a shape error, not a panic or a silent mix
     let mut wide = transitions.clone();
     wide.obs = Array2::zeros((replay, obs + 1));

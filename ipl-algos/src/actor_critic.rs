@@ -31,6 +31,8 @@ pub struct ActorCritic {
     /// Updates made.
     pub steps: u64,
     obs_dim: usize,
+    /// Dropout on the actor's hidden layers in its weighted-likelihood step.
+    actor_dropout: f32,
 }
 
 impl ActorCritic {
@@ -71,6 +73,7 @@ impl ActorCritic {
             rng,
             steps: 0,
             obs_dim,
+            actor_dropout: cfg.actor_dropout,
         })
     }
 
@@ -151,7 +154,14 @@ impl ActorCritic {
 
     /// One Adam step of the actor on `Σ_i c_i·(−log π(a_i|s_i))`; returns the loss.
     pub fn actor_step(&mut self, obs: &[f32], action: &[f32], coeffs: Vec<f32>) -> Result<f64> {
-        let loss = self.actor.weighted_nll(&self.dev, obs, action, coeffs)?;
+        let loss = self.actor.weighted_nll_dropout(
+            &self.dev,
+            obs,
+            action,
+            coeffs,
+            self.actor_dropout,
+            &mut self.rng,
+        )?;
         let value = loss.array() as f64;
         let mut grads = loss.backward();
         self.actor_opt.update(self.actor.params_mut(), &mut grads)?;
@@ -169,6 +179,7 @@ impl ActorCritic {
         coeffs: &[f32],
         alpha: f32,
         action_bound: Option<f32>,
+        min_over_critics: bool,
     ) -> Result<(f64, Vec<f32>)> {
         let eps: Vec<f32> = (0..coeffs.len() * self.act_dim())
             .map(|_| self.rng.sample(StandardNormal))
@@ -180,6 +191,7 @@ impl ActorCritic {
             &self.critic,
             alpha,
             action_bound,
+            min_over_critics,
             coeffs,
         )?;
         let value = loss.array() as f64;

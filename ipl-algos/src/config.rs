@@ -16,6 +16,9 @@ pub struct NetworkConfig {
     pub lr: f64,
     /// Polyak rate of the target critics.
     pub tau: f64,
+    /// Dropout probability after every hidden layer of the actor during its training step
+    /// (robomimic: 0.1, the authors' config); never at action selection.
+    pub actor_dropout: f32,
 }
 
 impl Default for NetworkConfig {
@@ -25,6 +28,7 @@ impl Default for NetworkConfig {
             critic_ensemble: 2,
             lr: 3e-4,
             tau: 0.005,
+            actor_dropout: 0.0,
         }
     }
 }
@@ -47,8 +51,8 @@ pub(crate) fn check_weight(w: Option<f32>, field: &str) -> Result<()> {
 }
 
 impl NetworkConfig {
-    /// Rejects empty or zero widths, an empty ensemble, a non-positive learning rate and a
-    /// Polyak rate outside (0, 1].
+    /// Rejects empty or zero widths, an empty ensemble, a non-positive learning rate, a Polyak
+    /// rate outside (0, 1] and a dropout probability outside [0, 1).
     pub fn validate(&self) -> Result<()> {
         check(
             !self.hidden.is_empty() && !self.hidden.contains(&0),
@@ -63,7 +67,12 @@ impl NetworkConfig {
         })?;
         check(self.tau > 0.0 && self.tau <= 1.0, "network.tau", || {
             format!("must be in (0, 1], got {}", self.tau)
-        })
+        })?;
+        check(
+            (0.0..1.0).contains(&self.actor_dropout),
+            "network.actor_dropout",
+            || format!("must be in [0, 1), got {}", self.actor_dropout),
+        )
     }
 }
 
@@ -168,7 +177,7 @@ impl IplConfig {
 }
 
 /// The reward-supervised (two-phase) learner's hyper-parameters: TD on a known or learned reward.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TdConfig {
     /// Networks and optimisation.
@@ -176,6 +185,23 @@ pub struct TdConfig {
     /// Cosine-anneal the actor's learning rate to 0 over this many updates (the reference's
     /// MR and oracle schedule); `None` keeps it constant.
     pub actor_cosine_steps: Option<u64>,
+    /// Step the critics before the actor (PEBBLE's SAC order; the actor then reads the
+    /// just-updated critics). Off: value, actor (with the pre-update V), critic, as the
+    /// reference's MR and oracle IQL.
+    pub critic_first: bool,
+    /// Polyak-update the target critics every this many updates (PEBBLE: 2; else 1).
+    pub target_every: u64,
+}
+
+impl Default for TdConfig {
+    fn default() -> Self {
+        Self {
+            network: NetworkConfig::default(),
+            actor_cosine_steps: None,
+            critic_first: false,
+            target_every: 1,
+        }
+    }
 }
 
 impl TdConfig {
@@ -186,7 +212,21 @@ impl TdConfig {
             self.actor_cosine_steps != Some(0),
             "td.actor_cosine_steps",
             || "must be positive when set".into(),
-        )
+        )?;
+        check(self.target_every >= 1, "td.target_every", || {
+            "must be at least 1".into()
+        })
+    }
+
+    /// The TD learner as PEBBLE's authors run it (docs/algorithm.md §4.4, D11d): critics
+    /// before the actor, targets every 2 updates, no actor schedule.
+    pub fn pebble(network: NetworkConfig) -> Self {
+        Self {
+            network,
+            critic_first: true,
+            target_every: 2,
+            ..Self::default()
+        }
     }
 }
 
@@ -320,6 +360,8 @@ pub struct SacConfig {
     /// `V_targ(s')` from the minimum over the target critics (else their mean, the reference's
     /// IPL-SAC setting `use_min_target: False`).
     pub use_min_target: bool,
+    /// The actor maximises `min_e Q_e(s, ã)` (else the mean; PEBBLE's authors take the min).
+    pub use_min_actor: bool,
     /// Subtract `α·log π(a'|s')` in `V_targ(s')` (the soft value of the formula); the
     /// reference's online config turned it off.
     pub use_soft_target: bool,
@@ -338,6 +380,7 @@ impl Default for SacConfig {
             learn_alpha: true,
             target_entropy: None,
             use_min_target: false,
+            use_min_actor: false,
             use_soft_target: true,
             action_bound: Some(1.0),
         }
@@ -345,6 +388,16 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// SAC as the PEBBLE baseline's authors run it (docs/algorithm.md §4.4, D11d): the minimum
+    /// over critics in the actor objective and in `V_targ(s')`, the rest as [`Default`].
+    pub fn pebble() -> Self {
+        Self {
+            use_min_target: true,
+            use_min_actor: true,
+            ..Self::default()
+        }
+    }
+
     /// Rejects a non-positive or non-finite initial α and a non-finite target entropy.
     pub fn validate(&self) -> Result<()> {
         check(
@@ -385,8 +438,11 @@ pub struct RewardEnsembleConfig {
     pub batch: usize,
     /// Most epochs over the preference buffer per feedback round.
     pub max_epochs: usize,
-    /// Stop a round's training once an epoch's accuracy exceeds this (the reference: 0.97).
+    /// Stop a round's training once an epoch's accuracy reaches this (PEBBLE's authors: 0.95).
     pub target_accuracy: f32,
+    /// Leaky-ReLU slope of the hidden layers (PEBBLE's authors: LeakyReLU, PyTorch's 0.01);
+    /// `None`: ReLU.
+    pub leaky_slope: Option<f32>,
     /// Bound the reward with a tanh output (the reference's PEBBLE config).
     pub tanh_output: bool,
 }
@@ -399,7 +455,8 @@ impl Default for RewardEnsembleConfig {
             lr: 3e-4,
             batch: 64,
             max_epochs: 50,
-            target_accuracy: 0.97,
+            target_accuracy: 0.95,
+            leaky_slope: Some(0.01),
             tanh_output: true,
         }
     }
@@ -432,7 +489,15 @@ impl RewardEnsembleConfig {
             self.target_accuracy > 0.0 && self.target_accuracy <= 1.0,
             "reward_ensemble.target_accuracy",
             || format!("must be in (0, 1], got {}", self.target_accuracy),
-        )
+        )?;
+        match self.leaky_slope {
+            Some(a) => check(
+                a.is_finite() && a >= 0.0,
+                "reward_ensemble.leaky_slope",
+                || format!("must be finite and non-negative, got {a}"),
+            ),
+            None => Ok(()),
+        }
     }
 }
 

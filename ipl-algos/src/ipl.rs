@@ -267,8 +267,10 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
         PolicyObjective::Reparameterized {
             alpha,
             action_bound,
+            min_over_critics,
         } => {
-            let (loss, log_prob) = ac.reparameterized_step(&flat.obs, &u, alpha, action_bound)?;
+            let (loss, log_prob) =
+                ac.reparameterized_step(&flat.obs, &u, alpha, action_bound, min_over_critics)?;
             (loss, backend.update_temperature(&log_prob)?)
         }
     };

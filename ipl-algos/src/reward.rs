@@ -5,8 +5,8 @@ use crate::config::{RewardEnsembleConfig, RewardModelConfig};
 use crate::flatten::{segment_steps, Flat};
 use dfdx::prelude::*;
 use ipl_core::nn::{
-    backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation,
-    Rng,
+    backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, HiddenActivation, Mlp,
+    OutputActivation, Rng,
 };
 use ipl_core::{Batch, BradleyTerry, IplError, Metrics, PreferenceBatch, PreferenceModel, Result};
 use ipl_data::PreferenceDataset;
@@ -190,6 +190,10 @@ impl RewardEnsemble {
             OutputActivation::Identity
         };
         let net = Mlp::new(&dev, cfg.members, &dims, output, rng)?;
+        let net = match cfg.leaky_slope {
+            Some(slope) => net.with_hidden_activation(HiddenActivation::LeakyRelu(slope)),
+            None => net,
+        };
         let opt = Adam::new(&dev, cfg.lr, &net.params().iter().collect::<Vec<_>>())?;
         let own = Rng::seed_from_u64(rng.gen());
         Ok(Self {
@@ -244,7 +248,7 @@ impl RewardEnsemble {
 
     /// Trains on every pair of `data` in shuffled minibatches of `cfg.batch`, epoch after epoch,
     /// until an epoch's accuracy (over members and decided pairs, measured on the minibatches
-    /// before each step) exceeds `cfg.target_accuracy` or `cfg.max_epochs` epochs have run.
+    /// before each step) reaches `cfg.target_accuracy` or `cfg.max_epochs` epochs have run.
     /// Reports `reward_loss` (the last epoch's mean summed-BCE), `reward_accuracy` and
     /// `reward_epochs` (this call's).
     pub fn fit(&mut self, data: &PreferenceDataset) -> Result<Metrics> {
@@ -293,7 +297,7 @@ impl RewardEnsemble {
             } else {
                 correct as f64 / decided as f64
             };
-            if accuracy > self.cfg.target_accuracy as f64 {
+            if accuracy >= self.cfg.target_accuracy as f64 {
                 break;
             }
         }

@@ -189,6 +189,7 @@ impl ValueUpdate for Sac {
         PolicyObjective::Reparameterized {
             alpha: self.alpha(),
             action_bound: self.cfg.action_bound,
+            min_over_critics: self.cfg.use_min_actor,
         }
     }
 

@@ -3,7 +3,7 @@
 
 use crate::actor_critic::ActorCritic;
 use crate::config::TdConfig;
-use crate::flatten::flatten;
+use crate::flatten::{flatten, Flat};
 use crate::ipl::check_finite;
 use crate::reward::RewardSource;
 use dfdx::prelude::*;
@@ -63,6 +63,11 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         &self.ac
     }
 
+    /// The learner's hyper-parameters.
+    pub fn config(&self) -> &TdConfig {
+        &self.cfg
+    }
+
     /// The backend.
     pub fn backend(&self) -> &V {
         &self.backend
@@ -78,6 +83,75 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
             }
             None => lr,
         }
+    }
+
+    /// The actor step with a cosine-scheduled learning rate: weighted log-likelihood with the
+    /// backend's advantage weights (from `v_before` when the backend has a V), or SAC's
+    /// reparameterised objective on the current critics. Returns (loss, temperature metrics, lr).
+    fn actor_step(
+        &mut self,
+        flat: &Flat,
+        step: &StepData<'_>,
+        v_before: Option<&[f32]>,
+    ) -> Result<(f64, Metrics, f64)> {
+        let n = flat.layout.len();
+        let lr = self.actor_lr();
+        self.ac.actor_opt.set_lr(lr);
+        let (loss, temperature) = match self.backend.policy_objective() {
+            PolicyObjective::WeightedLikelihood => {
+                let adv = {
+                    let (nets, rng) = self.ac.nets_rng();
+                    self.backend.advantage(step, &nets, v_before, rng)?
+                };
+                let w = self.backend.policy_weights(&adv);
+                let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
+                let loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
+                (loss, Metrics::new())
+            }
+            PolicyObjective::Reparameterized {
+                alpha,
+                action_bound,
+                min_over_critics,
+            } => {
+                let coeffs = vec![1.0 / n as f32; n];
+                let (loss, log_prob) = self.ac.reparameterized_step(
+                    &flat.obs,
+                    &coeffs,
+                    alpha,
+                    action_bound,
+                    min_over_critics,
+                )?;
+                (loss, self.backend.update_temperature(&log_prob)?)
+            }
+        };
+        Ok((loss, temperature, lr))
+    }
+
+    /// TD regression of every critic on `r + γ·V_targ(s')` with the backend's current V.
+    /// Returns (loss, mean Q before the step).
+    fn critic_step(
+        &mut self,
+        flat: &Flat,
+        step: &StepData<'_>,
+        sa: &[f32],
+        reward: &[f32],
+    ) -> Result<(f64, f64)> {
+        let (n, e) = (flat.layout.len(), self.ac.critic.ensemble());
+        let v_next = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.target_value(step, &nets, rng)?
+        };
+        let y: Vec<f32> = (0..e)
+            .flat_map(|_| (0..n).map(|i| reward[i] + flat.discount[i] * v_next[i]))
+            .collect();
+        let q = self.ac.critic_taped(sa, n)?;
+        let q_mean = q.as_vec().iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
+        let td = q
+            .try_sub(t2(&self.ac.dev, y, e, n)?)
+            .and_then(|d| d.try_square())
+            .and_then(|d| d.try_mean())
+            .map_err(backend_err)?;
+        Ok((self.ac.critic_step(td)?, q_mean))
     }
 }
 
@@ -101,7 +175,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
                 (flat.obs_dim, flat.act_dim),
             ));
         }
-        let (n, e) = (flat.layout.len(), self.ac.critic.ensemble());
+        let n = flat.layout.len();
         let sa = flat.obs_action();
         let reward = self.reward.rewards(&flat, &sa)?;
 
@@ -121,53 +195,23 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
             self.backend.update_value(&step, &nets, rng)?
         };
 
-        // 2. Actor with the pre-update V (docs/algorithm.md §9 Q4), cosine-scheduled learning rate:
-        //    weighted log-likelihood, or SAC's reparameterised objective on the current critics.
-        let lr = self.actor_lr();
-        self.ac.actor_opt.set_lr(lr);
-        let (actor_loss, temperature) = match self.backend.policy_objective() {
-            PolicyObjective::WeightedLikelihood => {
-                let adv = {
-                    let (nets, rng) = self.ac.nets_rng();
-                    self.backend
-                        .advantage(&step, &nets, value.v_before.as_deref(), rng)?
-                };
-                let w = self.backend.policy_weights(&adv);
-                let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
-                let loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
-                (loss, Metrics::new())
-            }
-            PolicyObjective::Reparameterized {
-                alpha,
-                action_bound,
-            } => {
-                let coeffs = vec![1.0 / n as f32; n];
-                let (loss, log_prob) =
-                    self.ac
-                        .reparameterized_step(&flat.obs, &coeffs, alpha, action_bound)?;
-                (loss, self.backend.update_temperature(&log_prob)?)
-            }
+        // 2–3. Actor and critic: by default the actor first, with the pre-update V
+        //      (docs/algorithm.md Q8), then TD on the updated V; PEBBLE steps the critics first.
+        let ((actor_loss, temperature, lr), (q_loss, q_mean)) = if self.cfg.critic_first {
+            let critic = self.critic_step(&flat, &step, &sa, &reward)?;
+            (
+                self.actor_step(&flat, &step, value.v_before.as_deref())?,
+                critic,
+            )
+        } else {
+            let actor = self.actor_step(&flat, &step, value.v_before.as_deref())?;
+            (actor, self.critic_step(&flat, &step, &sa, &reward)?)
         };
 
-        // 3. Critic: TD regression of every critic on r + γ·V_targ(s') with the updated V.
-        let v_next = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.target_value(&step, &nets, rng)?
-        };
-        let y: Vec<f32> = (0..e)
-            .flat_map(|_| (0..n).map(|i| reward[i] + flat.discount[i] * v_next[i]))
-            .collect();
-        let q = self.ac.critic_taped(&sa, n)?;
-        let q_mean = q.as_vec().iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
-        let td = q
-            .try_sub(t2(&self.ac.dev, y, e, n)?)
-            .and_then(|d| d.try_square())
-            .and_then(|d| d.try_mean())
-            .map_err(backend_err)?;
-        let q_loss = self.ac.critic_step(td)?;
-
-        // 4. Polyak target critics.
-        self.ac.update_targets(self.cfg.network.tau);
+        // 4. Polyak target critics, every `target_every` updates.
+        if self.ac.steps % self.cfg.target_every == 0 {
+            self.ac.update_targets(self.cfg.network.tau);
+        }
         self.ac.steps += 1;
 
         m.extend(value.metrics);

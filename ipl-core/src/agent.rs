@@ -94,7 +94,8 @@ pub enum PolicyObjective {
     /// Weighted log-likelihood of the data actions, `Σ_i c_i·w_i·(−log π(a_i|s_i))` with the
     /// backend's [`ValueUpdate::policy_weights`] (IQL, XQL, AWAC).
     WeightedLikelihood,
-    /// SAC's reparameterised objective `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` with
+    /// SAC's reparameterised objective `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` (or
+    /// `min_e`, see `min_over_critics`) with
     /// `ã = μ(s) + σ·ε` (one sample per state, ε from the learner's RNG). The gradient reaches
     /// the actor only: the critics are not stepped. The learner then hands `log π(ã)` to
     /// [`ValueUpdate::update_temperature`].
@@ -104,6 +105,9 @@ pub enum PolicyObjective {
         /// When set, the critics see `clamp(ã, −b, b)` (the action an environment with that
         /// bound executes), so no gradient comes from actions outside the action space.
         action_bound: Option<f32>,
+        /// The critic term is `min_e Q_e(s, ã)` instead of `mean_e` (PEBBLE as its authors ran
+        /// it; online IPL-SAC takes the mean).
+        min_over_critics: bool,
     },
 }
 

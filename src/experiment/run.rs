@@ -469,7 +469,9 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
                 append(&dir.join(EVAL_FILE), EVAL_HEADER, &e.csv(updates))?;
                 tb.scalar("eval/return", i, e.return_mean as f32)?;
                 tb.scalar("eval/success_rate", i, e.success_rate as f32)?;
-                tb.scalar(&format!("eval/{}", e.metric), i, e.score_mean as f32)?;
+                if e.metric != "return" {
+                    tb.scalar(&format!("eval/{}", e.metric), i, e.score_mean as f32)?;
+                }
                 bar.set_message(format!("eval {:.2} (step {i})", e.return_mean));
                 if best.is_none_or(|b| e.score_mean > b) {
                     best = Some(e.score_mean);

@@ -5,7 +5,7 @@ use super::mlp::{Mlp, OutputActivation};
 use super::tensor::{backend_err, t2, zeros3, Cpu, GradTape, T0, T1, T2, T3};
 use crate::error::{IplError, Result};
 use dfdx::prelude::*;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 
 /// Lower clamp of the actor's log standard deviation.
@@ -164,7 +164,8 @@ impl GaussianActor {
     /// through `ã` (and `log_std` through `log π` as well). With `action_bound = Some(b)` the
     /// critic sees `clamp(ã, −b, b)` instead (zero gradient where the clamp is active);
     /// `log π(ã)` is always of the unclamped sample. The critic's parameters get gradients
-    /// too; the caller steps only the actor.
+    /// too; the caller steps only the actor. With `min_over_critics` the critic term is
+    /// `min_e Q_e(s_i, ã_i)` (its gradient reaches the smallest member only).
     #[allow(clippy::too_many_arguments)]
     pub fn reparameterized_loss(
         &self,
@@ -174,6 +175,7 @@ impl GaussianActor {
         critic: &Mlp,
         alpha: f32,
         action_bound: Option<f32>,
+        min_over_critics: bool,
         coeffs: &[f32],
     ) -> Result<(T0<GradTape>, Vec<f32>)> {
         let b = coeffs.len();
@@ -239,14 +241,19 @@ impl GaussianActor {
         let sa = sa
             .try_broadcast_like::<_, Axis<0>>(&(e, b, d))
             .map_err(backend_err)?;
-        let q_mean: T1<GradTape> = critic
+        let q = critic
             .forward(sa)?
             .try_reshape_like(&(e, b))
-            .and_then(|q| q.try_mean::<_, Axis<0>>())
             .map_err(backend_err)?;
+        let q_reduced: T1<GradTape> = if min_over_critics {
+            q.try_min::<_, Axis<0>>()
+        } else {
+            q.try_mean::<_, Axis<0>>()
+        }
+        .map_err(backend_err)?;
         let loss = log_prob
             .try_mul(alpha)
-            .and_then(|l| l.try_sub(q_mean))
+            .and_then(|l| l.try_sub(q_reduced))
             .and_then(|l| l.try_mul(super::tensor::t1(dev, coeffs.to_vec())))
             .and_then(|l| l.try_sum())
             .map_err(backend_err)?;
@@ -264,12 +271,28 @@ impl GaussianActor {
         actions: &[f32],
         coeffs: Vec<f32>,
     ) -> Result<T0<GradTape>> {
+        // p = 0 draws nothing from the RNG
+        let mut unused = super::checkpoint::Rng::seed_from_u64(0);
+        self.weighted_nll_dropout(dev, obs, actions, coeffs, 0.0, &mut unused)
+    }
+
+    /// [`GaussianActor::weighted_nll`] with dropout `p` on the mean network's hidden layers
+    /// ([`Mlp::forward_dropout`], masks from `rng`): the actor's training step.
+    pub fn weighted_nll_dropout(
+        &self,
+        dev: &Cpu,
+        obs: &[f32],
+        actions: &[f32],
+        coeffs: Vec<f32>,
+        p: f32,
+        rng: &mut impl Rng,
+    ) -> Result<T0<GradTape>> {
         let b = coeffs.len();
         let a_dim = self.act_dim();
         let x = self.mean.shared_input(dev, obs, b)?.retaped::<GradTape>();
         let mu = self
             .mean
-            .forward(x)?
+            .forward_dropout(x, p, rng)?
             .try_reshape_like(&(b, a_dim))
             .map_err(backend_err)?;
         let log_std = self

@@ -15,7 +15,17 @@ pub enum OutputActivation {
     Tanh,
 }
 
-/// An ensemble of `E` MLPs with ReLU hidden layers, weights `[E, in, out]`, biases `[E, 1, out]`.
+/// What every hidden layer's output goes through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HiddenActivation {
+    /// `max(0, x)` (every network of the reference but PEBBLE's reward ensemble).
+    Relu,
+    /// `max(0, x) + slope·min(0, x)` (PEBBLE's reward ensemble, slope 0.01 as PyTorch's default).
+    LeakyRelu(f32),
+}
+
+/// An ensemble of `E` MLPs with ReLU (or leaky ReLU) hidden layers, weights `[E, in, out]`,
+/// biases `[E, 1, out]`.
 ///
 /// Initialised as the reference does with `ortho_init`: every member's every layer orthogonal
 /// (gain 1) on its own, biases 0.
@@ -24,6 +34,7 @@ pub struct Mlp {
     params: Vec<T3>,
     dims: Vec<usize>,
     ensemble: usize,
+    hidden: HiddenActivation,
     output: OutputActivation,
 }
 
@@ -62,8 +73,15 @@ impl Mlp {
             params,
             dims: dims.to_vec(),
             ensemble,
+            hidden: HiddenActivation::Relu,
             output,
         })
+    }
+
+    /// The same network with `hidden` after every hidden layer (parameters unchanged).
+    pub fn with_hidden_activation(mut self, hidden: HiddenActivation) -> Self {
+        self.hidden = hidden;
+        self
     }
 
     /// Number of ensemble members.
@@ -101,6 +119,36 @@ impl Mlp {
     /// Parameters enter through `retaped`, so they keep their ids and their gradients land in
     /// the gradients of whatever tape `x` carries.
     pub fn forward<T: Tape<f32, Cpu>>(&self, x: T3<T>) -> Result<T3<T>> {
+        self.forward_impl(x, None::<(f32, &mut super::checkpoint::Rng)>)
+    }
+
+    /// [`Mlp::forward`] in training mode with dropout: every hidden unit is zeroed with
+    /// probability `p` and the survivors scaled by `1/(1 − p)` (inverted dropout, as PyTorch),
+    /// masks drawn from `rng` so a run stays a pure function of its seed. `p = 0` is
+    /// [`Mlp::forward`] and draws nothing.
+    pub fn forward_dropout<T: Tape<f32, Cpu>>(
+        &self,
+        x: T3<T>,
+        p: f32,
+        rng: &mut impl Rng,
+    ) -> Result<T3<T>> {
+        if !(0.0..1.0).contains(&p) {
+            return Err(IplError::config(
+                "network.actor_dropout",
+                format!("must be in [0, 1), got {p}"),
+            ));
+        }
+        if p == 0.0 {
+            return self.forward(x);
+        }
+        self.forward_impl(x, Some((p, rng)))
+    }
+
+    fn forward_impl<T: Tape<f32, Cpu>, R: Rng>(
+        &self,
+        x: T3<T>,
+        mut dropout: Option<(f32, &mut R)>,
+    ) -> Result<T3<T>> {
         let (e, b, d) = *x.shape();
         if e != self.ensemble || d != self.in_dim() {
             return Err(IplError::shape(
@@ -109,6 +157,7 @@ impl Mlp {
                 (e, b, d),
             ));
         }
+        let dev = x.device().clone();
         let layers = self.params.len() / 2;
         let mut h = x;
         for l in 0..layers {
@@ -124,7 +173,20 @@ impl Mlp {
                 .map_err(backend_err)?;
             h = y.try_add(bias).map_err(backend_err)?;
             if l + 1 < layers {
-                h = h.try_relu().map_err(backend_err)?;
+                h = match self.hidden {
+                    HiddenActivation::Relu => h.try_relu(),
+                    HiddenActivation::LeakyRelu(slope) => h.try_prelu(slope),
+                }
+                .map_err(backend_err)?;
+                if let Some((p, rng)) = dropout.as_mut() {
+                    let keep = 1.0 / (1.0 - *p);
+                    let mask: Vec<f32> = (0..e * b * out)
+                        .map(|_| if rng.gen::<f32>() < *p { 0.0 } else { keep })
+                        .collect();
+                    h = h
+                        .try_mul(t3(&dev, mask, (e, b, out))?)
+                        .map_err(backend_err)?;
+                }
             }
         }
         match self.output {

@@ -18,7 +18,7 @@ pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
 pub use adam::Adam;
 pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
 pub use init::orthogonal;
-pub use mlp::{Mlp, OutputActivation};
+pub use mlp::{HiddenActivation, Mlp, OutputActivation};
 pub use tensor::*;
 
 /// Exponential moving average `target ← (1 − τ)·target + τ·online`, parameter by parameter.

@@ -190,6 +190,18 @@ fn fill(net: &mut Mlp, salt: usize) {
 
 #[test]
 fn reparameterized_loss_matches_its_formula_and_finite_differences() {
+    check_reparameterized_loss(false);
+}
+
+#[test]
+fn reparameterized_loss_with_min_over_critics_matches_its_formula_and_finite_differences() {
+    check_reparameterized_loss(true);
+}
+
+/// The reparameterised loss against its formula written out here, and its gradient into every
+/// actor and critic parameter against central differences; `min`: the critic term is
+/// `min_e Q_e` instead of the mean.
+fn check_reparameterized_loss(min: bool) {
     let dev = Cpu::default();
     let mut r = rng();
     let (obs_dim, a_dim, b) = (3, 2, 4);
@@ -212,10 +224,10 @@ fn reparameterized_loss_matches_its_formula_and_finite_differences() {
     let coeffs = [0.1f32, 0.4, 0.3, 0.2];
     let alpha = 0.3f32;
     let (loss, log_prob) = actor
-        .reparameterized_loss(&dev, &obs, &eps, &critic, alpha, None, &coeffs)
+        .reparameterized_loss(&dev, &obs, &eps, &critic, alpha, None, min, &coeffs)
         .unwrap();
 
-    // The value: Σ c_i [α log π(ã_i) − mean_e Q_e(s_i, ã_i)] with ã = μ + σ ε, by hand.
+    // The value: Σ c_i [α log π(ã_i) − mean_e (min_e) Q_e(s_i, ã_i)] with ã = μ + σ ε, by hand.
     let mu = actor.mean_action(&dev, &obs, b).unwrap();
     let std = actor.std();
     let a_tilde: Vec<f32> = (0..b * a_dim)
@@ -235,7 +247,14 @@ fn reparameterized_loss_matches_its_formula_and_finite_differences() {
         .unwrap()
         .as_vec();
     let want: f32 = (0..b)
-        .map(|i| coeffs[i] * (alpha * want_logp[i] - 0.5 * (q[i] + q[b + i])))
+        .map(|i| {
+            let q_i = if min {
+                q[i].min(q[b + i])
+            } else {
+                0.5 * (q[i] + q[b + i])
+            };
+            coeffs[i] * (alpha * want_logp[i] - q_i)
+        })
         .sum();
     assert!(
         (loss.array() - want).abs() < 1e-5,
@@ -246,7 +265,7 @@ fn reparameterized_loss_matches_its_formula_and_finite_differences() {
     // The gradient, into every actor parameter (through ã and log π) and every critic one.
     let grads = loss.backward();
     let eval = |a: &GaussianActor, c: &Mlp| {
-        a.reparameterized_loss(&dev, &obs, &eps, c, alpha, None, &coeffs)
+        a.reparameterized_loss(&dev, &obs, &eps, c, alpha, None, min, &coeffs)
             .unwrap()
             .0
             .array() as f64
@@ -314,7 +333,7 @@ fn reparameterized_loss_matches_its_formula_and_finite_differences() {
         ps[0].copy_from(&w);
     }
     let (loss, _) = actor
-        .reparameterized_loss(&dev, &obs, &eps, &flat_critic, alpha, None, &coeffs)
+        .reparameterized_loss(&dev, &obs, &eps, &flat_critic, alpha, None, false, &coeffs)
         .unwrap();
     let g = loss.backward().get(&actor.log_std).as_vec();
     for v in g {
@@ -341,4 +360,64 @@ fn sample_with_log_prob_draws_as_sample_does() {
     for (x, y) in lp.iter().zip(&want) {
         assert!((x - y).abs() < 1e-5);
     }
+}
+
+#[test]
+fn inverted_dropout_is_unbiased_seeded_and_off_at_zero() {
+    let dev = Cpu::default();
+    let net = Mlp::new(&dev, 1, &[3, 64, 2], OutputActivation::Identity, &mut rng()).unwrap();
+    let x = net.shared_input(&dev, &[0.3, -0.7, 1.1], 1).unwrap();
+    let plain = net.forward(x.clone()).unwrap().as_vec();
+    let zero = net
+        .forward_dropout(x.clone(), 0.0, &mut rng())
+        .unwrap()
+        .as_vec();
+    assert_eq!(zero, plain, "p = 0 is the plain forward pass");
+    let once = |seed: u64| {
+        net.forward_dropout(x.clone(), 0.1, &mut Rng::seed_from_u64(seed))
+            .unwrap()
+            .as_vec()
+    };
+    assert_eq!(once(1), once(1), "masks come from the RNG");
+    assert_ne!(once(1), once(2));
+    assert_ne!(once(1), plain);
+    // One hidden layer: the output W2·(m ⊙ h) + b2 is linear in the mask m, so its expectation
+    // over masks is the plain output exactly when survivors are scaled by 1/(1 − p); the mean of
+    // 4000 draws lands within a few standard errors of it (without the rescaling it would sit
+    // 10% of the hidden contribution away).
+    let draws = 4000;
+    let mut mean = [0.0f64; 2];
+    for s in 0..draws {
+        for (m, v) in mean.iter_mut().zip(once(100 + s)) {
+            *m += f64::from(v) / draws as f64;
+        }
+    }
+    let scale = plain.iter().map(|v| v.abs()).fold(0.0f32, f32::max) as f64;
+    for (m, p) in mean.iter().zip(&plain) {
+        assert!(
+            (m - f64::from(*p)).abs() < 0.05 * scale,
+            "{mean:?} vs {plain:?}"
+        );
+    }
+    assert!(net.forward_dropout(x, 1.0, &mut rng()).is_err());
+}
+
+#[test]
+fn leaky_relu_hidden_layers_pass_negative_inputs_scaled() {
+    let dev = Cpu::default();
+    let relu = Mlp::new(&dev, 1, &[1, 8, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let leaky = relu
+        .clone()
+        .with_hidden_activation(HiddenActivation::LeakyRelu(0.01));
+    // Biases start at 0, so the hidden pre-activation at −x is minus the one at x, and with a
+    // linear last layer leaky(h) = relu(h) − 0.01·relu(−h) gives out(x) = relu_out(x) − 0.01·relu_out(−x).
+    let out = |net: &Mlp, v: f32| {
+        net.forward(net.shared_input(&dev, &[v], 1).unwrap())
+            .unwrap()
+            .as_vec()[0]
+    };
+    let (lp, ln) = (out(&leaky, 1.5), out(&leaky, -1.5));
+    let (rp, rn) = (out(&relu, 1.5), out(&relu, -1.5));
+    assert!((lp - (rp - 0.01 * rn)).abs() < 1e-5, "{lp} {rp} {rn}");
+    assert!((ln - (rn - 0.01 * rp)).abs() < 1e-5, "{ln} {rn} {rp}");
 }
