@@ -8,8 +8,10 @@
 //! ```
 
 use anyhow::{Context, Result};
-use ipl::algos::config::{IplConfig, NetworkConfig, RewardModelConfig, TdConfig};
-use ipl::algos::{BackendConfig, LearnerConfig, MethodConfig};
+use ipl::algos::config::{
+    AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig, XqlConfig,
+};
+use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
 use ipl::data::SamplerConfig;
 use std::time::Instant;
@@ -48,10 +50,10 @@ fn main() -> Result<()> {
         },
         LearnerConfig::Oracle { td },
     ];
-    let backends = [
-        BackendConfig::Iql(Default::default()),
-        BackendConfig::Xql(Default::default()),
-        BackendConfig::Awac(Default::default()),
+    let backends: [fn() -> Box<dyn BackendSpec>; 3] = [
+        || Box::new(IqlConfig::default()),
+        || Box::new(XqlConfig::default()),
+        || Box::new(AwacConfig::default()),
     ];
     let batches = SamplerConfig {
         pref_batch: 16,
@@ -66,7 +68,7 @@ fn main() -> Result<()> {
         for learner in &learners {
             let method = MethodConfig {
                 learner: learner.clone(),
-                backend: backend.clone(),
+                backend: backend(),
             };
             let mut agent = method.build(o, a, 0)?;
             let mut s = sampler(&data, batches.clone(), true, 0)?;

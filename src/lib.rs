@@ -17,6 +17,7 @@
 pub mod builtin;
 pub mod experiment;
 pub mod online;
+pub mod testing;
 
 pub use ipl_algos as algos;
 pub use ipl_core as core;

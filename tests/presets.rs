@@ -2,7 +2,7 @@
 //! built agent, and the hyper-parameters a comparison of methods must share, so a preset cannot
 //! drift from the paper silently.
 
-use ipl::algos::{BackendConfig, LearnerConfig};
+use ipl::algos::LearnerConfig;
 use ipl::experiment::config::{self, DataConfig, RunConfig};
 use std::path::{Path, PathBuf};
 
@@ -108,23 +108,31 @@ fn every_paper_preset_has_the_papers_parameter_count() {
     assert_eq!(checked, 86);
 }
 
-/// (expectile, β) of an IQL backend.
-fn iql(cfg: &RunConfig) -> Option<(f32, f32)> {
-    match &cfg.method.backend {
-        BackendConfig::Iql(c) => Some((c.expectile, c.beta)),
-        _ => None,
-    }
+/// A field of the backend's table, as written in the config (`name`, `beta`, …).
+fn backend_field(cfg: &RunConfig, key: &str) -> Option<toml::Value> {
+    let table = toml::Value::try_from(&cfg.method.backend).unwrap();
+    table.get(key).cloned()
+}
+
+fn backend_f32(cfg: &RunConfig, key: &str) -> Option<f32> {
+    backend_field(cfg, key)
+        .and_then(|v| v.as_float())
+        .map(|v| v as f32)
 }
 
 #[test]
 fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
     for (path, cfg) in presets() {
         let Some(env) = data_env(&cfg) else { continue };
-        let (tau, beta) = match (iql(&cfg), &cfg.method.backend) {
-            (Some(tb), _) => tb,
-            (None, BackendConfig::Awac(c)) => (f32::NAN, c.beta),
-            (None, other) => panic!("{}: unexpected backend {other:?}", path.display()),
-        };
+        let name = cfg.method.backend.typetag_name();
+        assert!(
+            matches!(name, "iql" | "awac"),
+            "{}: backend {name}",
+            path.display()
+        );
+        let awac = name == "awac";
+        let beta = backend_f32(&cfg, "beta").unwrap();
+        let tau = backend_f32(&cfg, "expectile").unwrap_or(f32::NAN);
         // Paper Table 5 (docs/algorithm.md §7.2): τ 0.7 everywhere; β 3 locomotion, 0.5
         // robomimic, 4 MetaWorld, for every method.
         let want_beta = if env.starts_with("metaworld") {
@@ -157,7 +165,6 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
         if let LearnerConfig::Ipl { ipl, .. } = &cfg.method.learner {
             // Target clipping: on for locomotion and robomimic, off for MetaWorld, and never for
             // AWAC (the authors' AWAC does not clip; docs/algorithm.md D7, D11b).
-            let awac = matches!(cfg.method.backend, BackendConfig::Awac(_));
             let want_clip = !awac && !env.starts_with("metaworld");
             assert_eq!(
                 ipl.target_clipping,

@@ -7,7 +7,7 @@ use ipl_core::nn::{
     backend_err, polyak, Adam, CheckpointReader, CheckpointWriter, Cpu, GaussianActor, GradTape,
     Mlp, OutputActivation, Rng, T2,
 };
-use ipl_core::{IplError, Nets, Result};
+use ipl_core::{reduce_ensemble, IplError, Nets, Reduction, Result};
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
 
@@ -119,15 +119,7 @@ impl ActorCritic {
     pub fn target_min(&self, sa: &[f32], n: usize) -> Result<Vec<f32>> {
         let x = self.target_critic.shared_input(&self.dev, sa, n)?;
         let q = self.target_critic.forward(x)?.as_vec();
-        Ok((0..n)
-            .map(|i| {
-                q.iter()
-                    .skip(i)
-                    .step_by(n)
-                    .copied()
-                    .fold(f32::INFINITY, f32::min)
-            })
-            .collect())
+        Ok(reduce_ensemble(&q, n, Reduction::Min))
     }
 
     /// The online critics `[E, N]` on `[s, a]` rows, recorded on a fresh tape.

@@ -7,7 +7,7 @@ use crate::config::AwacConfig;
 use crate::flatten::concat_rows;
 use ipl_core::losses::awr_weights;
 use ipl_core::nn::{CheckpointReader, CheckpointWriter, Mlp, Rng};
-use ipl_core::{Nets, Result, StepData, ValueStep, ValueUpdate};
+use ipl_core::{reduce_ensemble, Nets, Reduction, Result, StepData, ValueStep, ValueUpdate};
 
 /// AWAC: policy evaluation with `V(s) = Q(s, a ~ π(s))`, advantage-weighted policy improvement.
 #[derive(Debug, Clone)]
@@ -26,17 +26,8 @@ impl Awac {
 /// `[E, N]` critic values on `[s, a]` rows reduced over the ensemble by mean or min.
 fn reduce(net: &Mlp, nets: &Nets<'_>, sa: &[f32], n: usize, min: bool) -> Result<Vec<f32>> {
     let q = net.forward(net.shared_input(nets.dev, sa, n)?)?.as_vec();
-    let e = net.ensemble();
-    Ok((0..n)
-        .map(|i| {
-            let col = q.iter().skip(i).step_by(n).copied();
-            if min {
-                col.fold(f32::INFINITY, f32::min)
-            } else {
-                col.sum::<f32>() / e as f32
-            }
-        })
-        .collect())
+    let how = if min { Reduction::Min } else { Reduction::Mean };
+    Ok(reduce_ensemble(&q, n, how))
 }
 
 impl ValueUpdate for Awac {

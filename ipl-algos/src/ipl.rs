@@ -9,8 +9,9 @@ use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, GradTape, Rng, T0, T2};
 use ipl_core::{
-    Batch, IplError, Layout, Metrics, OfflineRL, PolicyObjective, PreferenceBatch, PreferenceModel,
-    RankingBatch, RankingModel, Regularizer, Result, StepData, Transitions, ValueUpdate,
+    reduce_ensemble, Batch, IplError, Layout, Metrics, OfflineRL, PolicyObjective, PreferenceBatch,
+    PreferenceModel, RankingBatch, RankingModel, Reduction, Regularizer, Result, StepData,
+    Transitions, ValueUpdate,
 };
 use std::path::Path;
 
@@ -229,9 +230,7 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     let q = ac.critic_taped(&sa, n)?;
     let q_values = q.as_vec();
     let q_mean = q_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
-    let q_online: Vec<f32> = (0..n)
-        .map(|i| q_values.iter().skip(i).step_by(n).sum::<f32>() / e as f32)
-        .collect();
+    let q_online = reduce_ensemble(&q_values, n, Reduction::Mean);
     let r = q.try_sub(t2(&ac.dev, gv, e, n)?).map_err(backend_err)?;
     let r_values = r.as_vec();
     let (pref_loss, pref_metrics) = objective(r.with_empty_tape(), &layout)?;

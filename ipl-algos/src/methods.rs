@@ -22,19 +22,126 @@ pub type MrIql = TwoPhase<Iql, MarkovianReward>;
 /// IQL on the dataset's reward.
 pub type OracleIql = TwoPhase<Iql, OracleReward>;
 
-/// Which off-policy algorithm supplies `V_targ` and extracts the policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "name", rename_all = "lowercase", deny_unknown_fields)]
-pub enum BackendConfig {
-    /// Implicit Q-learning (expectile value network).
-    Iql(IqlConfig),
-    /// Extreme Q-learning (Gumbel value network).
-    Xql(XqlConfig),
-    /// AWAC (no value network).
-    Awac(AwacConfig),
-    /// SAC (no value network; soft value at a policy sample, learned temperature). Offline it is
-    /// the same backend the online loop uses.
-    Sac(SacConfig),
+/// An off-policy backend chosen by `name = "…"` in a config's `[method.backend]` table: it
+/// supplies `V_targ` and extracts the policy. Every implementation registered with
+/// `#[typetag::serde(name = "…")]`, in this crate (`iql`, `xql`, `awac`, `sac`) or in any crate
+/// linked into the program, is selectable by that name; the rest of the table is the
+/// implementing type's fields.
+///
+/// ```
+/// use ipl_algos::{BackendSpec, LearnerConfig};
+/// use ipl_core::{OfflineRL, Result};
+/// # use ipl_algos::config::IqlConfig;
+/// # use ipl_algos::Iql;
+///
+/// /// IQL with a fixed expectile, as a plugin would register it.
+/// #[derive(Debug, serde::Serialize, serde::Deserialize)]
+/// struct HalfIql {
+///     beta: f32,
+/// }
+///
+/// #[typetag::serde(name = "half_iql")]
+/// impl BackendSpec for HalfIql {
+///     fn build(
+///         &self,
+///         learner: &LearnerConfig,
+///         obs_dim: usize,
+///         act_dim: usize,
+///         seed: u64,
+///     ) -> Result<Box<dyn OfflineRL + Send>> {
+///         let iql = IqlConfig { expectile: 0.5, beta: self.beta, ..IqlConfig::default() };
+///         learner.build_with(obs_dim, act_dim, seed, |hidden, lr, rng| {
+///             Iql::iql(iql, obs_dim, hidden, lr, rng)
+///         })
+///     }
+/// }
+///
+/// let spec: Box<dyn BackendSpec> = serde_json::from_str(r#"{"name": "half_iql", "beta": 3}"#)?;
+/// assert_eq!(spec.label(), "HALF_IQL");
+/// # Ok::<(), serde_json::Error>(())
+/// ```
+#[typetag::serde(tag = "name")]
+pub trait BackendSpec: std::fmt::Debug + Send + Sync {
+    /// The backend's part of a method label (`IQL` in `IPL-IQL`); by default the registered name
+    /// in upper case.
+    fn label(&self) -> String {
+        self.typetag_name().to_uppercase()
+    }
+
+    /// Validates the backend's parameters and builds `learner` with it, usually through
+    /// [`LearnerConfig::build_with`].
+    fn build(
+        &self,
+        learner: &LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>>;
+}
+
+/// The config as plain data, for comparing and copying any registered backend.
+fn as_value(spec: &dyn BackendSpec) -> serde_json::Value {
+    serde_json::to_value(spec).expect("a registered backend config serialises")
+}
+
+#[typetag::serde(name = "iql")]
+impl BackendSpec for IqlConfig {
+    fn build(
+        &self,
+        learner: &LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(obs_dim, act_dim, seed, |hidden, lr, rng| {
+            Iql::iql(self.clone(), obs_dim, hidden, lr, rng)
+        })
+    }
+}
+
+#[typetag::serde(name = "xql")]
+impl BackendSpec for XqlConfig {
+    fn build(
+        &self,
+        learner: &LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(obs_dim, act_dim, seed, |hidden, lr, rng| {
+            Xql::xql(self.clone(), obs_dim, hidden, lr, rng)
+        })
+    }
+}
+
+#[typetag::serde(name = "awac")]
+impl BackendSpec for AwacConfig {
+    fn build(
+        &self,
+        learner: &LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(obs_dim, act_dim, seed, |_, _, _| Awac::new(self.clone()))
+    }
+}
+
+/// SAC (no value network; soft value at a policy sample, learned temperature). Offline it is
+/// the same backend the online loop uses.
+#[typetag::serde(name = "sac")]
+impl BackendSpec for SacConfig {
+    fn build(
+        &self,
+        learner: &LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(obs_dim, act_dim, seed, |_, lr, _| {
+            Sac::new(self.clone(), act_dim, lr)
+        })
+    }
 }
 
 /// How the critic is trained.
@@ -68,24 +175,39 @@ pub enum LearnerConfig {
 }
 
 /// One method: a learner and a backend.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodConfig {
     /// The learner.
     pub learner: LearnerConfig,
-    /// The backend.
-    pub backend: BackendConfig,
+    /// The backend, by registered name ([`BackendSpec`]).
+    pub backend: Box<dyn BackendSpec>,
+}
+
+impl Clone for MethodConfig {
+    /// The backend is copied through its own serde representation (every registered type has
+    /// one), so any plugin backend is copyable without a method of its own.
+    fn clone(&self) -> Self {
+        Self {
+            learner: self.learner.clone(),
+            backend: serde_json::from_value(as_value(self.backend.as_ref()))
+                .expect("a registered backend config deserialises from what it serialised"),
+        }
+    }
+}
+
+impl PartialEq for MethodConfig {
+    /// Equal learners, and backends of the same registered type with the same fields.
+    fn eq(&self, other: &Self) -> bool {
+        self.learner == other.learner
+            && as_value(self.backend.as_ref()) == as_value(other.backend.as_ref())
+    }
 }
 
 impl MethodConfig {
     /// A readable name such as `IPL-IQL`, `MR-XQL`, `Oracle AWAC`.
     pub fn label(&self) -> String {
-        let b = match self.backend {
-            BackendConfig::Iql(_) => "IQL",
-            BackendConfig::Xql(_) => "XQL",
-            BackendConfig::Awac(_) => "AWAC",
-            BackendConfig::Sac(_) => "SAC",
-        };
+        let b = self.backend.label();
         match self.learner {
             LearnerConfig::Ipl { .. } => format!("IPL-{b}"),
             LearnerConfig::Mr { .. } => format!("MR-{b}"),
@@ -100,27 +222,15 @@ impl MethodConfig {
         act_dim: usize,
         seed: u64,
     ) -> Result<Box<dyn OfflineRL + Send>> {
-        match &self.backend {
-            BackendConfig::Iql(c) => {
-                self.with_backend(obs_dim, act_dim, seed, |hidden, lr, rng| {
-                    Iql::iql(c.clone(), obs_dim, hidden, lr, rng)
-                })
-            }
-            BackendConfig::Xql(c) => {
-                self.with_backend(obs_dim, act_dim, seed, |hidden, lr, rng| {
-                    Xql::xql(c.clone(), obs_dim, hidden, lr, rng)
-                })
-            }
-            BackendConfig::Awac(c) => {
-                self.with_backend(obs_dim, act_dim, seed, |_, _, _| Awac::new(c.clone()))
-            }
-            BackendConfig::Sac(c) => self.with_backend(obs_dim, act_dim, seed, |_, lr, _| {
-                Sac::new(c.clone(), act_dim, lr)
-            }),
-        }
+        self.backend.build(&self.learner, obs_dim, act_dim, seed)
     }
+}
 
-    fn with_backend<V>(
+impl LearnerConfig {
+    /// Builds this learner around the backend `make` returns; `make` receives the hidden
+    /// widths, the learning rate and the learner's RNG (draw any network from it, so the run
+    /// stays a pure function of `seed`). This is what a [`BackendSpec`] calls.
+    pub fn build_with<V>(
         &self,
         obs_dim: usize,
         act_dim: usize,
@@ -130,7 +240,7 @@ impl MethodConfig {
     where
         V: ValueUpdate + Clone + Send + 'static,
     {
-        Ok(match &self.learner {
+        Ok(match self {
             LearnerConfig::Ipl {
                 ipl,
                 chi2_replay_weight,

@@ -13,7 +13,8 @@ use ipl_core::nn::{
     backend_err, t3, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Rng, T3,
 };
 use ipl_core::{
-    IplError, Metrics, Nets, PolicyObjective, Result, StepData, ValueStep, ValueUpdate,
+    reduce_ensemble, IplError, Metrics, Nets, PolicyObjective, Reduction, Result, StepData,
+    ValueStep, ValueUpdate,
 };
 
 /// SAC: soft policy evaluation, reparameterised policy improvement, learned temperature.
@@ -29,17 +30,8 @@ pub struct Sac {
 /// `[E, N]` critic values on `[s, a]` rows reduced over the ensemble by mean or min.
 fn reduce(net: &ipl_core::nn::Mlp, dev: &Cpu, sa: &[f32], n: usize, min: bool) -> Result<Vec<f32>> {
     let q = net.forward(net.shared_input(dev, sa, n)?)?.as_vec();
-    let e = net.ensemble();
-    Ok((0..n)
-        .map(|i| {
-            let col = q.iter().skip(i).step_by(n).copied();
-            if min {
-                col.fold(f32::INFINITY, f32::min)
-            } else {
-                col.sum::<f32>() / e as f32
-            }
-        })
-        .collect())
+    let how = if min { Reduction::Min } else { Reduction::Mean };
+    Ok(reduce_ensemble(&q, n, how))
 }
 
 impl Sac {

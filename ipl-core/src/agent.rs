@@ -45,6 +45,118 @@ pub struct Nets<'a> {
     pub actor: &'a GaussianActor,
 }
 
+/// How a value is taken over the members of a critic ensemble.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reduction {
+    /// `mean_e Q_e`.
+    Mean,
+    /// `min_e Q_e` (the pessimistic twin-critic estimate).
+    Min,
+}
+
+/// Reduces row-major `[E, N]` ensemble values to `[N]`.
+pub fn reduce_ensemble(values: &[f32], n: usize, how: Reduction) -> Vec<f32> {
+    if n == 0 {
+        return Vec::new();
+    }
+    let e = values.len() / n;
+    (0..n)
+        .map(|i| {
+            let col = values.iter().skip(i).step_by(n).copied();
+            match how {
+                Reduction::Mean => col.sum::<f32>() / e as f32,
+                Reduction::Min => col.fold(f32::INFINITY, f32::min),
+            }
+        })
+        .collect()
+}
+
+impl Nets<'_> {
+    /// The policy's mean action `μ(s)` for observation rows `obs` (`[N, obs_dim]`).
+    pub fn policy_mean(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        let n = rows(obs, self.actor.mean.in_dim(), "policy_mean obs")?;
+        self.actor.mean_action(self.dev, obs, n)
+    }
+
+    /// `mean_e Q̄_e(s, a)` of the target critics at `(obs, actions)` rows, without gradient.
+    pub fn target_q_mean(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+        q_at(
+            self.dev,
+            self.target_critic,
+            self.actor.mean.in_dim(),
+            obs,
+            actions,
+            Reduction::Mean,
+        )
+    }
+
+    /// `min_e Q̄_e(s, a)` of the target critics at `(obs, actions)` rows, without gradient.
+    pub fn target_q_min(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+        q_at(
+            self.dev,
+            self.target_critic,
+            self.actor.mean.in_dim(),
+            obs,
+            actions,
+            Reduction::Min,
+        )
+    }
+
+    /// `mean_e Q_e(s, a)` of the online critics at `(obs, actions)` rows, without gradient.
+    pub fn critic_q_mean(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+        q_at(
+            self.dev,
+            self.critic,
+            self.actor.mean.in_dim(),
+            obs,
+            actions,
+            Reduction::Mean,
+        )
+    }
+}
+
+/// The number of `width`-wide rows in `values`, or a shape error naming `what`.
+fn rows(values: &[f32], width: usize, what: &str) -> Result<usize> {
+    if width == 0 || values.len() % width != 0 {
+        return Err(crate::error::IplError::shape(
+            what,
+            format!("[N, {width}]"),
+            [values.len()],
+        ));
+    }
+    Ok(values.len() / width)
+}
+
+/// A critic ensemble at `[s, a]` rows (observations `obs_dim` wide), reduced over its members.
+fn q_at(
+    dev: &Cpu,
+    critic: &Mlp,
+    obs_dim: usize,
+    obs: &[f32],
+    actions: &[f32],
+    how: Reduction,
+) -> Result<Vec<f32>> {
+    let n = rows(obs, obs_dim, "critic obs")?;
+    let act_dim = critic.in_dim().saturating_sub(obs_dim);
+    if actions.len() != n * act_dim || obs_dim + act_dim != critic.in_dim() {
+        return Err(crate::error::IplError::shape(
+            "critic actions",
+            format!("[{n}, {act_dim}]"),
+            [actions.len()],
+        ));
+    }
+    let mut sa = Vec::with_capacity(obs.len() + actions.len());
+    for (o, a) in obs
+        .chunks_exact(obs_dim)
+        .zip(actions.chunks_exact(act_dim.max(1)))
+    {
+        sa.extend_from_slice(o);
+        sa.extend_from_slice(a);
+    }
+    let q = critic.forward(critic.shared_input(dev, &sa, n)?)?.as_vec();
+    Ok(reduce_ensemble(&q, n, how))
+}
+
 /// One update's transitions, as a backend sees them (row-major host arrays, `layout` order).
 #[derive(Debug, Clone, Copy)]
 pub struct StepData<'a> {
@@ -119,15 +231,21 @@ pub enum PolicyObjective {
 pub trait ValueUpdate {
     /// Short name for tables and logs (`iql`, `xql`, …).
     fn name(&self) -> &'static str;
-    /// Trainable parameters the backend owns.
-    fn num_params(&self) -> usize;
-    /// Trains the backend's value function (if any) on this step's transitions.
+    /// Trainable parameters the backend owns (default: none).
+    fn num_params(&self) -> usize {
+        0
+    }
+    /// Trains the backend's value function on this step's transitions. The default, for
+    /// backends without one (AWAC, SAC, a bootstrap from the target critics), does nothing.
     fn update_value(
         &mut self,
         step: &StepData<'_>,
         nets: &Nets<'_>,
         rng: &mut Rng,
-    ) -> Result<ValueStep>;
+    ) -> Result<ValueStep> {
+        let _ = (step, nets, rng);
+        Ok(ValueStep::default())
+    }
     /// `V_targ(s')` for every transition, without gradient.
     fn target_value(
         &mut self,
@@ -159,8 +277,14 @@ pub trait ValueUpdate {
         let _ = log_probs;
         Ok(Metrics::new())
     }
-    /// Adds the backend's networks and optimiser state to a checkpoint under `prefix`.
-    fn save(&self, prefix: &str, w: &mut CheckpointWriter);
-    /// Restores what [`ValueUpdate::save`] wrote.
-    fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()>;
+    /// Adds the backend's networks and optimiser state to a checkpoint under `prefix`. The
+    /// default, for a backend whose state is its config alone, writes nothing.
+    fn save(&self, prefix: &str, w: &mut CheckpointWriter) {
+        let _ = (prefix, w);
+    }
+    /// Restores what [`ValueUpdate::save`] wrote (default: nothing to restore).
+    fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()> {
+        let _ = (prefix, r);
+        Ok(())
+    }
 }

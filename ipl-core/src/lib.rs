@@ -21,7 +21,10 @@ pub mod preference;
 pub mod ranking;
 pub mod regularizer;
 
-pub use agent::{Metrics, Nets, OfflineRL, PolicyObjective, StepData, ValueStep, ValueUpdate};
+pub use agent::{
+    reduce_ensemble, Metrics, Nets, OfflineRL, PolicyObjective, Reduction, StepData, ValueStep,
+    ValueUpdate,
+};
 pub use batch::{Batch, PreferenceBatch, Transitions};
 pub use env::{BoxSpace, Env, Step};
 pub use error::{IplError, Result};

@@ -1,0 +1,72 @@
+//! "Mean-Q", a backend written outside ipl and registered by name, so that `ipl train` (the
+//! program in `src/main.rs`) trains it from a TOML file like the shipped backends
+//! (`configs/meanq.toml`: `[method.backend] name = "meanq"`).
+//!
+//! Mean-Q is a TD3-style deterministic bootstrap with no value network:
+//! `V_targ(s') = mean_e Q̄_e(s', μ(s'))` with μ the policy's mean action, the advantage is
+//! `q̂(s, a) − mean_e Q̄_e(s, μ(s))`, and the policy weights are `min(exp(β·A), 100)`.
+
+use ipl::algos::{BackendSpec, LearnerConfig};
+use ipl::core::losses::awr_weights;
+use ipl::core::nn::Rng;
+use ipl::core::{Nets, OfflineRL, Result, StepData, ValueUpdate};
+use serde::{Deserialize, Serialize};
+
+/// The backend: stateless, everything it needs comes through [`Nets`] and [`StepData`].
+#[derive(Debug, Clone)]
+pub struct MeanQ {
+    beta: f32,
+}
+
+impl ValueUpdate for MeanQ {
+    fn name(&self) -> &'static str {
+        "meanq"
+    }
+
+    fn target_value(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        _: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let mu = nets.policy_mean(step.next_obs)?;
+        nets.target_q_mean(step.next_obs, &mu)
+    }
+
+    fn advantage(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        _: Option<&[f32]>,
+        _: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let v = nets.target_q_mean(step.obs, &nets.policy_mean(step.obs)?)?;
+        Ok(step.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
+    }
+
+    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+        awr_weights(advantages, self.beta, 100.0)
+    }
+}
+
+/// Its config, selected in TOML by `name = "meanq"`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeanQConfig {
+    /// Inverse temperature of the policy weights.
+    pub beta: f32,
+}
+
+#[typetag::serde(name = "meanq")]
+impl BackendSpec for MeanQConfig {
+    fn build(
+        &self,
+        learner: &LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+    ) -> Result<Box<dyn OfflineRL + Send>> {
+        let beta = self.beta;
+        learner.build_with(obs_dim, act_dim, seed, |_, _, _| Ok(MeanQ { beta }))
+    }
+}

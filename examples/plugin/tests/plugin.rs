@@ -1,0 +1,130 @@
+//! The Mean-Q backend of this crate, selected by name in a TOML file, goes through the same
+//! run machinery as the shipped backends: train, checkpoint, resume (bit-identical), evaluate,
+//! report, and the `ipl` program built by this crate.
+
+use ipl::experiment::config;
+use ipl::experiment::report::report;
+use ipl::experiment::run::{self, TrainOptions};
+use ipl_plugin_example as _; // links the crate, and with it its backend registration
+use std::path::Path;
+
+/// The shipped config, shrunk so a run takes a second.
+fn tiny(steps: u64) -> Vec<String> {
+    [
+        "method.learner.ipl.network.hidden=[16]",
+        "data.task.pairs=40",
+        "data.task.generator.expert=2",
+        "data.task.generator.noisy_expert=2",
+        "data.task.generator.wrong_goal=2",
+        "data.task.generator.random=2",
+        "sampler.replay_batch=16",
+        "sampler.pref_batch=4",
+        "train.log_every=10",
+        "train.eval_every=10",
+        "train.eval_episodes=2",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([format!("train.steps={steps}")])
+    .collect()
+}
+
+fn params(path: &Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut v: Vec<_> = st
+        .tensors()
+        .into_iter()
+        .map(|(k, t)| (k, t.data().to_vec()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_backend_named_in_toml_trains_checkpoints_resumes_and_reports() {
+    let cfg = config::load(Path::new("configs/meanq.toml"), &tiny(40)).unwrap();
+    assert_eq!(cfg.method.backend.typetag_name(), "meanq");
+    let tmp = tempfile::tempdir().unwrap();
+    let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+    let opts = |out: &Path| TrainOptions {
+        out: out.to_path_buf(),
+        ..Default::default()
+    };
+    let done = run::train(&cfg, &opts(&whole)).unwrap();
+    assert!(done.finished && done.updates == 40);
+    // Stopped after 20 updates, then resumed: the same final parameters, byte for byte.
+    let first = run::train(
+        &cfg,
+        &TrainOptions {
+            stop_after: Some(20),
+            ..opts(&split)
+        },
+    )
+    .unwrap();
+    assert!(!first.finished);
+    let resumed = run::train(
+        &cfg,
+        &TrainOptions {
+            resume: true,
+            ..opts(&split)
+        },
+    )
+    .unwrap();
+    assert!(resumed.finished);
+    assert_eq!(
+        params(&whole.join(run::LAST_CKPT)),
+        params(&split.join(run::LAST_CKPT))
+    );
+    // Evaluated on the built-in task and reported under the config's name.
+    let table = report(&[whole.clone(), split]).unwrap();
+    assert!(table.contains("| IPL-MeanQ | 2 | return |"), "{table}");
+    let row = run::eval_run(&whole, "last", Some(2)).unwrap();
+    assert!(row.return_mean.is_finite());
+}
+
+#[test]
+fn an_unknown_backend_lists_the_registered_ones() {
+    let err = config::load(
+        Path::new("configs/meanq.toml"),
+        &["method.backend.name=\"meanqq\"".to_string()],
+    )
+    .unwrap_err();
+    let msg = format!("{err:#}");
+    for name in ["meanq", "iql", "xql", "awac", "sac"] {
+        assert!(msg.contains(name), "{msg}");
+    }
+    assert!(msg.contains("did you mean `meanq`"), "{msg}");
+}
+
+#[test]
+fn the_crates_ipl_program_trains_the_plugin() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_ipl-plugin-example"));
+    cmd.args(["train", "configs/meanq.toml", "--out"]).arg(&out);
+    for s in tiny(20) {
+        cmd.args(["--set", &s]);
+    }
+    let status = cmd.status().unwrap();
+    assert!(status.success());
+    assert!(out.join(run::DONE_FILE).exists() && out.join(run::LAST_CKPT).exists());
+}
+
+#[test]
+fn mean_q_passes_the_conformance_harness_with_every_learner() {
+    for learner in ["ipl", "mr", "oracle"] {
+        let text =
+            format!("[learner]\nname = \"{learner}\"\n[backend]\nname = \"meanq\"\nbeta = 3.0\n");
+        let mut method: ipl::algos::MethodConfig = toml::from_str(&text).unwrap();
+        match &mut method.learner {
+            ipl::algos::LearnerConfig::Ipl { ipl, .. } => ipl.network.hidden = vec![16, 16],
+            ipl::algos::LearnerConfig::Mr { td, reward } => {
+                td.network.hidden = vec![16, 16];
+                reward.hidden = vec![16, 16];
+            }
+            ipl::algos::LearnerConfig::Oracle { td } => td.network.hidden = vec![16, 16],
+        }
+        ipl::testing::conformance(&method);
+    }
+}
