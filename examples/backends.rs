@@ -40,6 +40,7 @@ fn main() -> Result<()> {
                 ..IplConfig::default()
             },
             chi2_replay_weight: Some(0.5),
+            preference: Default::default(),
         },
         LearnerConfig::Mr {
             td: td.clone(),

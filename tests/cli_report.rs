@@ -104,3 +104,23 @@ fn plot_writes_a_png_and_an_svg() {
         &s[..200.min(s.len())]
     );
 }
+
+#[test]
+fn non_finite_and_huge_curves_are_named_errors_not_nan_rows_or_a_hang() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = fake_run(tmp.path(), "N", 1, &[0.0, 1.0]);
+    let csv = format!(
+        "{}\n0,1,0,0,0,50,NaN,0,return\n",
+        ipl::experiment::run::EVAL_HEADER
+    );
+    std::fs::write(dir.join("eval.csv"), csv).unwrap();
+    let err = format!("{:#}", report(std::slice::from_ref(&dir)).unwrap_err());
+    assert!(err.contains("line 2") && err.contains("finite"), "{err}");
+    // ±1e308 is finite, but the axis range around it is not: refused, and promptly.
+    let huge = fake_run(tmp.path(), "H", 1, &[1e308, -1e308]);
+    let err = format!(
+        "{:#}",
+        plot(&[huge], &tmp.path().join("p"), "t").unwrap_err()
+    );
+    assert!(err.contains("too wide"), "{err}");
+}

@@ -343,3 +343,43 @@ fn the_binary_trains_evaluates_and_reports() {
         "{err}"
     );
 }
+
+#[test]
+fn a_set_value_that_is_broken_toml_is_an_error_naming_the_override() {
+    let base = Path::new("configs/builtin/ipl_iql.toml");
+    let err = config::load(
+        base,
+        &["method.learner.ipl.network.hidden=[64,".to_string()],
+    )
+    .unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("hidden=[64,") && msg.contains("quote"),
+        "{msg}"
+    );
+    // A bare word (a path, a name) is still a string.
+    let cfg = config::load(base, &["name=plain-word".to_string()]).unwrap();
+    assert_eq!(cfg.name.as_deref(), Some("plain-word"));
+}
+
+#[test]
+fn a_failed_atomic_write_keeps_the_old_file_and_leaves_no_temporary() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("config.toml");
+    run::write_atomic(&file, b"old\n").unwrap();
+    run::write_atomic(&file, b"new\n").unwrap();
+    assert_eq!(std::fs::read(&file).unwrap(), b"new\n");
+    // Renaming onto a non-empty directory fails after the temporary was written: the error
+    // names the target and the temporary is gone.
+    let target = tmp.path().join("busy");
+    std::fs::create_dir(&target).unwrap();
+    std::fs::write(target.join("x"), b"x").unwrap();
+    let err = format!("{:#}", run::write_atomic(&target, b"data").unwrap_err());
+    assert!(err.contains("busy"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(left.iter().all(|n| !n.ends_with(".tmp")), "{left:?}");
+    assert_eq!(std::fs::read(&file).unwrap(), b"new\n");
+}

@@ -7,7 +7,7 @@ use ipl::algos::config::{
     AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, SacConfig, TdConfig,
     XqlConfig,
 };
-use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig};
+use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig, PreferenceChoice};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
 use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, BoxSpace, PointReach};
@@ -43,6 +43,15 @@ fn methods(width: usize) -> Vec<MethodConfig> {
                 ..IplConfig::default()
             },
             chi2_replay_weight: Some(0.5),
+            preference: PreferenceChoice::BradleyTerry,
+        },
+        LearnerConfig::Ipl {
+            ipl: IplConfig {
+                network: network(width),
+                ..IplConfig::default()
+            },
+            chi2_replay_weight: Some(0.5),
+            preference: PreferenceChoice::PlackettLuce,
         },
         LearnerConfig::Mr {
             td: td.clone(),

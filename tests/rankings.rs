@@ -187,3 +187,42 @@ fn ipl_learns_point_reach_from_four_way_rankings() {
         "top-1 above chance (1/K)"
     );
 }
+
+#[test]
+fn plackett_luce_is_selectable_in_a_config_and_equals_bradley_terry_on_hard_labels() {
+    let method = |preference: &str| -> ipl::algos::MethodConfig {
+        let text = format!(
+            "[learner]\nname = \"ipl\"\npreference = \"{preference}\"\n\
+             [learner.ipl.network]\nhidden = [16, 16]\n[backend]\nname = \"iql\"\n"
+        );
+        toml::from_str(&text).unwrap()
+    };
+    let (bt, pl) = (method("bradley_terry"), method("plackett_luce"));
+    assert_ne!(bt, pl);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let mut batch = ipl::testing::random_batch(&mut rng, 6, 5, 16);
+    if let Some(p) = batch.preference.as_mut() {
+        p.label.mapv_inplace(|y| if y < 0.5 { 0.0 } else { 1.0 });
+    }
+    let (obs, act) = (ipl::testing::OBS, ipl::testing::ACT);
+    let (mut a, mut b) = (bt.build(obs, act, 5).unwrap(), pl.build(obs, act, 5).unwrap());
+    for _ in 0..3 {
+        let (ma, mb) = (a.update(&batch).unwrap(), b.update(&batch).unwrap());
+        assert!((ma["q_loss"] - mb["q_loss"]).abs() < 1e-5, "{ma:?} vs {mb:?}");
+    }
+    let (ta, tb) = (
+        ipl::testing::checkpoint_tensors(a.as_ref()),
+        ipl::testing::checkpoint_tensors(b.as_ref()),
+    );
+    for (name, x) in &ta {
+        let worst = x.iter().zip(&tb[name]).map(|(p, q)| (p - q).abs()).fold(0.0, f32::max);
+        assert!(worst < 1e-5, "{name} differs by {worst}");
+    }
+    // An unknown model is refused with the valid names.
+    let err = toml::from_str::<ipl::algos::MethodConfig>(
+        "[learner]\nname = \"ipl\"\npreference = \"thurstone\"\n[backend]\nname = \"iql\"\n",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("bradley_terry") && err.contains("plackett_luce"), "{err}");
+}

@@ -28,7 +28,9 @@ pub use config::{
     RewardModelConfig, SacConfig, TdConfig, XqlConfig,
 };
 pub use ipl::InversePreference;
-pub use methods::{ipl_sac, pebble, BackendSpec, IplSac, LearnerConfig, MethodConfig, Pebble};
+pub use methods::{
+    ipl_sac, pebble, BackendSpec, IplSac, LearnerConfig, MethodConfig, Pebble, PreferenceChoice,
+};
 pub use reward::{MarkovianReward, OracleReward, RewardEnsemble, RewardSource};
 pub use sac::Sac;
 pub use td::TwoPhase;

@@ -12,7 +12,7 @@ use crate::sac::Sac;
 use crate::td::TwoPhase;
 use crate::value_net::{Iql, Xql};
 use ipl_core::nn::Rng;
-use ipl_core::{BradleyTerry, OfflineRL, Result, ValueUpdate, L2};
+use ipl_core::{BradleyTerry, OfflineRL, PlackettLuce, Result, ValueUpdate, L2};
 use serde::{Deserialize, Serialize};
 
 /// IPL with the IQL backend, Bradley-Terry preferences and the L2 regulariser.
@@ -144,6 +144,18 @@ impl BackendSpec for SacConfig {
     }
 }
 
+/// How IPL's implicit rewards explain the labels (docs/algorithm.md §2.4, §2.8).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PreferenceChoice {
+    /// Bradley-Terry over segment sums ([`BradleyTerry`]).
+    #[default]
+    BradleyTerry,
+    /// Plackett-Luce ([`PlackettLuce`]); on pairs it equals Bradley-Terry, and it also learns
+    /// from K-way rankings (`InversePreference::update_rankings`).
+    PlackettLuce,
+}
+
 /// How the critic is trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "name", rename_all = "lowercase", deny_unknown_fields)]
@@ -156,6 +168,9 @@ pub enum LearnerConfig {
         /// The L2 regulariser's D_o weight.
         #[serde(default)]
         chi2_replay_weight: Option<f32>,
+        /// The preference model (`bradley_terry`, the default, or `plackett_luce`).
+        #[serde(default)]
+        preference: PreferenceChoice,
     },
     /// MR: a Markovian reward network trained on the preferences, TD on its reward.
     Mr {
@@ -205,10 +220,15 @@ impl PartialEq for MethodConfig {
 }
 
 impl MethodConfig {
-    /// A readable name such as `IPL-IQL`, `MR-XQL`, `Oracle AWAC`.
+    /// A readable name such as `IPL-IQL`, `MR-XQL`, `Oracle AWAC` (`IPL-IQL (Plackett-Luce)`
+    /// with that preference model), by which reports group runs.
     pub fn label(&self) -> String {
         let b = self.backend.label();
         match self.learner {
+            LearnerConfig::Ipl {
+                preference: PreferenceChoice::PlackettLuce,
+                ..
+            } => format!("IPL-{b} (Plackett-Luce)"),
             LearnerConfig::Ipl { .. } => format!("IPL-{b}"),
             LearnerConfig::Mr { .. } => format!("MR-{b}"),
             LearnerConfig::Oracle { .. } => format!("Oracle {b}"),
@@ -244,17 +264,35 @@ impl LearnerConfig {
             LearnerConfig::Ipl {
                 ipl,
                 chi2_replay_weight,
-            } => Box::new(InversePreference::new(
-                ipl.clone(),
-                obs_dim,
-                act_dim,
-                seed,
-                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
-                BradleyTerry,
-                L2 {
+                preference,
+            } => {
+                let chi2 = L2 {
                     replay_weight: *chi2_replay_weight,
-                },
-            )?),
+                };
+                let make = |c: &IplConfig, _: usize, rng: &mut Rng| {
+                    make(&c.network.hidden, c.network.lr, rng)
+                };
+                match preference {
+                    PreferenceChoice::BradleyTerry => Box::new(InversePreference::new(
+                        ipl.clone(),
+                        obs_dim,
+                        act_dim,
+                        seed,
+                        make,
+                        BradleyTerry,
+                        chi2,
+                    )?),
+                    PreferenceChoice::PlackettLuce => Box::new(InversePreference::new(
+                        ipl.clone(),
+                        obs_dim,
+                        act_dim,
+                        seed,
+                        make,
+                        PlackettLuce,
+                        chi2,
+                    )?),
+                }
+            }
             LearnerConfig::Mr { td, reward } => Box::new(TwoPhase::new(
                 td.clone(),
                 obs_dim,

@@ -196,7 +196,7 @@ pub fn apply_override(table: &mut toml::Table, spec: &str) -> Result<()> {
         .split_once('=')
         .ok_or_else(|| anyhow!("--set {spec:?}: expected key.path=value"))?;
     let key = key.trim();
-    let value = parse_value(value.trim());
+    let value = parse_value(value.trim()).with_context(|| format!("--set {spec:?}"))?;
     let parts: Vec<&str> = key.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
         bail!("--set {spec:?}: empty key segment");
@@ -217,12 +217,22 @@ pub fn apply_override(table: &mut toml::Table, spec: &str) -> Result<()> {
     unreachable!("a key has at least one segment")
 }
 
-/// A TOML value (`3`, `[64, 64]`, `true`, `"x"`, `{ a = 1 }`), or the raw text as a string.
-fn parse_value(v: &str) -> toml::Value {
-    toml::from_str::<toml::Table>(&format!("v = {v}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(v.to_string()))
+/// A TOML value (`3`, `[64, 64]`, `true`, `"x"`, `{ a = 1 }`), or a bare word taken as a string
+/// (`data.preferences=data/p.npz`). Text with TOML's brackets, braces, commas or quotes that does
+/// not parse (`[64,`) is an error, not silently a string.
+fn parse_value(v: &str) -> Result<toml::Value> {
+    match toml::from_str::<toml::Table>(&format!("v = {v}")) {
+        Ok(mut t) => Ok(t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(v.to_string()))),
+        Err(e) if v.contains(['[', ']', '{', '}', ',', '"', '\'', '=']) => {
+            bail!(
+                "the value {v:?} is not valid TOML ({}); quote it to pass a string",
+                e.message()
+            )
+        }
+        Err(_) => Ok(toml::Value::String(v.to_string())),
+    }
 }
 
 /// Appends "did you mean `x`?" to serde's "unknown field/variant `y`, expected one of …".

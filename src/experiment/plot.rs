@@ -59,17 +59,28 @@ where
 {
     let text = font_available();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let pts = aggs.iter().flat_map(|a| a.curve.iter());
     let (mut x1, mut y0, mut y1) = (1u64, f64::INFINITY, f64::NEG_INFINITY);
-    for &(s, m, sd) in pts {
-        x1 = x1.max(s);
-        y0 = y0.min(m - sd);
-        y1 = y1.max(m + sd);
+    for a in aggs {
+        for &(s, m, sd) in &a.curve {
+            if !(m - sd).is_finite() || !(m + sd).is_finite() {
+                bail!(
+                    "{}: the evaluation at step {s} is {m} ± {sd}, which cannot be plotted \
+                     (a diverged run?)",
+                    a.label
+                );
+            }
+            x1 = x1.max(s);
+            y0 = y0.min(m - sd);
+            y1 = y1.max(m + sd);
+        }
     }
     if !y0.is_finite() {
         bail!("no evaluations to plot");
     }
     let pad = ((y1 - y0) * 0.05).max(1e-6);
+    if !(y0 - pad).is_finite() || !(y1 + pad).is_finite() {
+        bail!("the curves span {y0} to {y1}, a range too wide to plot (a diverged run?)");
+    }
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {

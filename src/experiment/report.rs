@@ -48,13 +48,20 @@ pub fn read_curve(dir: &Path) -> Result<Curve> {
         let step = step
             .parse()
             .with_context(|| format!("{} line {row}: step {step:?}", path.display()))?;
-        let value = value.parse().with_context(|| {
+        let value: f64 = value.parse().with_context(|| {
             format!(
                 "{} line {row}: {} {value:?}",
                 path.display(),
                 header[value_col]
             )
         })?;
+        if !value.is_finite() {
+            bail!(
+                "{} line {row}: {} is {value}, expected a finite number",
+                path.display(),
+                header[value_col]
+            );
+        }
         if let Some(m) = metric_col.and_then(|c| cols.get(c)) {
             metric = m.to_string();
         }

@@ -115,9 +115,15 @@ pub struct Evaluator {
     seed: u64,
 }
 
+/// Evaluation episode `i` of every run is reset with `EVAL_SEED + i`, whatever the run's seed:
+/// every seed and method is measured on the same start states (the authors seed MetaWorld's
+/// evaluation env with 0 in every run for the same reason; docs/algorithm.md §6.1).
+pub const EVAL_SEED: u64 = 1_000_003;
+
 impl Evaluator {
-    /// `lanes` copies of `task` (default: one per episode) for `episodes`-episode evaluations;
-    /// episode `i` is reset with `seed + 1_000_003 + i` at every evaluation.
+    /// `lanes` copies of `task` (default: one per episode) for `episodes`-episode evaluations,
+    /// episode `i` reset with [`EVAL_SEED`]` + i` at every evaluation; `seed` seeds the copies'
+    /// own construction only.
     pub fn new(task: EvalTask, lanes: Option<usize>, episodes: usize, seed: u64) -> Result<Self> {
         let lanes = lanes.unwrap_or(episodes).clamp(1, episodes.max(1));
         let envs = (0..lanes)
@@ -127,7 +133,7 @@ impl Evaluator {
             task,
             envs,
             episodes,
-            seed: seed.wrapping_add(1_000_003),
+            seed: EVAL_SEED,
         })
     }
 
@@ -244,12 +250,35 @@ pub fn git_revision() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// Saves the agent plus run metadata (`run.*` keys) to `path` atomically.
+/// Writes `bytes` to `path` so that a crash or a full disk never leaves it half-written: into
+/// `path.tmp` beside it, flushed to disk, then renamed over `path`. On failure the temporary
+/// file is removed and `path` keeps its old content.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    let written = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("writing {}", path.display()));
+    }
+    Ok(())
+}
+
+/// Saves the agent plus run metadata (`run.*` keys) to `path` atomically ([`write_atomic`]).
 pub fn save_checkpoint(agent: &dyn OfflineRL, path: &Path, extra: &[(&str, String)]) -> Result<()> {
     let tmp_agent = path.with_extension("agent.tmp");
-    agent.save(&tmp_agent)?;
-    let bytes = std::fs::read(&tmp_agent)?;
-    std::fs::remove_file(&tmp_agent)?;
+    let saved = agent.save(&tmp_agent);
+    let bytes = saved.map_err(anyhow::Error::from).and_then(|()| {
+        std::fs::read(&tmp_agent).with_context(|| format!("reading {}", tmp_agent.display()))
+    });
+    let _ = std::fs::remove_file(&tmp_agent);
+    let bytes = bytes?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
     let mut meta = header.metadata().clone().unwrap_or_default();
     for (k, v) in extra {
@@ -257,10 +286,7 @@ pub fn save_checkpoint(agent: &dyn OfflineRL, path: &Path, extra: &[(&str, Strin
     }
     let st = safetensors::SafeTensors::deserialize(&bytes)?;
     let out = safetensors::serialize(st.tensors(), Some(meta))?;
-    let tmp = path.with_extension("safetensors.tmp");
-    std::fs::write(&tmp, out)?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    write_atomic(path, &out)
 }
 
 /// The `run.*` metadata of a checkpoint.
@@ -290,7 +316,7 @@ fn truncate_csv(path: &Path, end: u64) -> Result<()> {
             kept.push('\n');
         }
     }
-    std::fs::write(path, kept)?;
+    write_atomic(path, kept.as_bytes())?;
     Ok(())
 }
 
@@ -343,8 +369,8 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
     }
     let mut agent = cfg.method.build(prep.obs_dim, prep.act_dim, seed)?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    std::fs::write(dir.join(CONFIG_FILE), &resolved)?;
-    std::fs::write(dir.join(GIT_FILE), git_revision() + "\n")?;
+    write_atomic(&dir.join(CONFIG_FILE), resolved.as_bytes())?;
+    write_atomic(&dir.join(GIT_FILE), (git_revision() + "\n").as_bytes())?;
 
     let mut start = 0u64;
     let mut best: Option<f64> = None;
@@ -432,7 +458,7 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
                 };
                 let msg = format!("run diverged at step {i}; {kept}");
                 let full = format!("{msg}: non-finite {metric} ({value})");
-                std::fs::write(dir.join("diverged.txt"), format!("{full}\n"))?;
+                write_atomic(&dir.join("diverged.txt"), format!("{full}\n").as_bytes())?;
                 return Err(IplError::Diverged {
                     metric,
                     value,
@@ -546,7 +572,7 @@ fn finish(
         "metric": last_eval.map(|e| e.metric),
         "best_score": best,
     });
-    std::fs::write(dir.join(DONE_FILE), format!("{done}\n"))?;
+    write_atomic(&dir.join(DONE_FILE), format!("{done}\n").as_bytes())?;
     Ok(RunSummary {
         updates,
         finished: updates >= steps,

@@ -2,6 +2,11 @@
 //!
 //! Tensor names follow PyTorch `state_dict` style (`critic.0.weight`); scalars (step counters,
 //! RNG state, the config) go in the header metadata as strings.
+//!
+//! Every tensor must be finite when written and when read (a diverged model is refused, not
+//! saved or resumed), and the metadata key [`CHECKSUM_KEY`] holds a checksum of the tensors'
+//! names, shapes and bytes that [`CheckpointReader::open`] verifies, so a corrupted or edited
+//! file is an error naming it.
 
 use super::adam::Adam;
 use super::mlp::Mlp;
@@ -15,6 +20,42 @@ use std::path::{Path, PathBuf};
 
 /// The random generator every ipl component uses: ChaCha8, seeded, portable, serialisable.
 pub type Rng = rand_chacha::ChaCha8Rng;
+
+/// The metadata key of the tensors' checksum (FNV-1a 64 over names, shapes and bytes, hex).
+pub const CHECKSUM_KEY: &str = "checksum.fnv1a64";
+
+/// FNV-1a 64 over every tensor, in name order: name, shape, little-endian bytes.
+fn checksum<'a>(tensors: impl Iterator<Item = (&'a str, &'a [usize], &'a [u8])>) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h ^= u64::from(*b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for (name, shape, bytes) in tensors {
+        eat(name.as_bytes());
+        eat(&[0]);
+        for d in shape {
+            eat(&(*d as u64).to_le_bytes());
+        }
+        eat(bytes);
+    }
+    format!("{h:016x}")
+}
+
+/// The first non-finite value of a tensor, as an error naming the file and the tensor.
+fn check_finite(path: &Path, name: &str, values: impl Iterator<Item = f32>) -> Result<()> {
+    for (i, v) in values.enumerate() {
+        if !v.is_finite() {
+            return Err(ckpt_err(
+                path,
+                format!("tensor {name} holds {v} at index {i}; a checkpoint must be finite (the model diverged?)"),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// Collects named tensors and metadata, then writes them in one safetensors file.
 #[derive(Debug, Default)]
@@ -74,9 +115,25 @@ impl CheckpointWriter {
         );
     }
 
-    /// Writes the file atomically: a temporary file beside `path`, then a rename, so an existing
-    /// checkpoint is never left half-written.
+    /// Writes the file atomically: a temporary file beside `path`, flushed, then a rename, so an
+    /// existing checkpoint is never left half-written (the temporary is removed on failure).
+    /// Refuses a tensor with a non-finite value, naming it.
     pub fn write(&self, path: &Path) -> Result<()> {
+        for (name, (_, bytes)) in &self.tensors {
+            let values = bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+            check_finite(path, name, values)?;
+        }
+        let mut metadata = self.metadata.clone();
+        metadata.insert(
+            CHECKSUM_KEY.to_string(),
+            checksum(
+                self.tensors
+                    .iter()
+                    .map(|(n, (s, b))| (n.as_str(), s.as_slice(), b.as_slice())),
+            ),
+        );
         let views: Vec<(String, TensorView<'_>)> = self
             .tensors
             .iter()
@@ -86,16 +143,22 @@ impl CheckpointWriter {
                     .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
             })
             .collect::<Result<_>>()?;
-        let bytes = safetensors::serialize(views, Some(self.metadata.clone()))
+        let bytes = safetensors::serialize(views, Some(metadata))
             .map_err(|e| ckpt_err(path, e.to_string()))?;
         let tmp = tmp_path(path);
-        std::fs::write(&tmp, bytes).map_err(|source| IplError::Io {
-            path: tmp.clone(),
-            source,
-        })?;
-        std::fs::rename(&tmp, path).map_err(|source| IplError::Io {
-            path: path.to_path_buf(),
-            source,
+        let written = (|| {
+            use std::io::Write;
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(&bytes)?;
+            f.sync_all()?;
+            std::fs::rename(&tmp, path)
+        })();
+        written.map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
+            IplError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
         })
     }
 }
@@ -135,25 +198,38 @@ impl CheckpointReader {
             .map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
             .map_err(|e| ckpt_err(path, e.to_string()))?;
+        let metadata = header.metadata().clone().unwrap_or_default();
+        let mut views = st.tensors();
+        views.sort_by(|a, b| a.0.cmp(&b.0));
+        if let Some(want) = metadata.get(CHECKSUM_KEY) {
+            let got = checksum(views.iter().map(|(n, v)| (n.as_str(), v.shape(), v.data())));
+            if &got != want {
+                return Err(ckpt_err(
+                    path,
+                    format!("content checksum {got} differs from the recorded {want}: the file is corrupted or was edited"),
+                ));
+            }
+        }
         let mut tensors = HashMap::new();
-        for (name, view) in st.tensors() {
+        for (name, view) in views {
             if view.dtype() != Dtype::F32 {
                 return Err(ckpt_err(
                     path,
                     format!("tensor {name}: expected F32, got {:?}", view.dtype()),
                 ));
             }
-            let values = view
+            let values: Vec<f32> = view
                 .data()
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
                 .collect();
+            check_finite(path, &name, values.iter().copied())?;
             tensors.insert(name, (view.shape().to_vec(), values));
         }
         Ok(Self {
             path: path.to_path_buf(),
             tensors,
-            metadata: header.metadata().clone().unwrap_or_default(),
+            metadata,
         })
     }
 

@@ -421,3 +421,50 @@ fn leaky_relu_hidden_layers_pass_negative_inputs_scaled() {
     assert!((lp - (rp - 0.01 * rn)).abs() < 1e-5, "{lp} {rp} {rn}");
     assert!((ln - (rn - 0.01 * rp)).abs() < 1e-5, "{ln} {rn} {rp}");
 }
+
+#[test]
+fn checkpoints_are_checksummed_and_finite() {
+    let dir = std::env::temp_dir().join(format!("ipl-ckpt-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("a.safetensors");
+    let mut w = CheckpointWriter::new();
+    w.tensor("x", &[3], &[1.0, 2.0, 3.0]);
+    w.meta("k", "v");
+    w.write(&path).unwrap();
+    assert_eq!(
+        CheckpointReader::open(&path)
+            .unwrap()
+            .tensor("x", &[3])
+            .unwrap(),
+        [1.0, 2.0, 3.0]
+    );
+    // One flipped bit in the last tensor byte (the data sits at the end of the file).
+    let mut bytes = std::fs::read(&path).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x01;
+    std::fs::write(&path, &bytes).unwrap();
+    let err = CheckpointReader::open(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("checksum") && err.contains("a.safetensors"),
+        "{err}"
+    );
+    // A non-finite parameter is refused when writing, naming the tensor, and nothing is left.
+    let mut w = CheckpointWriter::new();
+    w.tensor("critic.0.weight", &[2], &[0.5, f32::NAN]);
+    let bad = dir.join("b.safetensors");
+    let err = w.write(&bad).unwrap_err().to_string();
+    assert!(
+        err.contains("critic.0.weight") && err.contains("index 1"),
+        "{err}"
+    );
+    assert!(!bad.exists());
+    // ... and when reading a file written by another tool without a checksum.
+    let inf = f32::INFINITY.to_le_bytes();
+    let view = safetensors::tensor::TensorView::new(safetensors::tensor::Dtype::F32, vec![1], &inf)
+        .unwrap();
+    let raw = safetensors::serialize([("v", view)], None).unwrap();
+    std::fs::write(&bad, raw).unwrap();
+    let err = CheckpointReader::open(&bad).unwrap_err().to_string();
+    assert!(err.contains("tensor v") && err.contains("inf"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
