@@ -2,22 +2,14 @@
 //! data, manifests expand (grid × paired × base), local runs skip finished ones, and the SLURM /
 //! Kubernetes files are valid and their commands run.
 
+mod common;
+
+use common::tomls;
 use ipl::experiment::config;
 use ipl::experiment::run::{self, TrainOptions};
 use ipl::experiment::sweep::{expand, Manifest};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn tomls(dir: &Path, out: &mut Vec<PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            tomls(&p, out);
-        } else if p.extension().is_some_and(|x| x == "toml") {
-            out.push(p);
-        }
-    }
-}
 
 #[test]
 fn every_preset_parses_and_paper_presets_name_their_missing_data() {

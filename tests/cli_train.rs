@@ -383,3 +383,33 @@ fn a_failed_atomic_write_keeps_the_old_file_and_leaves_no_temporary() {
     assert!(left.iter().all(|n| !n.ends_with(".tmp")), "{left:?}");
     assert_eq!(std::fs::read(&file).unwrap(), b"new\n");
 }
+
+#[test]
+fn a_run_recorded_before_new_defaulted_fields_resumes_and_a_changed_one_does_not() {
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let stopped = TrainOptions {
+        stop_after: Some(20),
+        ..opts(&out)
+    };
+    run::train(&cfg, &stopped).unwrap();
+    // As an older ipl wrote it: without the (defaulted) preference model and eval table.
+    let recorded = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    let older: String = recorded
+        .lines()
+        .filter(|l| !l.starts_with("preference =") && !l.starts_with("[eval]"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_ne!(older, recorded);
+    std::fs::write(out.join("config.toml"), &older).unwrap();
+    let resume = TrainOptions {
+        resume: true,
+        ..opts(&out)
+    };
+    assert!(run::train(&cfg, &resume).unwrap().finished);
+    // A real difference is still refused.
+    let other = config::load(Path::new(PRESET), &tiny(&["method.learner.ipl.lambda=0.3"])).unwrap();
+    let err = format!("{:#}", run::train(&other, &resume).unwrap_err());
+    assert!(err.contains("different config"), "{err}");
+}

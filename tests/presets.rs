@@ -2,20 +2,12 @@
 //! built agent, and the hyper-parameters a comparison of methods must share, so a preset cannot
 //! drift from the paper silently.
 
+mod common;
+
+use common::tomls;
 use ipl::algos::LearnerConfig;
 use ipl::experiment::config::{self, DataConfig, RunConfig};
 use std::path::{Path, PathBuf};
-
-fn tomls(dir: &Path, out: &mut Vec<PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            tomls(&p, out);
-        } else if p.extension().is_some_and(|x| x == "toml") {
-            out.push(p);
-        }
-    }
-}
 
 /// Every run preset (not the sweeps), parsed without building its evaluation simulator (the
 /// default build has none).

@@ -2,9 +2,6 @@
 //! K = 2 is the pairwise update with hard labels, and IPL-IQL learns the built-in task from
 //! scripted 4-way rankings alone.
 
-mod common;
-
-use common::checkpoint_tensors;
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
@@ -15,6 +12,7 @@ use ipl::core::{
 };
 use ipl::data::TransitionDataset;
 use ipl::envs::{evaluate, generate_episodes, rank_segments, BoxSpace, PointReach};
+use ipl::testing::checkpoint_tensors;
 use ndarray::{Array1, Array2, Array4, Axis};
 use rand::{Rng, SeedableRng};
 
@@ -116,9 +114,8 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
             "step {step}: {mp:?} vs {mr:?}"
         );
     }
-    let dir = tempfile::tempdir().unwrap();
-    let tp = checkpoint_tensors(&by_pairs, dir.path(), "pairs.safetensors");
-    let tr = checkpoint_tensors(&by_rank, dir.path(), "rank.safetensors");
+    let tp = checkpoint_tensors(&by_pairs);
+    let tr = checkpoint_tensors(&by_rank);
     assert_eq!(tp.keys().collect::<Vec<_>>(), tr.keys().collect::<Vec<_>>());
     for ((name, x), y) in tp.iter().zip(tr.values()) {
         let worst = x
@@ -205,17 +202,27 @@ fn plackett_luce_is_selectable_in_a_config_and_equals_bradley_terry_on_hard_labe
         p.label.mapv_inplace(|y| if y < 0.5 { 0.0 } else { 1.0 });
     }
     let (obs, act) = (ipl::testing::OBS, ipl::testing::ACT);
-    let (mut a, mut b) = (bt.build(obs, act, 5).unwrap(), pl.build(obs, act, 5).unwrap());
+    let (mut a, mut b) = (
+        bt.build(obs, act, 5).unwrap(),
+        pl.build(obs, act, 5).unwrap(),
+    );
     for _ in 0..3 {
         let (ma, mb) = (a.update(&batch).unwrap(), b.update(&batch).unwrap());
-        assert!((ma["q_loss"] - mb["q_loss"]).abs() < 1e-5, "{ma:?} vs {mb:?}");
+        assert!(
+            (ma["q_loss"] - mb["q_loss"]).abs() < 1e-5,
+            "{ma:?} vs {mb:?}"
+        );
     }
     let (ta, tb) = (
-        ipl::testing::checkpoint_tensors(a.as_ref()),
-        ipl::testing::checkpoint_tensors(b.as_ref()),
+        checkpoint_tensors(a.as_ref()),
+        checkpoint_tensors(b.as_ref()),
     );
     for (name, x) in &ta {
-        let worst = x.iter().zip(&tb[name]).map(|(p, q)| (p - q).abs()).fold(0.0, f32::max);
+        let worst = x
+            .iter()
+            .zip(&tb[name])
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f32::max);
         assert!(worst < 1e-5, "{name} differs by {worst}");
     }
     // An unknown model is refused with the valid names.
@@ -224,5 +231,8 @@ fn plackett_luce_is_selectable_in_a_config_and_equals_bradley_terry_on_hard_labe
     )
     .unwrap_err()
     .to_string();
-    assert!(err.contains("bradley_terry") && err.contains("plackett_luce"), "{err}");
+    assert!(
+        err.contains("bradley_terry") && err.contains("plackett_luce"),
+        "{err}"
+    );
 }

@@ -351,7 +351,9 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
                 dir.display()
             );
         }
-        if old != resolved {
+        // The same run even if a newer ipl writes its config with more (defaulted) fields.
+        let same = old == resolved || super::config::parse(&old, &[]).is_ok_and(|o| &o == cfg);
+        if !same {
             bail!(
                 "{} holds a run of a different config; resume with the same config and --set",
                 dir.display()

@@ -1,21 +1,15 @@
 //! Shared by the integration tests.
 
-use ipl::core::nn::CheckpointReader;
-use ipl::core::OfflineRL;
-use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
-/// Every tensor of `agent`'s checkpoint (networks, optimiser moments, counters) by name, saved to
-/// `dir/name`: what "one update changes a parameter" and "two agents are identical" compare.
-pub fn checkpoint_tensors(
-    agent: &dyn OfflineRL,
-    dir: &std::path::Path,
-    name: &str,
-) -> BTreeMap<String, Vec<f32>> {
-    let path = dir.join(name);
-    agent.save(&path).unwrap();
-    let r = CheckpointReader::open(&path).unwrap();
-    r.names()
-        .into_iter()
-        .map(|n| (n.to_string(), r.tensor_any(n).unwrap().1.to_vec()))
-        .collect()
+/// Every `.toml` file below `dir`, recursively (the presets and sweeps under `configs/`).
+pub fn tomls(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            tomls(&p, out);
+        } else if p.extension().is_some_and(|x| x == "toml") {
+            out.push(p);
+        }
+    }
 }
