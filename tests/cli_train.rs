@@ -413,3 +413,40 @@ fn a_run_recorded_before_new_defaulted_fields_resumes_and_a_changed_one_does_not
     let err = format!("{:#}", run::train(&other, &resume).unwrap_err());
     assert!(err.contains("different config"), "{err}");
 }
+
+#[test]
+fn an_agent_built_in_code_gets_the_run_directory_machinery() {
+    use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("code");
+    let built = |obs: usize, act: usize, seed: u64| -> anyhow::Result<_> {
+        let ipl = IplConfig {
+            network: NetworkConfig {
+                hidden: vec![8],
+                ..NetworkConfig::default()
+            },
+            ..IplConfig::default()
+        };
+        let agent = ipl::algos::methods::ipl_iql(ipl, IqlConfig::default(), None, obs, act, seed)?;
+        Ok(Box::new(agent) as Box<dyn ipl::core::OfflineRL + Send>)
+    };
+    let done = ipl::experiment::train_with(&cfg, &opts(&out), built).unwrap();
+    assert!(
+        done.finished && out.join(run::LAST_CKPT).exists() && out.join(run::EVAL_FILE).exists()
+    );
+    // An agent of other widths than the data is refused before any update.
+    let wrong = |_: usize, act: usize, seed: u64| -> anyhow::Result<_> {
+        let agent = ipl::algos::methods::ipl_iql(
+            IplConfig::default(),
+            IqlConfig::default(),
+            None,
+            99,
+            act,
+            seed,
+        )?;
+        Ok(Box::new(agent) as Box<dyn ipl::core::OfflineRL + Send>)
+    };
+    let err = ipl::experiment::train_with(&cfg, &opts(&tmp.path().join("w")), wrong).unwrap_err();
+    assert!(format!("{err:#}").contains("widths"), "{err:#}");
+}

@@ -15,4 +15,4 @@ pub mod sweep;
 pub mod tensorboard;
 
 pub use config::{DataConfig, RunConfig, TrainConfig};
-pub use run::{train, RunSummary, TrainOptions};
+pub use run::{train, train_with, RunSummary, TrainOptions};

@@ -336,6 +336,20 @@ fn append(path: &Path, header: &str, row: &str) -> Result<()> {
 
 /// Runs (or resumes) `cfg` with seed `cfg.train.seed` into `opts.out`.
 pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
+    train_with(cfg, opts, |obs_dim, act_dim, seed| {
+        Ok(cfg.method.build(obs_dim, act_dim, seed)?)
+    })
+}
+
+/// [`train`] with an agent built in code rather than from `cfg.method`: `make` receives the
+/// data's observation and action widths and the run's seed. Everything else (data, sampler,
+/// evaluation, logs, checkpoints, `--resume`) is the run directory machinery of `cfg`, whose
+/// `method` then only names the run (`cfg.label()`) and must stay the same across a resume.
+pub fn train_with(
+    cfg: &RunConfig,
+    opts: &TrainOptions,
+    make: impl FnOnce(usize, usize, u64) -> Result<Box<dyn OfflineRL + Send>>,
+) -> Result<RunSummary> {
     let seed = cfg.train.seed;
     let t = cfg.train.clone();
     let dir = &opts.out;
@@ -369,7 +383,16 @@ pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
     if let Some(e) = &evaluator {
         e.check_widths(prep.obs_dim, prep.act_dim)?;
     }
-    let mut agent = cfg.method.build(prep.obs_dim, prep.act_dim, seed)?;
+    let mut agent = make(prep.obs_dim, prep.act_dim, seed)?;
+    if (agent.obs_dim(), agent.act_dim()) != (prep.obs_dim, prep.act_dim) {
+        bail!(
+            "the agent has obs/act widths {}/{}, the run's data {}/{}",
+            agent.obs_dim(),
+            agent.act_dim(),
+            prep.obs_dim,
+            prep.act_dim
+        );
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomic(&dir.join(CONFIG_FILE), resolved.as_bytes())?;
     write_atomic(&dir.join(GIT_FILE), (git_revision() + "\n").as_bytes())?;
