@@ -85,7 +85,9 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         let Some(env) = data_env(&cfg) else { continue };
         // The labels-only variants (D_o = D_p) have the networks of their full preset.
         let file = path.file_name().unwrap().to_str().unwrap();
-        let file = &file.replace("_labels_only", "");
+        let file = &file
+            .replace("_labels_only", "")
+            .replace("ipl_xql", "ipl_iql");
         let (obs, act) = dims(env);
         let agent = cfg.method.build(obs, act, 0).unwrap();
         assert_eq!(
@@ -96,8 +98,9 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         );
         checked += 1;
     }
-    // 12 D4RL (+ 2 labels-only) + 12 robomimic + 40 MetaWorld + 20 parameter-efficiency.
-    assert_eq!(checked, 86);
+    // 12 D4RL (+ 2 labels-only, 2 IPL-XQL) + 12 robomimic (+ 2 IPL-XQL) + 40 MetaWorld + 20
+    // parameter-efficiency presets.
+    assert_eq!(checked, 90);
 }
 
 /// A field of the backend's table, as written in the config (`name`, `beta`, …).
@@ -118,12 +121,27 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
         let Some(env) = data_env(&cfg) else { continue };
         let name = cfg.method.backend.typetag_name();
         assert!(
-            matches!(name, "iql" | "awac"),
+            matches!(name, "iql" | "awac" | "xql"),
             "{}: backend {name}",
             path.display()
         );
         let awac = name == "awac";
-        let beta = backend_f32(&cfg, "beta").unwrap();
+        if name == "xql" {
+            // The paper's XQL temperatures: α 2 locomotion, 5 robomimic; z clipped at 7.
+            let want = if env.starts_with("robomimic") {
+                5.0
+            } else {
+                2.0
+            };
+            assert_eq!(
+                backend_f32(&cfg, "alpha"),
+                Some(want),
+                "{}: α",
+                path.display()
+            );
+            assert_eq!(backend_f32(&cfg, "max_z"), Some(7.0), "{}", path.display());
+        }
+        let beta = backend_f32(&cfg, "beta").unwrap_or(f32::NAN);
         let tau = backend_f32(&cfg, "expectile").unwrap_or(f32::NAN);
         // Paper Table 5 (docs/algorithm.md §7.2): τ 0.7 everywhere; β 3 locomotion, 0.5
         // robomimic, 4 MetaWorld, for every method.
@@ -134,7 +152,9 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
         } else {
             3.0
         };
-        assert_eq!(beta, want_beta, "{}: β", path.display());
+        if name != "xql" {
+            assert_eq!(beta, want_beta, "{}: β", path.display());
+        }
         if !tau.is_nan() {
             assert_eq!(tau, 0.7, "{}: expectile", path.display());
         }
