@@ -23,6 +23,94 @@ fn format_error(path: &Path, field: &str, reason: impl Into<String>) -> IplError
     }
 }
 
+/// The most bytes one array of a file may declare before any is allocated: far above the data
+/// sets ipl reads (the largest D4RL file's arrays are under 1 GiB), far below what would abort
+/// the process on the machines it runs on.
+pub const MAX_ARRAY_BYTES: u64 = 8 << 30;
+
+/// Checks every `.npy` member's declared shape against the bytes the zip directory says it
+/// holds and against [`MAX_ARRAY_BYTES`], before ndarray-npy allocates what the header asks
+/// for: a few-kilobyte file declaring a huge shape is a format error naming the member, not an
+/// allocation failure that aborts the process.
+fn check_declared_sizes(path: &Path) -> Result<()> {
+    let file = File::open(path).map_err(|source| IplError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut zip = zip6::ZipArchive::new(BufReader::new(file)).map_err(|e| {
+        format_error(
+            path,
+            "-",
+            format!("not a readable npz (zip) archive, truncated or corrupt: {e}"),
+        )
+    })?;
+    for i in 0..zip.len() {
+        let mut member = zip
+            .by_index(i)
+            .map_err(|e| format_error(path, "-", format!("member {i}: {e}")))?;
+        let name = member.name().trim_end_matches(".npy").to_string();
+        let stated = member.size();
+        // Headers that do not parse are left to ndarray-npy, which names what is wrong.
+        let Some((header_len, shape, item)) = npy_header(&mut member) else {
+            continue;
+        };
+        let declared = shape
+            .iter()
+            .try_fold(item, |acc, d| acc.checked_mul(*d))
+            .unwrap_or(u64::MAX);
+        let present = stated.saturating_sub(header_len);
+        if declared > present || declared > MAX_ARRAY_BYTES {
+            return Err(format_error(
+                path,
+                &name,
+                format!(
+                    "the header declares shape {shape:?} of {item}-byte elements ({declared} \
+                     bytes), but the member holds {present} bytes of data (read limit \
+                     {MAX_ARRAY_BYTES} bytes)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `(header length in bytes, shape, element size)` of an `.npy` stream, or `None` when the
+/// header is not one this check understands.
+fn npy_header(r: &mut impl Read) -> Option<(u64, Vec<u64>, u64)> {
+    let mut magic = [0u8; 8];
+    r.read_exact(&mut magic).ok()?;
+    if &magic[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    let (len, prefix) = if magic[6] == 1 {
+        let mut l = [0u8; 2];
+        r.read_exact(&mut l).ok()?;
+        (u64::from(u16::from_le_bytes(l)), 10)
+    } else {
+        let mut l = [0u8; 4];
+        r.read_exact(&mut l).ok()?;
+        (u64::from(u32::from_le_bytes(l)), 12)
+    };
+    let mut dict = vec![0u8; usize::try_from(len).ok()?.min(1 << 16)];
+    r.read_exact(&mut dict).ok()?;
+    let dict = String::from_utf8_lossy(&dict);
+    let descr = dict.split("'descr':").nth(1)?.split('\'').nth(1)?;
+    let item: u64 = descr
+        .trim_start_matches(['<', '>', '|', '='])
+        .get(1..)?
+        .parse()
+        .ok()?;
+    let shape = dict.split("'shape':").nth(1)?;
+    let shape = shape.split('(').nth(1)?.split(')').next()?;
+    let dims = shape
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.trim_end_matches('L').parse().ok())
+        .collect::<Option<Vec<u64>>>()?;
+    Some((prefix + len, dims, item))
+}
+
 /// Reads one array as f32, accepting float32 or float64 storage (the PT files are float64,
 /// the MetaWorld ones float32; both become f32, as in the reference loader).
 fn read_float_array<R: Read + Seek>(
@@ -85,6 +173,7 @@ fn into_rank1(path: &Path, key: &str, a: ArrayD<f32>) -> Result<Array1<f32>> {
 /// dataset, or — with field `-` — a file that is not a readable zip archive (truncated, corrupt).
 pub fn read_preferences_npz(path: impl AsRef<Path>) -> Result<PreferenceDataset> {
     let path = path.as_ref();
+    check_declared_sizes(path)?;
     let file = File::open(path).map_err(|source| IplError::Io {
         path: path.to_path_buf(),
         source,
@@ -220,6 +309,7 @@ fn into_rank2(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<
 /// non-finite value, a discount outside `[0, 1]` or an empty dataset.
 pub fn read_transitions_npz(path: impl AsRef<Path>) -> Result<TransitionDataset> {
     let path = path.as_ref();
+    check_declared_sizes(path)?;
     let names = npz_keys(path)?;
     if let Some(missing) = TRANSITION_KEYS
         .iter()

@@ -321,3 +321,46 @@ fn missing_file_is_an_io_error_naming_it() {
     );
     assert!(err.to_string().contains("absent.npz"));
 }
+
+/// An `.npy` stream whose header declares `shape` of f8 elements, followed by `data` bytes.
+fn npy_declaring(shape: &str, data: usize) -> Vec<u8> {
+    let mut dict = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}");
+    while (10 + dict.len() + 1) % 64 != 0 {
+        dict.push(' ');
+    }
+    dict.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out.extend(std::iter::repeat_n(0u8, data));
+    out
+}
+
+#[test]
+fn a_header_declaring_more_than_the_file_holds_is_refused_before_allocating() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("huge.npz");
+    // 2 KB of file whose obs_1 header asks for 10⁹ × 100 × 11 float64s (8.8 TB).
+    let mut zip = zip6::ZipWriter::new(File::create(&path).unwrap());
+    let opts = zip6::write::SimpleFileOptions::default()
+        .compression_method(zip6::CompressionMethod::Stored);
+    zip.start_file("obs_1.npy", opts).unwrap();
+    zip.write_all(&npy_declaring("(1000000000, 100, 11)", 1024))
+        .unwrap();
+    zip.finish().unwrap();
+    let (field, msg, _) = expect_format_error(&path);
+    assert_eq!(field, "obs_1");
+    assert!(
+        msg.contains("declares shape [1000000000, 100, 11]"),
+        "{msg}"
+    );
+    // A declared shape that matches its bytes passes this check (and fails later on content).
+    let ok = dir.path().join("small.npz");
+    let mut zip = zip6::ZipWriter::new(File::create(&ok).unwrap());
+    zip.start_file("label.npy", opts).unwrap();
+    zip.write_all(&npy_declaring("(4,)", 32)).unwrap();
+    zip.finish().unwrap();
+    let (_, msg, _) = expect_format_error(&ok);
+    assert!(!msg.contains("declares shape"), "{msg}");
+}

@@ -6,6 +6,10 @@ use crate::error::{IplError, Result};
 use dfdx::prelude::*;
 use rand::Rng;
 
+/// The most bytes of parameters one network may need (2 GiB: 500 M f32 parameters, far beyond
+/// any network of the paper, whose largest is under 1 M).
+pub const MAX_NETWORK_BYTES: u64 = 2 << 30;
+
 /// What the last layer's output goes through.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OutputActivation {
@@ -54,6 +58,30 @@ impl Mlp {
                     "needs ensemble ≥ 1 and ≥ 2 positive layer sizes, got {ensemble} × {dims:?}"
                 ),
             ));
+        }
+        // Refuse before allocating: an absurd width would otherwise abort the process.
+        let count = dims
+            .windows(2)
+            .try_fold(0u64, |acc, w| {
+                let (i, o) = (w[0] as u64, w[1] as u64);
+                i.checked_mul(o)?.checked_add(o)?.checked_add(acc)
+            })
+            .and_then(|c| c.checked_mul(ensemble as u64));
+        match count {
+            Some(c) if c.saturating_mul(4) <= MAX_NETWORK_BYTES => {}
+            _ => {
+                return Err(IplError::config(
+                    "network",
+                    format!(
+                        "{ensemble} × {dims:?} needs {} parameters ({} bytes of f32, before \
+                         optimiser state), more than the {MAX_NETWORK_BYTES}-byte limit",
+                        count.map_or("more than 2^64".to_string(), |c| c.to_string()),
+                        count.map_or("more than 2^64".to_string(), |c| c
+                            .saturating_mul(4)
+                            .to_string()),
+                    ),
+                ))
+            }
         }
         let mut params = Vec::with_capacity(2 * (dims.len() - 1));
         for w in dims.windows(2) {

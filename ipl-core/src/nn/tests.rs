@@ -468,3 +468,21 @@ fn checkpoints_are_checksummed_and_finite() {
     assert!(err.contains("tensor v") && err.contains("inf"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn an_absurd_network_is_refused_with_its_size_before_allocating() {
+    let dev = Cpu::default();
+    let err = Mlp::new(
+        &dev,
+        2,
+        &[17, 100_000, 100_000, 1],
+        OutputActivation::Identity,
+        &mut rng(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("20004000002 parameters") && err.contains("bytes"),
+        "{err}"
+    );
+}
