@@ -228,6 +228,45 @@ pub enum PolicyObjective {
 ///
 /// The learners ([`crate`]'s users in `ipl-algos`) call these in their own order; a backend
 /// never sees a tape, so no gradient can reach its networks through the implicit reward.
+///
+/// A stateless backend needs four methods; [`Nets`] has the critic and policy evaluations a
+/// backend usually wants. "Mean-Q", a TD3-style bootstrap at the policy's mean action:
+///
+/// ```
+/// use ipl_core::losses::awr_weights;
+/// use ipl_core::nn::Rng;
+/// use ipl_core::{Nets, Result, StepData, ValueUpdate};
+///
+/// #[derive(Debug, Clone)]
+/// struct MeanQ {
+///     beta: f32,
+/// }
+///
+/// impl ValueUpdate for MeanQ {
+///     fn name(&self) -> &'static str {
+///         "meanq"
+///     }
+///     // V_targ(s') = mean_e Q̄_e(s', μ(s'))
+///     fn target_value(&mut self, s: &StepData<'_>, nets: &Nets<'_>, _: &mut Rng) -> Result<Vec<f32>> {
+///         nets.target_q_mean(s.next_obs, &nets.policy_mean(s.next_obs)?)
+///     }
+///     // A(s, a) = q̂(s, a) − mean_e Q̄_e(s, μ(s))
+///     fn advantage(
+///         &mut self,
+///         s: &StepData<'_>,
+///         nets: &Nets<'_>,
+///         _: Option<&[f32]>,
+///         _: &mut Rng,
+///     ) -> Result<Vec<f32>> {
+///         let v = nets.target_q_mean(s.obs, &nets.policy_mean(s.obs)?)?;
+///         Ok(s.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
+///     }
+///     fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+///         awr_weights(advantages, self.beta, 100.0)
+///     }
+/// }
+/// assert_eq!(MeanQ { beta: 3.0 }.num_params(), 0);
+/// ```
 pub trait ValueUpdate {
     /// Short name for tables and logs (`iql`, `xql`, …).
     fn name(&self) -> &'static str;

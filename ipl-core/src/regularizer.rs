@@ -6,6 +6,29 @@ use crate::nn::{backend_err, t2, GradTape, T0, T2};
 use dfdx::prelude::*;
 
 /// ψ(r): a convex penalty on the implicit rewards of one update. The learner multiplies it by λ.
+///
+/// A plain mean of `|r|` (no D_p/D_o weighting), written against the taped tensors the learner
+/// passes:
+///
+/// ```
+/// use ipl_core::nn::dfdx::prelude::*;
+/// use ipl_core::nn::{backend_err, GradTape, T0, T2};
+/// use ipl_core::{Layout, Regularizer, Result};
+///
+/// struct MeanAbs;
+///
+/// impl Regularizer for MeanAbs {
+///     fn penalty(&self, rewards: T2<GradTape>, _: &Layout) -> Result<T0<GradTape>> {
+///         rewards.try_abs().and_then(|a| a.try_mean()).map_err(backend_err)
+///     }
+/// }
+///
+/// let dev = ipl_core::nn::Cpu::default();
+/// let r = ipl_core::nn::t2(&dev, vec![1.0, -3.0], 1, 2)?.retaped::<GradTape>();
+/// let layout = Layout::pairs(1, 1, 0); // one pair of one-step segments
+/// assert_eq!(MeanAbs.penalty(r, &layout)?.array(), 2.0);
+/// # Ok::<(), ipl_core::IplError>(())
+/// ```
 pub trait Regularizer {
     /// ψ of `rewards` `[E, N]` laid out as `layout` (D_p columns first, then D_o).
     fn penalty(&self, rewards: T2<GradTape>, layout: &Layout) -> Result<T0<GradTape>>;
