@@ -10,8 +10,8 @@ fn main() {
     #[cfg(feature = "python")]
     {
         pyo3_build_config::add_libpython_rpath_link_args();
-        if let Some(dir) = &pyo3_build_config::get().lib_dir {
-            rpath.push(dir.clone());
+        if let Some(dir) = pyo3_build_config::get().lib_dir() {
+            rpath.push(dir.to_string());
         }
     }
     println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
