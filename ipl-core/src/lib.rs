@@ -14,6 +14,7 @@ pub mod batch;
 pub mod env;
 pub mod error;
 pub mod evaluate;
+pub mod fs;
 pub mod layout;
 pub mod losses;
 pub mod nn;

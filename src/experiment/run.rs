@@ -5,6 +5,7 @@ use super::config::{DataConfig, RunConfig};
 use super::tensorboard::EventWriter;
 use crate::builtin;
 use anyhow::{anyhow, bail, Context, Result};
+pub use ipl_core::fs::write_atomic;
 use ipl_core::{evaluate_lockstep, Env, IplError, Metrics, OfflineRL};
 use ipl_data::{read_preferences_npz, read_transitions_npz, Sampler, SamplerState};
 use ipl_envs::EvalTask;
@@ -250,26 +251,6 @@ pub fn git_revision() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// Writes `bytes` to `path` so that a crash or a full disk never leaves it half-written: into
-/// `path.tmp` beside it, flushed to disk, then renamed over `path`. On failure the temporary
-/// file is removed and `path` keeps its old content.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let written = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("writing {}", path.display()));
-    }
-    Ok(())
-}
-
 /// Saves the agent plus run metadata (`run.*` keys) to `path` atomically ([`write_atomic`]).
 pub fn save_checkpoint(agent: &dyn OfflineRL, path: &Path, extra: &[(&str, String)]) -> Result<()> {
     let tmp_agent = path.with_extension("agent.tmp");
@@ -286,7 +267,7 @@ pub fn save_checkpoint(agent: &dyn OfflineRL, path: &Path, extra: &[(&str, Strin
     }
     let st = safetensors::SafeTensors::deserialize(&bytes)?;
     let out = safetensors::serialize(st.tensors(), Some(meta))?;
-    write_atomic(path, &out)
+    Ok(write_atomic(path, &out)?)
 }
 
 /// The `run.*` metadata of a checkpoint.

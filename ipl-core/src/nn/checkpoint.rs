@@ -115,8 +115,8 @@ impl CheckpointWriter {
         );
     }
 
-    /// Writes the file atomically: a temporary file beside `path`, flushed, then a rename, so an
-    /// existing checkpoint is never left half-written (the temporary is removed on failure).
+    /// Writes the file atomically ([`crate::fs::write_atomic`]), so an existing checkpoint is
+    /// never left half-written.
     /// Refuses a tensor with a non-finite value, naming it.
     pub fn write(&self, path: &Path) -> Result<()> {
         for (name, (_, bytes)) in &self.tensors {
@@ -145,31 +145,8 @@ impl CheckpointWriter {
             .collect::<Result<_>>()?;
         let bytes = safetensors::serialize(views, Some(metadata))
             .map_err(|e| ckpt_err(path, e.to_string()))?;
-        let tmp = tmp_path(path);
-        let written = (|| {
-            use std::io::Write;
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(&bytes)?;
-            f.sync_all()?;
-            std::fs::rename(&tmp, path)
-        })();
-        written.map_err(|source| {
-            let _ = std::fs::remove_file(&tmp);
-            IplError::Io {
-                path: path.to_path_buf(),
-                source,
-            }
-        })
+        crate::fs::write_atomic(path, &bytes)
     }
-}
-
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path
-        .file_name()
-        .map(|n| n.to_os_string())
-        .unwrap_or_default();
-    name.push(".tmp");
-    path.with_file_name(name)
 }
 
 fn ckpt_err(path: &Path, reason: impl Into<String>) -> IplError {
