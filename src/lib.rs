@@ -14,6 +14,7 @@
 //! | [`envs`] | `PointReach`, its expert, data generator, scripted teacher, evaluation tasks by name, the simulators behind features |
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod builtin;
 pub mod experiment;
 pub mod online;

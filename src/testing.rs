@@ -44,14 +44,26 @@ pub fn conformance_without_descent(method: &MethodConfig) {
 /// A random batch: `pairs` segment pairs of `seg` steps with labels 0, ½, 1 in turn, and
 /// `replay` transitions with a reward.
 pub fn random_batch(rng: &mut impl Rng, pairs: usize, seg: usize, replay: usize) -> Batch {
+    random_batch_shaped(rng, OBS, ACT, pairs, seg, replay)
+}
+
+/// [`random_batch`] with observation width `obs` and action width `act`.
+pub fn random_batch_shaped(
+    rng: &mut impl Rng,
+    obs: usize,
+    act: usize,
+    pairs: usize,
+    seg: usize,
+    replay: usize,
+) -> Batch {
     let mut r3 = |d: usize| Array3::from_shape_fn((pairs, seg, d), |_| rng.gen_range(-1.0..1.0));
-    let (o1, a1, o2, a2) = (r3(OBS), r3(ACT), r3(OBS), r3(ACT));
+    let (o1, a1, o2, a2) = (r3(obs), r3(act), r3(obs), r3(act));
     let label = Array1::from_shape_fn(pairs, |i| [0.0, 0.5, 1.0][i % 3]);
     let mut r2 = |d: usize| Array2::from_shape_fn((replay, d), |_| rng.gen_range(-1.0..1.0));
-    let (obs, action, next_obs) = (r2(OBS), r2(ACT), r2(OBS));
+    let (obs, action, next_obs) = (r2(obs), r2(act), r2(obs));
     let reward = Some(Array1::from_shape_fn(replay, |i| (i as f32 * 0.37).sin()));
     Batch {
-        replay: Some(Transitions {
+        replay: (replay > 0).then_some(Transitions {
             obs,
             action,
             next_obs,

@@ -1,6 +1,7 @@
 //! Runtime-sized ensemble MLP: `E` independent networks evaluated as one batched matmul.
 
 use super::init::orthogonal;
+use super::linear::linear;
 use super::tensor::{backend_err, t3, zeros3, Cpu, T3};
 use crate::error::{IplError, Result};
 use dfdx::prelude::*;
@@ -190,16 +191,11 @@ impl Mlp {
         let mut h = x;
         for l in 0..layers {
             let out = self.dims[l + 1];
-            let y = h
-                .try_matmul(self.params[2 * l].retaped::<T>())
-                .map_err(backend_err)?;
-            let bias = self.params[2 * l + 1]
-                .retaped::<T>()
-                .try_reshape_like(&(e, out))
-                .map_err(backend_err)?
-                .try_broadcast_like::<_, Axis<1>>(&(e, b, out))
-                .map_err(backend_err)?;
-            h = y.try_add(bias).map_err(backend_err)?;
+            h = linear(
+                h,
+                self.params[2 * l].retaped::<T>(),
+                self.params[2 * l + 1].retaped::<T>(),
+            )?;
             if l + 1 < layers {
                 h = match self.hidden {
                     HiddenActivation::Relu => h.try_relu(),

@@ -11,6 +11,7 @@ mod actor;
 mod adam;
 mod checkpoint;
 mod init;
+mod linear;
 mod mlp;
 mod tensor;
 
@@ -18,6 +19,7 @@ pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
 pub use adam::Adam;
 pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
 pub use init::orthogonal;
+pub use linear::{linear, matmul_flops, sgemm, MatRef};
 pub use mlp::{HiddenActivation, Mlp, OutputActivation};
 pub use tensor::*;
 

@@ -486,3 +486,95 @@ fn an_absurd_network_is_refused_with_its_size_before_allocating() {
         "{err}"
     );
 }
+
+/// dfdx's own ops for `x·W + b`: the reference the fused layer must agree with.
+fn linear_reference<T: dfdx::tensor::Tape<f32, Cpu>>(x: T3<T>, w: T3<T>, b: T3<T>) -> T3<T> {
+    let (e, rows, _) = *x.shape();
+    let n = w.shape().2;
+    let bias = b
+        .reshape_like(&(e, n))
+        .broadcast_like::<_, Axis<1>>(&(e, rows, n));
+    x.matmul(w) + bias
+}
+
+#[test]
+fn fused_linear_matches_dfdx_ops_forward_and_every_gradient() {
+    let dev = Cpu::default();
+    // sizes off every kernel block, two members, a non-trivial weighting of the outputs
+    let (e, rows, k, n) = (2, 37, 19, 23);
+    let vals = |len: usize, s: f32| (0..len).map(|i| (i as f32 * s).sin()).collect::<Vec<_>>();
+    let x = t3(&dev, vals(e * rows * k, 0.31), (e, rows, k)).unwrap();
+    let w = t3(&dev, vals(e * k * n, 0.17), (e, k, n)).unwrap();
+    let b = t3(&dev, vals(e * n, 0.53), (e, 1, n)).unwrap();
+    let c = t3(&dev, vals(e * rows * n, 0.71), (e, rows, n)).unwrap();
+    let run = |fused: bool| {
+        let (xt, wt, bt) = (
+            x.retaped::<GradTape>(),
+            w.retaped::<GradTape>(),
+            b.retaped::<GradTape>(),
+        );
+        let y = if fused {
+            linear(xt, wt, bt).unwrap()
+        } else {
+            linear_reference(xt, wt, bt)
+        };
+        let out = y.as_vec();
+        let g = (y * c.clone()).sum().backward();
+        (
+            out,
+            g.get(&x).as_vec(),
+            g.get(&w).as_vec(),
+            g.get(&b).as_vec(),
+        )
+    };
+    let (fused, reference) = (run(true), run(false));
+    let close = |name: &str, a: &[f32], r: &[f32]| {
+        assert_eq!(a.len(), r.len());
+        for (i, (a, r)) in a.iter().zip(r).enumerate() {
+            assert!(
+                (a - r).abs() <= 1e-5 * (1.0 + r.abs()),
+                "{name}[{i}]: fused {a} vs dfdx {r}"
+            );
+        }
+    };
+    close("y", &fused.0, &reference.0);
+    close("dx", &fused.1, &reference.1);
+    close("dW", &fused.2, &reference.2);
+    close("db", &fused.3, &reference.3);
+}
+
+#[test]
+fn sgemm_counts_flops_and_refuses_operands_that_do_not_fit() {
+    let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]; // 2×3
+    let b = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]; // 3×2
+    let mut c = [0.0; 4];
+    let before = matmul_flops();
+    sgemm(&mut c, MatRef::new(&a, 2, 3), MatRef::new(&b, 3, 2), false).unwrap();
+    assert_eq!(c, [4.0, 5.0, 10.0, 11.0]);
+    assert!(matmul_flops() - before >= 24);
+    // aᵀ·a through the transposed view, accumulated onto c = 1
+    let mut c = [1.0; 9];
+    sgemm(
+        &mut c,
+        MatRef::new(&a, 2, 3).t(),
+        MatRef::new(&a, 2, 3),
+        true,
+    )
+    .unwrap();
+    assert_eq!(c, [18.0, 23.0, 28.0, 23.0, 30.0, 37.0, 28.0, 37.0, 46.0]);
+    let mut small = [0.0; 3];
+    assert!(sgemm(
+        &mut small,
+        MatRef::new(&a, 2, 3),
+        MatRef::new(&b, 3, 2),
+        false
+    )
+    .is_err());
+    assert!(sgemm(
+        &mut c,
+        MatRef::new(&a[..5], 2, 3),
+        MatRef::new(&b, 3, 2),
+        false
+    )
+    .is_err());
+}

@@ -1,0 +1,108 @@
+//! One update of every learner × backend at the paper's shapes, the matmul kernel at the same
+//! shapes, batch sampling and one evaluation episode (docs/performance.md).
+//!
+//! Throughput is in elements per second where an element is one floating-point operation of
+//! the matmul kernel, so `thrpt` reads as FLOP/s: the update's rate next to the bare kernel's
+//! (`sgemm`) at that update's main layer shape, measured in the same run.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use ipl::bench::{flops_of_update, sgemm_gflops, WORKLOADS};
+use ipl::core::evaluate;
+use ipl::data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
+use ipl::envs::EvalTask;
+use ndarray::{Array1, Array2, Array3};
+use std::hint::black_box;
+use std::time::Duration;
+
+fn updates(c: &mut Criterion) {
+    for w in WORKLOADS {
+        let mut agent = w.agent(1).expect("workload agent");
+        let batches = w.batches(2, 8).expect("workload batches");
+        let flops = flops_of_update(agent.as_mut(), &batches[0]).expect("first update");
+        let (rows, width) = w.main_layer().expect("shape");
+        let kernel = sgemm_gflops(rows, width, width, 0.5).expect("sgemm");
+        println!(
+            "{}: {}; {:.3} GFLOP per update; kernel at [{rows}, {width}] × [{width}, {width}]: \
+             {kernel:.1} GFLOP/s",
+            w.name,
+            w.about,
+            flops as f64 / 1e9
+        );
+        let mut group = c.benchmark_group(format!("update/{}", w.name));
+        group.throughput(Throughput::Elements(flops));
+        group
+            .sample_size(20)
+            .measurement_time(Duration::from_secs(8));
+        let mut i = 0;
+        group.bench_function("update", |b| {
+            b.iter(|| {
+                i = (i + 1) % batches.len();
+                black_box(agent.update(&batches[i]).expect("update"))
+            })
+        });
+        let layer = 3 * 2 * (rows * width * width) as u64;
+        group.throughput(Throughput::Elements(layer));
+        group.bench_function("sgemm", |b| {
+            b.iter(|| black_box(sgemm_gflops(rows, width, width, 0.0).expect("sgemm")))
+        });
+        group.finish();
+    }
+}
+
+/// The sampler on hopper-sized data: 100 labelled pairs of 100 steps and 100k transitions.
+fn sampling(c: &mut Criterion) {
+    let (obs, act, pairs, len, n) = (11, 3, 100, 100, 100_000);
+    let f3 = |d| Array3::from_shape_fn((pairs, len, d), |(i, t, k)| ((i + t + k) as f32).sin());
+    let prefs = PreferenceDataset::new(
+        f3(obs),
+        f3(act),
+        f3(obs),
+        f3(act),
+        Array1::from_shape_fn(pairs, |i| (i % 2) as f32),
+    )
+    .expect("preference data");
+    let f2 = |d| Array2::from_shape_fn((n, d), |(i, k)| ((i * 7 + k) as f32).cos());
+    let replay = TransitionDataset::new(
+        f2(obs),
+        f2(act),
+        f2(obs),
+        Array1::from_elem(n, 0.99),
+        Array1::zeros(n),
+    )
+    .expect("replay data");
+    let cfg = SamplerConfig {
+        pref_batch: 8,
+        replay_batch: 256,
+        subsample: Some(64),
+        discount: 0.99,
+    };
+    let mut sampler = Sampler::new(Some(prefs), Some(replay), cfg, 1).expect("sampler");
+    c.bench_function("sample/hopper", |b| {
+        b.iter(|| black_box(sampler.next_batch()))
+    });
+}
+
+/// One deterministic evaluation episode: the built-in task, and native Hopper with `mujoco`.
+fn evaluation(c: &mut Criterion) {
+    let mut names = vec!["builtin"];
+    if cfg!(feature = "mujoco") {
+        names.push("hopper-v5");
+    }
+    for name in names {
+        let task = EvalTask::parse(name, None).expect("task");
+        let mut env = task.make(0).expect("env");
+        let (o, a) = (env.obs_dim(), env.act_dim());
+        let text = include_str!("../configs/builtin/ipl_iql.toml");
+        let cfg = ipl::experiment::config::parse(text, &[]).expect("preset");
+        let mut agent = cfg.method.build(o, a, 1).expect("agent");
+        c.bench_function(&format!("eval_episode/{name}"), |b| {
+            b.iter(|| {
+                let mut policy = |obs: &[f32]| agent.act(obs, true);
+                black_box(evaluate(env.as_mut(), &mut policy, 1, 7).expect("episode"))
+            })
+        });
+    }
+}
+
+criterion_group!(benches, updates, sampling, evaluation);
+criterion_main!(benches);

@@ -1,0 +1,134 @@
+//! Times one workload's update for the interleaved comparison with PyTorch
+//! (`benches/pytorch/compare.py`, docs/performance.md), or writes what the loss-equality
+//! check needs.
+//!
+//! ```text
+//! cargo run --release --example bench_update -- hopper-labels 20      # one JSON line
+//! cargo run --release --example bench_update -- hopper-labels --dump DIR
+//! ```
+//! `--dump` writes `DIR/init.safetensors` (the agent before its first update),
+//! `DIR/batch.safetensors` (that update's batch), `DIR/metrics.json` (its losses) and
+//! `DIR/after.safetensors` (the agent after it).
+
+use anyhow::{bail, Context, Result};
+use ipl::bench::{flops_of_update, workload, WORKLOADS};
+use ipl::core::Batch;
+use safetensors::tensor::{Dtype, TensorView};
+use std::path::Path;
+use std::time::Instant;
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.as_slice() {
+        [name, flag, dir] if flag == "--dump" => dump(name, Path::new(dir)),
+        [name, seconds] => time(name, seconds.parse().context("seconds: a number")?),
+        _ => {
+            let names: Vec<_> = WORKLOADS.iter().map(|w| w.name).collect();
+            bail!(
+                "usage: bench_update <workload> <seconds> | <workload> --dump <dir>; \
+                 workloads: {}",
+                names.join(", ")
+            )
+        }
+    }
+}
+
+fn time(name: &str, seconds: f64) -> Result<()> {
+    let w = workload(name)?;
+    let mut agent = w.agent(1)?;
+    let batches = w.batches(2, 16)?;
+    let flops = flops_of_update(agent.as_mut(), &batches[0])?;
+    for b in &batches {
+        agent.update(b)?; // warm-up: allocator caches, page faults
+    }
+    let (start, mut n) = (Instant::now(), 0usize);
+    while n == 0 || start.elapsed().as_secs_f64() < seconds {
+        agent.update(&batches[n % batches.len()])?;
+        n += 1;
+    }
+    let s = start.elapsed().as_secs_f64();
+    println!(
+        "{{\"side\":\"ipl\",\"workload\":\"{name}\",\"updates\":{n},\"seconds\":{s:.3},\
+         \"updates_per_s\":{:.3},\"gflop_per_update\":{:.4},\"gflops\":{:.2}}}",
+        n as f64 / s,
+        flops as f64 / 1e9,
+        flops as f64 * n as f64 / s / 1e9
+    );
+    Ok(())
+}
+
+fn dump(name: &str, dir: &Path) -> Result<()> {
+    let w = workload(name)?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut agent = w.agent(1)?;
+    let batch = &w.batches(2, 1)?[0];
+    agent.save(&dir.join("init.safetensors"))?;
+    write_batch(batch, &dir.join("batch.safetensors"))?;
+    let metrics = agent.update(batch)?;
+    agent.save(&dir.join("after.safetensors"))?;
+    let path = dir.join("metrics.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&metrics)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", dir.display());
+    Ok(())
+}
+
+/// The batch's arrays by field name (`preference.obs_1`, `replay.obs`, …), f32, row-major.
+fn write_batch(batch: &Batch, path: &Path) -> Result<()> {
+    let mut arrays: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
+    let mut add = |name: &str, shape: &[usize], values: Vec<f32>| {
+        arrays.push((name.to_string(), shape.to_vec(), values))
+    };
+    if let Some(p) = &batch.preference {
+        add(
+            "preference.obs_1",
+            p.obs_1.shape(),
+            p.obs_1.iter().copied().collect(),
+        );
+        add(
+            "preference.action_1",
+            p.action_1.shape(),
+            p.action_1.iter().copied().collect(),
+        );
+        add(
+            "preference.obs_2",
+            p.obs_2.shape(),
+            p.obs_2.iter().copied().collect(),
+        );
+        add(
+            "preference.action_2",
+            p.action_2.shape(),
+            p.action_2.iter().copied().collect(),
+        );
+        add("preference.label", p.label.shape(), p.label.to_vec());
+        add("preference.discount", &[], vec![p.discount]);
+    }
+    if let Some(r) = &batch.replay {
+        add("replay.obs", r.obs.shape(), r.obs.iter().copied().collect());
+        add(
+            "replay.action",
+            r.action.shape(),
+            r.action.iter().copied().collect(),
+        );
+        add(
+            "replay.next_obs",
+            r.next_obs.shape(),
+            r.next_obs.iter().copied().collect(),
+        );
+        add("replay.discount", r.discount.shape(), r.discount.to_vec());
+    }
+    let bytes: Vec<Vec<u8>> = arrays
+        .iter()
+        .map(|(_, _, v)| v.iter().flat_map(|x| x.to_le_bytes()).collect())
+        .collect();
+    let views = arrays
+        .iter()
+        .zip(&bytes)
+        .map(|((name, shape, _), b)| {
+            Ok((name.clone(), TensorView::new(Dtype::F32, shape.clone(), b)?))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    safetensors::serialize_to_file(views, None, path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
