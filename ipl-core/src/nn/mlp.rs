@@ -1,8 +1,8 @@
 //! Runtime-sized ensemble MLP: `E` independent networks evaluated as one batched matmul.
 
+use super::fused::{mlp_forward, Plan};
 use super::init::orthogonal;
-use super::linear::linear;
-use super::tensor::{backend_err, t3, zeros3, Cpu, T3};
+use super::tensor::{t3, zeros3, Cpu, T3};
 use crate::error::{IplError, Result};
 use dfdx::prelude::*;
 use rand::Rng;
@@ -113,6 +113,16 @@ impl Mlp {
         self
     }
 
+    /// The hidden layers' activation.
+    pub fn hidden(&self) -> HiddenActivation {
+        self.hidden
+    }
+
+    /// The output layer's activation.
+    pub fn output(&self) -> OutputActivation {
+        self.output
+    }
+
     /// Number of ensemble members.
     pub fn ensemble(&self) -> usize {
         self.ensemble
@@ -186,37 +196,27 @@ impl Mlp {
                 (e, b, d),
             ));
         }
-        let dev = x.device().clone();
-        let layers = self.params.len() / 2;
-        let mut h = x;
-        for l in 0..layers {
-            let out = self.dims[l + 1];
-            h = linear(
-                h,
-                self.params[2 * l].retaped::<T>(),
-                self.params[2 * l + 1].retaped::<T>(),
-            )?;
-            if l + 1 < layers {
-                h = match self.hidden {
-                    HiddenActivation::Relu => h.try_relu(),
-                    HiddenActivation::LeakyRelu(slope) => h.try_prelu(slope),
-                }
-                .map_err(backend_err)?;
-                if let Some((p, rng)) = dropout.as_mut() {
-                    let keep = 1.0 / (1.0 - *p);
-                    let mask: Vec<f32> = (0..e * b * out)
+        // Masks in layer order, as the layer-by-layer forward would draw them.
+        let masks = dropout.as_mut().map(|(p, rng)| {
+            let keep = 1.0 / (1.0 - *p);
+            self.dims[1..self.dims.len() - 1]
+                .iter()
+                .map(|&width| {
+                    (0..e * b * width)
                         .map(|_| if rng.gen::<f32>() < *p { 0.0 } else { keep })
-                        .collect();
-                    h = h
-                        .try_mul(t3(&dev, mask, (e, b, out))?)
-                        .map_err(backend_err)?;
-                }
-            }
-        }
-        match self.output {
-            OutputActivation::Identity => Ok(h),
-            OutputActivation::Tanh => h.try_tanh().map_err(backend_err),
-        }
+                        .collect()
+                })
+                .collect()
+        });
+        let plan = Plan {
+            e,
+            rows: b,
+            dims: self.dims.clone(),
+            hidden: self.hidden,
+            output: self.output,
+            dropout: masks,
+        };
+        mlp_forward(x, &self.params, plan)
     }
 
     /// Replicates a shared input `[B, in]` (row-major values) as `[E, B, in]` for [`Mlp::forward`].

@@ -10,16 +10,17 @@
 mod actor;
 mod adam;
 mod checkpoint;
+mod fused;
+mod gemm;
 mod init;
-mod linear;
 mod mlp;
 mod tensor;
 
 pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
 pub use adam::Adam;
 pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
+pub use gemm::{matmul_flops, sgemm, MatRef};
 pub use init::orthogonal;
-pub use linear::{linear, matmul_flops, sgemm, MatRef};
 pub use mlp::{HiddenActivation, Mlp, OutputActivation};
 pub use tensor::*;
 

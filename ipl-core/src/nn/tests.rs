@@ -487,60 +487,81 @@ fn an_absurd_network_is_refused_with_its_size_before_allocating() {
     );
 }
 
-/// dfdx's own ops for `x·W + b`: the reference the fused layer must agree with.
-fn linear_reference<T: dfdx::tensor::Tape<f32, Cpu>>(x: T3<T>, w: T3<T>, b: T3<T>) -> T3<T> {
+/// The network layer by layer through dfdx's own ops: the reference the fused op must match.
+fn mlp_reference<T: dfdx::tensor::Tape<f32, Cpu>>(net: &Mlp, x: T3<T>) -> T3<T> {
     let (e, rows, _) = *x.shape();
-    let n = w.shape().2;
-    let bias = b
-        .reshape_like(&(e, n))
-        .broadcast_like::<_, Axis<1>>(&(e, rows, n));
-    x.matmul(w) + bias
+    let layers = net.params().len() / 2;
+    let mut h = x;
+    for l in 0..layers {
+        let (w, b) = (&net.params()[2 * l], &net.params()[2 * l + 1]);
+        let n = w.shape().2;
+        let bias = b
+            .retaped::<T>()
+            .reshape_like(&(e, n))
+            .broadcast_like::<_, Axis<1>>(&(e, rows, n));
+        h = h.matmul(w.retaped::<T>()) + bias;
+        if l + 1 < layers {
+            h = match net.hidden() {
+                HiddenActivation::Relu => h.relu(),
+                HiddenActivation::LeakyRelu(slope) => h.prelu(slope),
+            };
+        }
+    }
+    match net.output() {
+        OutputActivation::Identity => h,
+        OutputActivation::Tanh => h.tanh(),
+    }
 }
 
 #[test]
-fn fused_linear_matches_dfdx_ops_forward_and_every_gradient() {
+fn fused_mlp_matches_dfdx_layer_by_layer_in_output_and_every_gradient() {
     let dev = Cpu::default();
-    // sizes off every kernel block, two members, a non-trivial weighting of the outputs
-    let (e, rows, k, n) = (2, 37, 19, 23);
+    // widths off every kernel block, two members, inputs and biases of both signs
+    let (e, rows) = (2, 37);
     let vals = |len: usize, s: f32| (0..len).map(|i| (i as f32 * s).sin()).collect::<Vec<_>>();
-    let x = t3(&dev, vals(e * rows * k, 0.31), (e, rows, k)).unwrap();
-    let w = t3(&dev, vals(e * k * n, 0.17), (e, k, n)).unwrap();
-    let b = t3(&dev, vals(e * n, 0.53), (e, 1, n)).unwrap();
-    let c = t3(&dev, vals(e * rows * n, 0.71), (e, rows, n)).unwrap();
-    let run = |fused: bool| {
-        let (xt, wt, bt) = (
-            x.retaped::<GradTape>(),
-            w.retaped::<GradTape>(),
-            b.retaped::<GradTape>(),
-        );
-        let y = if fused {
-            linear(xt, wt, bt).unwrap()
-        } else {
-            linear_reference(xt, wt, bt)
-        };
-        let out = y.as_vec();
-        let g = (y * c.clone()).sum().backward();
+    for (hidden, output) in [
+        (HiddenActivation::Relu, OutputActivation::Identity),
+        (HiddenActivation::Relu, OutputActivation::Tanh),
         (
-            out,
-            g.get(&x).as_vec(),
-            g.get(&w).as_vec(),
-            g.get(&b).as_vec(),
-        )
-    };
-    let (fused, reference) = (run(true), run(false));
-    let close = |name: &str, a: &[f32], r: &[f32]| {
-        assert_eq!(a.len(), r.len());
-        for (i, (a, r)) in a.iter().zip(r).enumerate() {
-            assert!(
-                (a - r).abs() <= 1e-5 * (1.0 + r.abs()),
-                "{name}[{i}]: fused {a} vs dfdx {r}"
-            );
+            HiddenActivation::LeakyRelu(0.01),
+            OutputActivation::Identity,
+        ),
+    ] {
+        let mut net = Mlp::new(&dev, e, &[19, 23, 17, 3], output, &mut rng())
+            .unwrap()
+            .with_hidden_activation(hidden);
+        for (i, p) in net.params_mut().into_iter().enumerate() {
+            let n = p.as_vec().len();
+            p.copy_from(&vals(n, 0.13 + i as f32 * 0.07));
         }
-    };
-    close("y", &fused.0, &reference.0);
-    close("dx", &fused.1, &reference.1);
-    close("dW", &fused.2, &reference.2);
-    close("db", &fused.3, &reference.3);
+        let x = t3(&dev, vals(e * rows * 19, 0.31), (e, rows, 19)).unwrap();
+        let c = t3(&dev, vals(e * rows * 3, 0.71), (e, rows, 3)).unwrap();
+        let run = |fused: bool| {
+            let xt = x.retaped::<GradTape>();
+            let y = if fused {
+                net.forward(xt).unwrap()
+            } else {
+                mlp_reference(&net, xt)
+            };
+            let out = y.as_vec();
+            let g = (y * c.clone()).sum().backward();
+            let mut all = vec![out, g.get(&x).as_vec()];
+            all.extend(net.params().iter().map(|p| g.get(p).as_vec()));
+            all
+        };
+        let (fused, reference) = (run(true), run(false));
+        // the check means something only if gradient reaches the first layer
+        assert!(reference[2].iter().any(|v| v.abs() > 1e-3));
+        for (t, (a, r)) in fused.iter().zip(&reference).enumerate() {
+            assert_eq!(a.len(), r.len());
+            for (i, (a, r)) in a.iter().zip(r).enumerate() {
+                assert!(
+                    (a - r).abs() <= 1e-5 * (1.0 + r.abs()),
+                    "{hidden:?}/{output:?} tensor {t}[{i}]: fused {a} vs dfdx {r}"
+                );
+            }
+        }
+    }
 }
 
 #[test]

@@ -1,0 +1,171 @@
+//! The whole ensemble MLP as one taped operation on ipl's own kernel ([`super::sgemm`]).
+//!
+//! Layer by layer through dfdx, every layer would copy its input out of its tensor, build a
+//! bias broadcast, an activation tensor and a backward closure for each; here the activations
+//! stay in this op's own buffers from the input to the output, and the backward is three
+//! kernels per layer (`∂x += g·Wᵀ`, `∂W += xᵀ·g`, `∂b += Σ_rows g`) with the activation's
+//! derivative applied in place (docs/performance.md).
+
+use super::gemm::{sgemm, MatRef};
+use super::mlp::{HiddenActivation, OutputActivation};
+use super::tensor::{backend_err, Cpu, T3};
+use crate::error::Result;
+use dfdx::prelude::*;
+
+/// The layer structure of one call: widths `dims[0] → … → dims[L]` for `e` members of `rows`
+/// rows, the activations, and per hidden layer an optional dropout multiplier (`0` or
+/// `1/(1 − p)` per unit, `[E, B, width]`).
+pub(super) struct Plan {
+    pub e: usize,
+    pub rows: usize,
+    pub dims: Vec<usize>,
+    pub hidden: HiddenActivation,
+    pub output: OutputActivation,
+    pub dropout: Option<Vec<Vec<f32>>>,
+}
+
+/// `y = f(x)` for the ensemble MLP with parameters `params` (weight, bias per layer, as
+/// [`super::Mlp`] stores them). Gradients of the parameters land under their own ids in the
+/// gradients of `x`'s tape, as if each layer had been recorded separately.
+pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan) -> Result<T3<T>> {
+    // A broadcast input (one observation batch shared by every critic) keeps its gradient in
+    // its own strided layout; make it dense first (no copy when it already is).
+    let x = x.try_contiguous().map_err(backend_err)?;
+    let (x, mut tape) = x.split_tape();
+    let dev = x.device().clone();
+    let weights: Vec<Vec<f32>> = params.iter().step_by(2).map(host).collect();
+    let biases: Vec<Vec<f32>> = params.iter().skip(1).step_by(2).map(host).collect();
+    let layers = weights.len();
+    // acts[l] is layer l's input: acts[0] = x, then every hidden output after its activation
+    // (and dropout); the last element is the network's output.
+    let mut acts = vec![host(&x)];
+    for l in 0..layers {
+        let (k, n) = (plan.dims[l], plan.dims[l + 1]);
+        let mut z = Vec::with_capacity(plan.e * plan.rows * n);
+        for m in 0..plan.e {
+            let bias = &biases[l][m * n..(m + 1) * n];
+            for _ in 0..plan.rows {
+                z.extend_from_slice(bias);
+            }
+        }
+        for m in 0..plan.e {
+            sgemm(
+                &mut z[m * plan.rows * n..(m + 1) * plan.rows * n],
+                MatRef::new(
+                    &acts[l][m * plan.rows * k..(m + 1) * plan.rows * k],
+                    plan.rows,
+                    k,
+                ),
+                MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n),
+                true,
+            )?;
+        }
+        if l + 1 < layers {
+            activate(&mut z, plan.hidden);
+            if let Some(masks) = &plan.dropout {
+                z.iter_mut().zip(&masks[l]).for_each(|(v, m)| *v *= m);
+            }
+        } else if plan.output == OutputActivation::Tanh {
+            z.iter_mut().for_each(|v| *v = v.tanh());
+        }
+        acts.push(z);
+    }
+    let out_dim = plan.dims[layers];
+    let y_values = acts[layers].clone();
+    let y = dev
+        .try_tensor_from_vec(y_values, (plan.e, plan.rows, out_dim))
+        .map_err(backend_err)?;
+    if T::OWNS_TAPE {
+        let ghosts: Vec<_> = params.iter().map(|p| p.ghost()).collect();
+        let (xg, yg) = (x.ghost(), y.ghost());
+        tape.add_backward_op(move |grads| {
+            let mut g = grads.get_or_alloc_mut(&yg)?.to_vec();
+            if plan.output == OutputActivation::Tanh {
+                let y = &acts[layers];
+                g.iter_mut().zip(y).for_each(|(g, y)| *g *= 1.0 - y * y);
+            }
+            let kernel = |c: &mut [f32], a: MatRef, b: MatRef| {
+                sgemm(c, a, b, true).map_err(|_| CpuError::WrongNumElements)
+            };
+            for l in (0..layers).rev() {
+                let (k, n, rows) = (plan.dims[l], plan.dims[l + 1], plan.rows);
+                let gw = grads.get_or_alloc_mut(&ghosts[2 * l])?;
+                for m in 0..plan.e {
+                    let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
+                    let a_m = MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k);
+                    kernel(&mut gw[m * k * n..(m + 1) * k * n], a_m.t(), g_m)?;
+                }
+                bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, plan.e, n);
+                let mut below = vec![0.0f32; plan.e * rows * k];
+                for m in 0..plan.e {
+                    let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
+                    let w_m = MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
+                    kernel(&mut below[m * rows * k..(m + 1) * rows * k], g_m, w_m.t())?;
+                }
+                if l == 0 {
+                    let gx = grads.get_or_alloc_mut(&xg)?;
+                    gx.iter_mut().zip(&below).for_each(|(gx, b)| *gx += b);
+                } else {
+                    let mask = plan.dropout.as_ref().map(|d| d[l - 1].as_slice());
+                    derivative_in_place(&mut below, &acts[l], plan.hidden, mask);
+                    g = below;
+                }
+            }
+            Ok(())
+        });
+    }
+    Ok(y.put_tape(tape))
+}
+
+/// The hidden activation, in place.
+fn activate(z: &mut [f32], act: HiddenActivation) {
+    match act {
+        HiddenActivation::Relu => z.iter_mut().for_each(|v| *v = v.max(0.0)),
+        HiddenActivation::LeakyRelu(slope) => z
+            .iter_mut()
+            .for_each(|v| *v = if *v > 0.0 { *v } else { *v * slope }),
+    }
+}
+
+/// `g ← g ⊙ act'(z) ⊙ mask`, the derivative read from the sign of the layer's output `a`
+/// (for ReLU and leaky ReLU with a positive slope, `a > 0` exactly when `z > 0`; a unit that
+/// dropout zeroed has mask 0 whatever its sign).
+fn derivative_in_place(g: &mut [f32], a: &[f32], act: HiddenActivation, mask: Option<&[f32]>) {
+    let off = match act {
+        HiddenActivation::Relu => 0.0,
+        HiddenActivation::LeakyRelu(slope) => slope,
+    };
+    g.iter_mut()
+        .zip(a)
+        .for_each(|(g, a)| *g *= if *a > 0.0 { 1.0 } else { off });
+    if let Some(mask) = mask {
+        g.iter_mut().zip(mask).for_each(|(g, m)| *g *= m);
+    }
+}
+
+/// `∂b[e] += Σ_rows g[e]`, summed in f64 in row order (deterministic). A bias whose gradient
+/// is zero in exact arithmetic (a reward net's output bias under Bradley-Terry, which cancels
+/// between the two segments) must get a gradient near zero, not f32 rounding noise: Adam
+/// normalises any gradient to a full learning-rate step.
+fn bias_grad(gb: &mut [f32], g: &[f32], e: usize, n: usize) {
+    let rows = g.len() / (e * n);
+    let mut sums = vec![0.0f64; n];
+    for m in 0..e {
+        sums.fill(0.0);
+        for row in g[m * rows * n..(m + 1) * rows * n].chunks_exact(n) {
+            for (s, g) in sums.iter_mut().zip(row) {
+                *s += f64::from(*g);
+            }
+        }
+        for (b, s) in gb[m * n..(m + 1) * n].iter_mut().zip(&sums) {
+            *b += *s as f32;
+        }
+    }
+}
+
+/// The values of a dense tensor by one memcpy (`as_vec` walks the strided index per element).
+fn host<T>(t: &Tensor<(usize, usize, usize), f32, Cpu, T>) -> Vec<f32> {
+    let mut v = vec![0.0; t.shape().num_elements()];
+    t.copy_into(&mut v);
+    v
+}
