@@ -33,20 +33,25 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     let x = x.try_contiguous().map_err(backend_err)?;
     let (x, mut tape) = x.split_tape();
     let dev = x.device().clone();
-    let weights: Vec<Vec<f32>> = params.iter().step_by(2).map(host).collect();
-    let biases: Vec<Vec<f32>> = params.iter().skip(1).step_by(2).map(host).collect();
+    let weights: Vec<Buf> = params.iter().step_by(2).map(host).collect::<Result<_>>()?;
+    let biases: Vec<Buf> = params
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .map(host)
+        .collect::<Result<_>>()?;
     let layers = weights.len();
     // acts[l] is layer l's input: acts[0] = x, then every hidden output after its activation
     // (and dropout); the last element is the network's output.
-    let mut acts = vec![host(&x)];
+    let mut acts = vec![host(&x)?];
     for l in 0..layers {
         let (k, n) = (plan.dims[l], plan.dims[l + 1]);
-        let mut z = Vec::with_capacity(plan.e * plan.rows * n);
-        for m in 0..plan.e {
+        let mut z = alloc(&dev, plan.e * plan.rows * n)?;
+        for (m, member) in z.chunks_exact_mut(plan.rows * n).enumerate() {
             let bias = &biases[l][m * n..(m + 1) * n];
-            for _ in 0..plan.rows {
-                z.extend_from_slice(bias);
-            }
+            member
+                .chunks_exact_mut(n)
+                .for_each(|row| row.copy_from_slice(bias));
         }
         for m in 0..plan.e {
             sgemm(
@@ -71,18 +76,23 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
         acts.push(z);
     }
     let out_dim = plan.dims[layers];
-    let y_values = acts[layers].clone();
+    let y_values = acts[layers].to_vec();
     let y = dev
         .try_tensor_from_vec(y_values, (plan.e, plan.rows, out_dim))
         .map_err(backend_err)?;
     if T::OWNS_TAPE {
         let ghosts: Vec<_> = params.iter().map(|p| p.ghost()).collect();
         let (xg, yg) = (x.ghost(), y.ghost());
+        let dev = dev.clone();
         tape.add_backward_op(move |grads| {
-            let mut g = grads.get_or_alloc_mut(&yg)?.to_vec();
+            let gy = grads.get_or_alloc_mut(&yg)?;
+            let mut g = dev.try_alloc_len(gy.len())?;
+            g.copy_from_slice(gy);
             if plan.output == OutputActivation::Tanh {
                 let y = &acts[layers];
-                g.iter_mut().zip(y).for_each(|(g, y)| *g *= 1.0 - y * y);
+                g.iter_mut()
+                    .zip(y.iter())
+                    .for_each(|(g, y)| *g *= 1.0 - y * y);
             }
             let kernel = |c: &mut [f32], a: MatRef, b: MatRef| {
                 sgemm(c, a, b, true).map_err(|_| CpuError::WrongNumElements)
@@ -96,7 +106,7 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                     kernel(&mut gw[m * k * n..(m + 1) * k * n], a_m.t(), g_m)?;
                 }
                 bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, plan.e, n);
-                let mut below = vec![0.0f32; plan.e * rows * k];
+                let mut below = dev.try_alloc_len(plan.e * rows * k)?;
                 for m in 0..plan.e {
                     let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
                     let w_m = MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
@@ -104,7 +114,7 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                 }
                 if l == 0 {
                     let gx = grads.get_or_alloc_mut(&xg)?;
-                    gx.iter_mut().zip(&below).for_each(|(gx, b)| *gx += b);
+                    gx.iter_mut().zip(below.iter()).for_each(|(gx, b)| *gx += b);
                 } else {
                     let mask = plan.dropout.as_ref().map(|d| d[l - 1].as_slice());
                     derivative_in_place(&mut below, &acts[l], plan.hidden, mask);
@@ -163,9 +173,18 @@ fn bias_grad(gb: &mut [f32], g: &[f32], e: usize, n: usize) {
     }
 }
 
+/// A host buffer from the device's allocation cache: the op's buffers are the same sizes at
+/// every update, and fresh ones would cost a page fault per 4 KiB on first touch.
+type Buf = <Cpu as Storage<f32>>::Vec;
+
+/// `len` zeros from the device's cache.
+fn alloc(dev: &Cpu, len: usize) -> Result<Buf> {
+    dev.try_alloc_len(len).map_err(backend_err)
+}
+
 /// The values of a dense tensor by one memcpy (`as_vec` walks the strided index per element).
-fn host<T>(t: &Tensor<(usize, usize, usize), f32, Cpu, T>) -> Vec<f32> {
-    let mut v = vec![0.0; t.shape().num_elements()];
+fn host<T>(t: &Tensor<(usize, usize, usize), f32, Cpu, T>) -> Result<Buf> {
+    let mut v = alloc(t.device(), t.shape().num_elements())?;
     t.copy_into(&mut v);
-    v
+    Ok(v)
 }
