@@ -8,6 +8,7 @@
 
 use super::gemm::{sgemm, MatRef};
 use super::mlp::{HiddenActivation, OutputActivation};
+use super::scratch::Scratch;
 use super::tensor::{backend_err, Cpu, T3};
 use crate::error::Result;
 use dfdx::prelude::*;
@@ -33,8 +34,8 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     let x = x.try_contiguous().map_err(backend_err)?;
     let (x, mut tape) = x.split_tape();
     let dev = x.device().clone();
-    let weights: Vec<Buf> = params.iter().step_by(2).map(host).collect::<Result<_>>()?;
-    let biases: Vec<Buf> = params
+    let weights: Vec<Scratch> = params.iter().step_by(2).map(host).collect::<Result<_>>()?;
+    let biases: Vec<Scratch> = params
         .iter()
         .skip(1)
         .step_by(2)
@@ -46,12 +47,12 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     let mut acts = vec![host(&x)?];
     for l in 0..layers {
         let (k, n) = (plan.dims[l], plan.dims[l + 1]);
-        let mut z = alloc(&dev, plan.e * plan.rows * n)?;
-        for (m, member) in z.chunks_exact_mut(plan.rows * n).enumerate() {
+        let mut z = Scratch::overwritten(plan.e * plan.rows * n);
+        for m in 0..plan.e {
             let bias = &biases[l][m * n..(m + 1) * n];
-            member
-                .chunks_exact_mut(n)
-                .for_each(|row| row.copy_from_slice(bias));
+            for r in 0..plan.rows {
+                z[(m * plan.rows + r) * n..][..n].copy_from_slice(bias);
+            }
         }
         for m in 0..plan.e {
             sgemm(
@@ -83,10 +84,9 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     if T::OWNS_TAPE {
         let ghosts: Vec<_> = params.iter().map(|p| p.ghost()).collect();
         let (xg, yg) = (x.ghost(), y.ghost());
-        let dev = dev.clone();
         tape.add_backward_op(move |grads| {
             let gy = grads.get_or_alloc_mut(&yg)?;
-            let mut g = dev.try_alloc_len(gy.len())?;
+            let mut g = Scratch::overwritten(gy.len());
             g.copy_from_slice(gy);
             if plan.output == OutputActivation::Tanh {
                 let y = &acts[layers];
@@ -94,8 +94,8 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                     .zip(y.iter())
                     .for_each(|(g, y)| *g *= 1.0 - y * y);
             }
-            let kernel = |c: &mut [f32], a: MatRef, b: MatRef| {
-                sgemm(c, a, b, true).map_err(|_| CpuError::WrongNumElements)
+            let kernel = |c: &mut [f32], a: MatRef, b: MatRef, accumulate: bool| {
+                sgemm(c, a, b, accumulate).map_err(|_| CpuError::WrongNumElements)
             };
             for l in (0..layers).rev() {
                 let (k, n, rows) = (plan.dims[l], plan.dims[l + 1], plan.rows);
@@ -103,14 +103,19 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                 for m in 0..plan.e {
                     let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
                     let a_m = MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k);
-                    kernel(&mut gw[m * k * n..(m + 1) * k * n], a_m.t(), g_m)?;
+                    kernel(&mut gw[m * k * n..(m + 1) * k * n], a_m.t(), g_m, true)?;
                 }
                 bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, plan.e, n);
-                let mut below = dev.try_alloc_len(plan.e * rows * k)?;
+                let mut below = Scratch::overwritten(plan.e * rows * k);
                 for m in 0..plan.e {
                     let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
                     let w_m = MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
-                    kernel(&mut below[m * rows * k..(m + 1) * rows * k], g_m, w_m.t())?;
+                    kernel(
+                        &mut below[m * rows * k..(m + 1) * rows * k],
+                        g_m,
+                        w_m.t(),
+                        false,
+                    )?;
                 }
                 if l == 0 {
                     let gx = grads.get_or_alloc_mut(&xg)?;
@@ -173,18 +178,9 @@ fn bias_grad(gb: &mut [f32], g: &[f32], e: usize, n: usize) {
     }
 }
 
-/// A host buffer from the device's allocation cache: the op's buffers are the same sizes at
-/// every update, and fresh ones would cost a page fault per 4 KiB on first touch.
-type Buf = <Cpu as Storage<f32>>::Vec;
-
-/// `len` zeros from the device's cache.
-fn alloc(dev: &Cpu, len: usize) -> Result<Buf> {
-    dev.try_alloc_len(len).map_err(backend_err)
-}
-
 /// The values of a dense tensor by one memcpy (`as_vec` walks the strided index per element).
-fn host<T>(t: &Tensor<(usize, usize, usize), f32, Cpu, T>) -> Result<Buf> {
-    let mut v = alloc(t.device(), t.shape().num_elements())?;
+fn host<T>(t: &Tensor<(usize, usize, usize), f32, Cpu, T>) -> Result<Scratch> {
+    let mut v = Scratch::overwritten(t.shape().num_elements());
     t.copy_into(&mut v);
     Ok(v)
 }

@@ -14,6 +14,7 @@ mod fused;
 mod gemm;
 mod init;
 mod mlp;
+mod scratch;
 mod tensor;
 
 pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
