@@ -6,7 +6,7 @@
 //! (`sgemm`) at that update's main layer shape, measured in the same run.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use ipl::bench::{flops_of_update, sgemm_gflops, WORKLOADS};
+use ipl::bench::{flops_of_update, sgemm_gflops, LayerProducts, WORKLOADS};
 use ipl::core::evaluate;
 use ipl::data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
 use ipl::envs::EvalTask;
@@ -40,11 +40,9 @@ fn updates(c: &mut Criterion) {
                 black_box(agent.update(&batches[i]).expect("update"))
             })
         });
-        let layer = 3 * 2 * (rows * width * width) as u64;
-        group.throughput(Throughput::Elements(layer));
-        group.bench_function("sgemm", |b| {
-            b.iter(|| black_box(sgemm_gflops(rows, width, width, 0.0).expect("sgemm")))
-        });
+        let mut products = LayerProducts::new(rows, width, width);
+        group.throughput(Throughput::Elements(products.flops()));
+        group.bench_function("sgemm", |b| b.iter(|| products.run().expect("sgemm")));
         group.finish();
     }
 }

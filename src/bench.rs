@@ -149,43 +149,71 @@ pub fn flops_of_update(agent: &mut dyn OfflineRL, batch: &Batch) -> Result<u64> 
     Ok(matmul_flops() - before)
 }
 
-/// Single-thread SGEMM rate of ipl's kernel, in GFLOP/s, on the forward, input-gradient and
-/// weight-gradient products of a `[rows, k] × [k, n]` layer, run for about `seconds`.
-pub fn sgemm_gflops(rows: usize, k: usize, n: usize, seconds: f64) -> Result<f64> {
-    let fill = |len: usize| {
-        (0..len)
-            .map(|i| (i as f32 * 0.37).sin())
-            .collect::<Vec<_>>()
-    };
-    let (x, w, g) = (fill(rows * k), fill(k * n), fill(rows * n));
-    let (mut y, mut gx, mut gw) = (vec![0.0; rows * n], vec![0.0; rows * k], vec![0.0; k * n]);
-    let mut three = || -> Result<()> {
-        sgemm(
-            &mut y,
-            MatRef::new(&x, rows, k),
-            MatRef::new(&w, k, n),
-            false,
-        )?;
-        sgemm(
-            &mut gx,
-            MatRef::new(&g, rows, n),
-            MatRef::new(&w, k, n).t(),
-            false,
-        )?;
-        sgemm(
-            &mut gw,
-            MatRef::new(&x, rows, k).t(),
-            MatRef::new(&g, rows, n),
-            false,
-        )?;
+/// The three products of one `[rows, k] × [k, n]` layer in an update (forward, input gradient,
+/// weight gradient) on buffers allocated once, for timing ipl's kernel at an update's shape.
+#[derive(Debug, Clone)]
+pub struct LayerProducts {
+    rows: usize,
+    k: usize,
+    n: usize,
+    x: Vec<f32>,
+    w: Vec<f32>,
+    g: Vec<f32>,
+    y: Vec<f32>,
+    gx: Vec<f32>,
+    gw: Vec<f32>,
+}
+
+impl LayerProducts {
+    /// Buffers for a `[rows, k] × [k, n]` layer.
+    pub fn new(rows: usize, k: usize, n: usize) -> Self {
+        let fill = |len: usize| {
+            (0..len)
+                .map(|i| (i as f32 * 0.37).sin())
+                .collect::<Vec<_>>()
+        };
+        Self {
+            rows,
+            k,
+            n,
+            x: fill(rows * k),
+            w: fill(k * n),
+            g: fill(rows * n),
+            y: vec![0.0; rows * n],
+            gx: vec![0.0; rows * k],
+            gw: vec![0.0; k * n],
+        }
+    }
+
+    /// FLOPs of one [`LayerProducts::run`].
+    pub fn flops(&self) -> u64 {
+        3 * 2 * (self.rows * self.k * self.n) as u64
+    }
+
+    /// `y = x·W`, `∂x = g·Wᵀ`, `∂W = xᵀ·g` once.
+    pub fn run(&mut self) -> Result<()> {
+        let (rows, k, n) = (self.rows, self.k, self.n);
+        let (x, w, g) = (
+            MatRef::new(&self.x, rows, k),
+            MatRef::new(&self.w, k, n),
+            MatRef::new(&self.g, rows, n),
+        );
+        sgemm(&mut self.y, x, w, false)?;
+        sgemm(&mut self.gx, g, w.t(), false)?;
+        sgemm(&mut self.gw, x.t(), g, false)?;
         Ok(())
-    };
-    three()?;
+    }
+}
+
+/// Single-thread rate of ipl's kernel in GFLOP/s on [`LayerProducts`] of a `[rows, k] × [k, n]`
+/// layer, run for about `seconds` after one warm-up round.
+pub fn sgemm_gflops(rows: usize, k: usize, n: usize, seconds: f64) -> Result<f64> {
+    let mut products = LayerProducts::new(rows, k, n);
+    products.run()?;
     let (start, mut rounds) = (Instant::now(), 0u64);
     while rounds == 0 || start.elapsed().as_secs_f64() < seconds {
-        three()?;
+        products.run()?;
         rounds += 1;
     }
-    let flops = 3.0 * 2.0 * (rows * k * n) as f64 * rounds as f64;
-    Ok(flops / start.elapsed().as_secs_f64() / 1e9)
+    Ok((products.flops() * rounds) as f64 / start.elapsed().as_secs_f64() / 1e9)
 }

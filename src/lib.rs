@@ -1,7 +1,8 @@
 //! ipl: Inverse Preference Learning (Hejna & Sadigh, NeurIPS 2023) in Rust.
 //!
 //! A facade over the workspace crates, plus [`builtin`] (the end-to-end pipeline on the built-in
-//! task that the quickstart example and the integration tests share), [`online`] (the online
+//! task that the quickstart example and the integration tests share), [`bench`] (the paper's
+//! update shapes as benchmark workloads), [`online`] (the online
 //! preference-learning loop) and [`experiment`] (run configs, `ipl train`, evaluation in the
 //! data's simulator, sweeps, reports). The `ipl` binary and `ipl plot` need the default feature
 //! `cli`; a library user can take `default-features = false`.
