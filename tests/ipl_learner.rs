@@ -5,8 +5,8 @@ use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig,
 use ipl::algos::flatten::flatten;
 use ipl::algos::methods::{ipl_iql, mr_iql, IplIql};
 use ipl::core::nn::Mlp;
-use ipl::core::{Batch, IplError, OfflineRL, PreferenceBatch, StepData, Transitions, ValueUpdate};
-use ndarray::{Array1, Array2, Array3};
+use ipl::core::{Batch, IplError, OfflineRL, StepData, ValueUpdate};
+use ipl::testing::random_batch_shaped;
 use rand::{Rng, SeedableRng};
 
 fn net(hidden: Vec<usize>) -> NetworkConfig {
@@ -66,7 +66,8 @@ fn parameter_counts_equal_the_papers() {
     assert_eq!(mr(vec![35, 35], 39, 4), 14_012, "MR [35, 35] MetaWorld");
 }
 
-/// A random batch: `pairs` pairs of `seg`-step segments and `replay` transitions.
+/// A random batch: `pairs` pairs of `seg`-step segments and `replay` transitions without a
+/// reward, labels 0, ½, 1 in turn or all `label`.
 fn batch(
     rng: &mut impl Rng,
     obs: usize,
@@ -76,28 +77,14 @@ fn batch(
     replay: usize,
     label: Option<f32>,
 ) -> Batch {
-    let mut r3 = |d: usize| Array3::from_shape_fn((pairs, seg, d), |_| rng.gen_range(-1.0..1.0));
-    let (o1, a1, o2, a2) = (r3(obs), r3(act), r3(obs), r3(act));
-    let labels = Array1::from_shape_fn(pairs, |i| label.unwrap_or([0.0, 0.5, 1.0][i % 3]));
-    let mut r2 = |d: usize| Array2::from_shape_fn((replay, d), |_| rng.gen_range(-1.0..1.0));
-    let replay = Transitions {
-        obs: r2(obs),
-        action: r2(act),
-        next_obs: r2(obs),
-        discount: Array1::from_elem(replay, 0.99),
-        reward: None,
-    };
-    Batch {
-        replay: Some(replay),
-        preference: Some(PreferenceBatch {
-            obs_1: o1,
-            action_1: a1,
-            obs_2: o2,
-            action_2: a2,
-            label: labels,
-            discount: 0.99,
-        }),
+    let mut b = random_batch_shaped(rng, obs, act, pairs, seg, replay);
+    if let (Some(l), Some(p)) = (label, b.preference.as_mut()) {
+        p.label.fill(l);
     }
+    if let Some(r) = b.replay.as_mut() {
+        r.reward = None;
+    }
+    b
 }
 
 fn zero_output_layer(m: &mut Mlp) {

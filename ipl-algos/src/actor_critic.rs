@@ -45,7 +45,7 @@ impl ActorCritic {
                 format!("obs_dim and act_dim must be positive, got {obs_dim}/{act_dim}"),
             ));
         }
-        let dev = ipl_core::nn::device();
+        let dev = Cpu::default();
         let mut rng = Rng::seed_from_u64(seed);
         let actor = GaussianActor::new(&dev, obs_dim, &cfg.hidden, act_dim, &mut rng)?;
         let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)

@@ -83,7 +83,7 @@ impl MarkovianReward {
         rng: &mut Rng,
     ) -> Result<Self> {
         cfg.validate()?;
-        let dev = ipl_core::nn::device();
+        let dev = Cpu::default();
         let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
             .chain(cfg.hidden.iter().copied())
             .chain(std::iter::once(1))
@@ -179,7 +179,7 @@ impl RewardEnsemble {
         rng: &mut Rng,
     ) -> Result<Self> {
         cfg.validate()?;
-        let dev = ipl_core::nn::device();
+        let dev = Cpu::default();
         let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
             .chain(cfg.hidden.iter().copied())
             .chain(std::iter::once(1))

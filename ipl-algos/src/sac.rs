@@ -41,7 +41,7 @@ impl Sac {
         if act_dim == 0 {
             return Err(IplError::config("sac.act_dim", "must be positive"));
         }
-        let dev = ipl_core::nn::device();
+        let dev = Cpu::default();
         let log_alpha = t3(&dev, vec![cfg.init_alpha.ln()], (1, 1, 1))?;
         let opt = Adam::new(&dev, lr, &[&log_alpha])?;
         Ok(Self {

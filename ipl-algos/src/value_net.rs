@@ -34,7 +34,7 @@ pub struct ValueNet<L> {
 impl<L: ValueLoss> ValueNet<L> {
     /// A value network `obs_dim → hidden → 1` and its Adam, drawn from `rng`.
     pub fn new(loss: L, obs_dim: usize, hidden: &[usize], lr: f64, rng: &mut Rng) -> Result<Self> {
-        let dev = ipl_core::nn::device();
+        let dev = Cpu::default();
         let dims: Vec<usize> = std::iter::once(obs_dim)
             .chain(hidden.iter().copied())
             .chain(std::iter::once(1))

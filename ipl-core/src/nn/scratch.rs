@@ -4,12 +4,18 @@
 //! be zero-filled and page-faulted in again at each update. A buffer from here holds whatever
 //! its last user left: every caller overwrites all of it before reading (bias rows, a tensor
 //! copy, a non-accumulating matmul), so results do not depend on the stale values.
+//!
+//! The pool is bounded in bytes and forgets its oldest buffers first: calls whose sizes change
+//! (evaluation, where the number of live episodes shrinks) must not grow it without end. (dfdx's
+//! own allocation cache has no such bound; turned on, it kept every buffer a tensor built from a
+//! host vector ever held and ran a 50 000-update run out of 24 GiB.)
 
 use std::cell::RefCell;
 use std::ops::{Deref, DerefMut};
 
-/// Buffers kept per thread at most (an update of the largest preset holds about 60 at once).
-const KEEP: usize = 256;
+/// Values kept per thread at most (64 MiB of f32, twice what one update of the largest preset
+/// holds at once).
+pub(super) const KEEP_VALUES: usize = 16 << 20;
 
 thread_local! {
     static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
@@ -41,11 +47,21 @@ impl Drop for Scratch {
         // During thread teardown the pool may be gone; the buffer is then simply freed.
         let _ = POOL.try_with(|p| {
             let mut p = p.borrow_mut();
-            if p.len() < KEEP {
+            let mut held: usize = p.iter().map(Vec::len).sum();
+            while !p.is_empty() && held + v.len() > KEEP_VALUES {
+                held -= p.remove(0).len();
+            }
+            if held + v.len() <= KEEP_VALUES {
                 p.push(v);
             }
         });
     }
+}
+
+/// Values this thread's pool holds now.
+#[cfg(test)]
+pub(super) fn pooled_values() -> usize {
+    POOL.with(|p| p.borrow().iter().map(Vec::len).sum())
 }
 
 impl Deref for Scratch {

@@ -4,15 +4,6 @@ use crate::error::{IplError, Result};
 pub use dfdx::prelude::{Axis, Cpu, Gradients, NoneTape, OwnedTape, Tensor};
 use dfdx::prelude::{TensorFrom, ZerosTensor};
 
-/// The device every network of ipl runs on: the CPU with dfdx's allocation cache on, so the
-/// buffers of one update (the same sizes at every update) are reused instead of allocated and
-/// page-faulted in again.
-pub fn device() -> Cpu {
-    let dev = Cpu::default();
-    dfdx::tensor::Cache::enable_cache(&dev);
-    dev
-}
-
 /// The tape type that records operations for back-propagation.
 pub type GradTape = OwnedTape<f32, Cpu>;
 /// A scalar tensor.
