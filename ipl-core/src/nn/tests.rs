@@ -603,7 +603,14 @@ fn sgemm_counts_flops_and_refuses_operands_that_do_not_fit() {
 #[test]
 fn buffer_pool_stays_bounded_when_batch_sizes_keep_changing_and_is_reused_when_they_do_not() {
     let dev = Cpu::default();
-    let net = Mlp::new(&dev, 2, &[5, 64, 64, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let net = Mlp::new(
+        &dev,
+        2,
+        &[5, 64, 64, 1],
+        OutputActivation::Identity,
+        &mut rng(),
+    )
+    .unwrap();
     // every row count a new size, as evaluation with a shrinking number of live episodes
     for rows in 1..400 {
         let x = net.shared_input(&dev, &vec![0.5; rows * 5], rows).unwrap();
