@@ -43,7 +43,7 @@ fn close(got: f32, want: f32, what: &str) {
 
 /// A layout whose D_p part has exactly `n_pref` columns (one pair of `n_pref / 2` steps).
 fn layout(n_pref: usize, n_replay: usize) -> Layout {
-    assert!(n_pref % 2 == 0, "fixture n_pref must be even");
+    assert!(n_pref.is_multiple_of(2), "fixture n_pref must be even");
     Layout::pairs(usize::from(n_pref > 0), n_pref / 2, n_replay)
 }
 

@@ -199,7 +199,7 @@ impl ActorCritic {
 
     /// Mean or sampled actions for observation rows.
     pub fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
-        if obs.is_empty() || obs.len() % self.obs_dim != 0 {
+        if obs.is_empty() || !obs.len().is_multiple_of(self.obs_dim) {
             return Err(IplError::shape(
                 "act observations",
                 format!("[N, {}] with N ≥ 1", self.obs_dim),

@@ -209,7 +209,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         };
 
         // 4. Polyak target critics, every `target_every` updates.
-        if self.ac.steps % self.cfg.target_every == 0 {
+        if self.ac.steps.is_multiple_of(self.cfg.target_every) {
             self.ac.update_targets(self.cfg.network.tau);
         }
         self.ac.steps += 1;

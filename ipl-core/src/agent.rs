@@ -117,7 +117,7 @@ impl Nets<'_> {
 
 /// The number of `width`-wide rows in `values`, or a shape error naming `what`.
 fn rows(values: &[f32], width: usize, what: &str) -> Result<usize> {
-    if width == 0 || values.len() % width != 0 {
+    if width == 0 || !values.len().is_multiple_of(width) {
         return Err(crate::error::IplError::shape(
             what,
             format!("[N, {width}]"),

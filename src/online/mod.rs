@@ -145,7 +145,7 @@ where
         let mut round_done = None;
         let used = queries.len();
         if step >= cfg.random_steps
-            && (step - cfg.random_steps) % cfg.feedback_every == 0
+            && (step - cfg.random_steps).is_multiple_of(cfg.feedback_every)
             && used < cfg.max_feedback
         {
             let round = feedback_round(
