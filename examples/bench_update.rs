@@ -13,6 +13,7 @@
 use anyhow::{bail, Context, Result};
 use ipl::bench::{flops_of_update, workload, WORKLOADS};
 use ipl::core::Batch;
+use ndarray::{arr0, ArrayViewD};
 use safetensors::tensor::{Dtype, TensorView};
 use std::path::Path;
 use std::time::Instant;
@@ -75,58 +76,28 @@ fn dump(name: &str, dir: &Path) -> Result<()> {
 
 /// The batch's arrays by field name (`preference.obs_1`, `replay.obs`, …), f32, row-major.
 fn write_batch(batch: &Batch, path: &Path) -> Result<()> {
-    let mut arrays: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
-    let mut add = |name: &str, shape: &[usize], values: Vec<f32>| {
-        arrays.push((name.to_string(), shape.to_vec(), values))
+    let mut arrays: Vec<(&str, Vec<usize>, Vec<u8>)> = Vec::new();
+    let mut add = |name, a: ArrayViewD<f32>| {
+        let bytes = a.iter().flat_map(|x| x.to_le_bytes()).collect();
+        arrays.push((name, a.shape().to_vec(), bytes))
     };
     if let Some(p) = &batch.preference {
-        add(
-            "preference.obs_1",
-            p.obs_1.shape(),
-            p.obs_1.iter().copied().collect(),
-        );
-        add(
-            "preference.action_1",
-            p.action_1.shape(),
-            p.action_1.iter().copied().collect(),
-        );
-        add(
-            "preference.obs_2",
-            p.obs_2.shape(),
-            p.obs_2.iter().copied().collect(),
-        );
-        add(
-            "preference.action_2",
-            p.action_2.shape(),
-            p.action_2.iter().copied().collect(),
-        );
-        add("preference.label", p.label.shape(), p.label.to_vec());
-        add("preference.discount", &[], vec![p.discount]);
+        add("preference.obs_1", p.obs_1.view().into_dyn());
+        add("preference.action_1", p.action_1.view().into_dyn());
+        add("preference.obs_2", p.obs_2.view().into_dyn());
+        add("preference.action_2", p.action_2.view().into_dyn());
+        add("preference.label", p.label.view().into_dyn());
+        add("preference.discount", arr0(p.discount).into_dyn().view());
     }
     if let Some(r) = &batch.replay {
-        add("replay.obs", r.obs.shape(), r.obs.iter().copied().collect());
-        add(
-            "replay.action",
-            r.action.shape(),
-            r.action.iter().copied().collect(),
-        );
-        add(
-            "replay.next_obs",
-            r.next_obs.shape(),
-            r.next_obs.iter().copied().collect(),
-        );
-        add("replay.discount", r.discount.shape(), r.discount.to_vec());
+        add("replay.obs", r.obs.view().into_dyn());
+        add("replay.action", r.action.view().into_dyn());
+        add("replay.next_obs", r.next_obs.view().into_dyn());
+        add("replay.discount", r.discount.view().into_dyn());
     }
-    let bytes: Vec<Vec<u8>> = arrays
-        .iter()
-        .map(|(_, _, v)| v.iter().flat_map(|x| x.to_le_bytes()).collect())
-        .collect();
     let views = arrays
         .iter()
-        .zip(&bytes)
-        .map(|((name, shape, _), b)| {
-            Ok((name.clone(), TensorView::new(Dtype::F32, shape.clone(), b)?))
-        })
+        .map(|(name, shape, bytes)| Ok((*name, TensorView::new(Dtype::F32, shape.clone(), bytes)?)))
         .collect::<Result<Vec<_>>>()?;
     safetensors::serialize_to_file(views, None, path)
         .with_context(|| format!("writing {}", path.display()))?;

@@ -13,12 +13,9 @@ use super::tensor::{backend_err, Cpu, T3};
 use crate::error::Result;
 use dfdx::prelude::*;
 
-/// The layer structure of one call: widths `dims[0] → … → dims[L]` for `e` members of `rows`
-/// rows, the activations, and per hidden layer an optional dropout multiplier (`0` or
-/// `1/(1 − p)` per unit, `[E, B, width]`).
+/// The layer structure of one call: widths `dims[0] → … → dims[L]`, the activations, and per
+/// hidden layer an optional dropout multiplier (`0` or `1/(1 − p)` per unit, `[E, B, width]`).
 pub(super) struct Plan {
-    pub e: usize,
-    pub rows: usize,
     pub dims: Vec<usize>,
     pub hidden: HiddenActivation,
     pub output: OutputActivation,
@@ -33,6 +30,7 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     // its own strided layout; make it dense first (no copy when it already is).
     let x = x.try_contiguous().map_err(backend_err)?;
     let (x, mut tape) = x.split_tape();
+    let (e, rows, _) = *x.shape();
     let dev = x.device().clone();
     let weights: Vec<Scratch> = params.iter().step_by(2).map(host).collect::<Result<_>>()?;
     let biases: Vec<Scratch> = params
@@ -47,21 +45,17 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     let mut acts = vec![host(&x)?];
     for l in 0..layers {
         let (k, n) = (plan.dims[l], plan.dims[l + 1]);
-        let mut z = Scratch::overwritten(plan.e * plan.rows * n);
-        for m in 0..plan.e {
+        let mut z = Scratch::overwritten(e * rows * n);
+        for m in 0..e {
             let bias = &biases[l][m * n..(m + 1) * n];
-            for r in 0..plan.rows {
-                z[(m * plan.rows + r) * n..][..n].copy_from_slice(bias);
+            for r in 0..rows {
+                z[(m * rows + r) * n..][..n].copy_from_slice(bias);
             }
         }
-        for m in 0..plan.e {
+        for m in 0..e {
             sgemm(
-                &mut z[m * plan.rows * n..(m + 1) * plan.rows * n],
-                MatRef::new(
-                    &acts[l][m * plan.rows * k..(m + 1) * plan.rows * k],
-                    plan.rows,
-                    k,
-                ),
+                &mut z[m * rows * n..(m + 1) * rows * n],
+                MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k),
                 MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n),
                 true,
             )?;
@@ -79,7 +73,7 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     let out_dim = plan.dims[layers];
     let y_values = acts[layers].to_vec();
     let y = dev
-        .try_tensor_from_vec(y_values, (plan.e, plan.rows, out_dim))
+        .try_tensor_from_vec(y_values, (e, rows, out_dim))
         .map_err(backend_err)?;
     if T::OWNS_TAPE {
         let ghosts: Vec<_> = params.iter().map(|p| p.ghost()).collect();
@@ -98,29 +92,44 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                 sgemm(c, a, b, accumulate).map_err(|_| CpuError::WrongNumElements)
             };
             for l in (0..layers).rev() {
-                let (k, n, rows) = (plan.dims[l], plan.dims[l + 1], plan.rows);
+                let (k, n) = (plan.dims[l], plan.dims[l + 1]);
+                // member m's block of the output gradient, the layer input and the weights
+                let g_m = |m: usize| MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
+                let a_m =
+                    |m: usize| MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k);
+                let w_m = |m: usize| MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
                 let gw = grads.get_or_alloc_mut(&ghosts[2 * l])?;
-                for m in 0..plan.e {
-                    let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
-                    let a_m = MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k);
-                    kernel(&mut gw[m * k * n..(m + 1) * k * n], a_m.t(), g_m, true)?;
-                }
-                bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, plan.e, n);
-                let mut below = Scratch::overwritten(plan.e * rows * k);
-                for m in 0..plan.e {
-                    let g_m = MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
-                    let w_m = MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
+                for m in 0..e {
                     kernel(
-                        &mut below[m * rows * k..(m + 1) * rows * k],
-                        g_m,
-                        w_m.t(),
-                        false,
+                        &mut gw[m * k * n..(m + 1) * k * n],
+                        a_m(m).t(),
+                        g_m(m),
+                        true,
                     )?;
                 }
+                bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, e, n);
+                // ∂(layer input) = g·Wᵀ: straight into x's gradient at the first layer, else
+                // into a buffer that becomes the next layer's g after the activation's derivative
                 if l == 0 {
                     let gx = grads.get_or_alloc_mut(&xg)?;
-                    gx.iter_mut().zip(below.iter()).for_each(|(gx, b)| *gx += b);
+                    for m in 0..e {
+                        kernel(
+                            &mut gx[m * rows * k..(m + 1) * rows * k],
+                            g_m(m),
+                            w_m(m).t(),
+                            true,
+                        )?;
+                    }
                 } else {
+                    let mut below = Scratch::overwritten(e * rows * k);
+                    for m in 0..e {
+                        kernel(
+                            &mut below[m * rows * k..(m + 1) * rows * k],
+                            g_m(m),
+                            w_m(m).t(),
+                            false,
+                        )?;
+                    }
                     let mask = plan.dropout.as_ref().map(|d| d[l - 1].as_slice());
                     derivative_in_place(&mut below, &acts[l], plan.hidden, mask);
                     g = below;

@@ -209,8 +209,6 @@ impl Mlp {
                 .collect()
         });
         let plan = Plan {
-            e,
-            rows: b,
             dims: self.dims.clone(),
             hidden: self.hidden,
             output: self.output,

@@ -611,18 +611,17 @@ fn buffer_pool_stays_bounded_when_batch_sizes_keep_changing_and_is_reused_when_t
         &mut rng(),
     )
     .unwrap();
-    // every row count a new size, as evaluation with a shrinking number of live episodes
-    for rows in 1..400 {
-        let x = net.shared_input(&dev, &vec![0.5; rows * 5], rows).unwrap();
-        let _ = mlp_loss(&net, x.retaped::<GradTape>(), &zeros3(&dev, (2, rows, 1))).backward();
-        assert!(super::scratch::pooled_values() <= super::scratch::KEEP_VALUES);
-    }
-    // the same size again and again: after the first round nothing new is kept
+    // one forward and backward on `rows` rows; the values the pool holds afterwards
     let step = |rows: usize| {
         let x = net.shared_input(&dev, &vec![0.5; rows * 5], rows).unwrap();
         let _ = mlp_loss(&net, x.retaped::<GradTape>(), &zeros3(&dev, (2, rows, 1))).backward();
         super::scratch::pooled_values()
     };
+    // every row count a new size, as evaluation with a shrinking number of live episodes
+    for rows in 1..400 {
+        assert!(step(rows) <= super::scratch::KEEP_VALUES);
+    }
+    // the same size again and again: after the first round nothing new is kept
     let after_first = step(1000);
     for _ in 0..5 {
         assert_eq!(step(1000), after_first);
