@@ -7,7 +7,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ipl::bench::{flops_of_update, sgemm_gflops, LayerProducts, WORKLOADS};
-use ipl::core::evaluate;
+use ipl::core::{evaluate, AgentInit};
 use ipl::data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
 use ipl::envs::EvalTask;
 use ndarray::{Array1, Array2, Array3};
@@ -92,7 +92,14 @@ fn evaluation(c: &mut Criterion) {
         let (o, a) = (env.obs_dim(), env.act_dim());
         let text = include_str!("../configs/builtin/ipl_iql.toml");
         let cfg = ipl::experiment::config::parse(text, &[]).expect("preset");
-        let mut agent = cfg.method.build(o, a, 1).expect("agent");
+        let mut agent = cfg
+            .method
+            .build(AgentInit {
+                obs_dim: o,
+                act_dim: a,
+                seed: 1,
+            })
+            .expect("agent");
         c.bench_function(&format!("eval_episode/{name}"), |b| {
             b.iter(|| {
                 let mut policy = |obs: &[f32]| agent.act(obs, true);

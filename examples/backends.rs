@@ -11,8 +11,9 @@ use anyhow::{Context, Result};
 use ipl::algos::config::{
     AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig, XqlConfig,
 };
-use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig};
+use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig, Plugin};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
+use ipl::core::{AgentInit, BradleyTerry};
 use ipl::data::SamplerConfig;
 use std::time::Instant;
 
@@ -40,7 +41,8 @@ fn main() -> Result<()> {
                 ..IplConfig::default()
             },
             chi2_replay_weight: Some(0.5),
-            preference: Default::default(),
+            preference: BradleyTerry.into(),
+            regularizer: None,
         },
         LearnerConfig::Mr {
             td: td.clone(),
@@ -51,10 +53,10 @@ fn main() -> Result<()> {
         },
         LearnerConfig::Oracle { td },
     ];
-    let backends: [fn() -> Box<dyn BackendSpec>; 3] = [
-        || Box::new(IqlConfig::default()),
-        || Box::new(XqlConfig::default()),
-        || Box::new(AwacConfig::default()),
+    let backends: [fn() -> Plugin<dyn BackendSpec>; 3] = [
+        || IqlConfig::default().into(),
+        || XqlConfig::default().into(),
+        || AwacConfig::default().into(),
     ];
     let batches = SamplerConfig {
         pref_batch: 16,
@@ -71,7 +73,11 @@ fn main() -> Result<()> {
                 learner: learner.clone(),
                 backend: backend(),
             };
-            let mut agent = method.build(o, a, 0)?;
+            let mut agent = method.build(AgentInit {
+                obs_dim: o,
+                act_dim: a,
+                seed: 0,
+            })?;
             let mut s = sampler(&data, batches.clone(), true, 0)?;
             let start = Instant::now();
             train(agent.as_mut(), &mut s, steps, |_, _| {})?;

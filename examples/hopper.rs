@@ -14,6 +14,7 @@
 
 use anyhow::{bail, Context, Result};
 use ipl::algos::MethodConfig;
+use ipl::core::AgentInit;
 use ipl::envs::mujoco::{d4rl_normalized_score, Locomotion, LocomotionTask};
 use ipl::envs::{evaluate, BoxSpace, Env, EvalStats};
 use rand::SeedableRng;
@@ -66,7 +67,11 @@ fn main() -> Result<()> {
         let method = method.context("--checkpoint needs --method (the agent's MethodConfig)")?;
         let text = std::fs::read_to_string(&method).with_context(|| method.clone())?;
         let cfg: MethodConfig = toml::from_str(&text).with_context(|| method.clone())?;
-        let mut agent = cfg.build(obs_dim, act_dim, 0)?;
+        let mut agent = cfg.build(AgentInit {
+            obs_dim,
+            act_dim,
+            seed: 0,
+        })?;
         agent
             .load(std::path::Path::new(&path))
             .with_context(|| format!("loading {path} as {}", cfg.label()))?;

@@ -34,7 +34,7 @@ use ipl::algos::config::{
     IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
 };
 use ipl::algos::{OracleReward, Sac, TwoPhase};
-use ipl::core::OfflineRL;
+use ipl::core::{AgentInit, OfflineRL};
 use ipl::envs::{
     evaluate, expert_action, observed_goal, BoxSpace, EvalStats, PointReach, PointReachConfig,
 };
@@ -287,9 +287,11 @@ fn main() -> Result<()> {
                 cfg.clone(),
                 args.sac.clone(),
                 args.chi2_replay_weight,
-                obs_dim,
-                act_dim,
-                seed,
+                AgentInit {
+                    obs_dim,
+                    act_dim,
+                    seed,
+                },
             )?;
             train("IPL-SAC", &mut agent, &env, o, seed)
         })?;
@@ -311,9 +313,11 @@ fn main() -> Result<()> {
                 pebble_td.clone(),
                 pebble_sac.clone(),
                 reward.clone(),
-                obs_dim,
-                act_dim,
-                seed,
+                AgentInit {
+                    obs_dim,
+                    act_dim,
+                    seed,
+                },
             )?;
             train("PEBBLE", &mut agent, &env, o, seed)
         })?;
@@ -322,9 +326,11 @@ fn main() -> Result<()> {
         each_seed("SAC (true reward)", false, &mut |seed| {
             let mut agent = TwoPhase::new(
                 td.clone(),
-                obs_dim,
-                act_dim,
-                seed,
+                AgentInit {
+                    obs_dim,
+                    act_dim,
+                    seed,
+                },
                 |c, _, _| Sac::new(args.sac.clone(), act_dim, c.network.lr),
                 |_| Ok(OracleReward),
             )?;

@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig};
 use ipl::algos::methods::{ipl_iql, mr_iql, oracle_iql};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
-use ipl::core::OfflineRL;
+use ipl::core::{AgentInit, OfflineRL};
 use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, expert_action, observed_goal, EvalStats, PointReach};
 use std::time::Instant;
@@ -110,7 +110,11 @@ fn main() -> Result<()> {
         counts.one,
         t0.elapsed().as_secs_f64()
     );
-    let (o, a) = (data.transitions.obs_dim(), data.transitions.act_dim());
+    let init = AgentInit {
+        obs_dim: data.transitions.obs_dim(),
+        act_dim: data.transitions.act_dim(),
+        seed: args.seed,
+    };
     let network = NetworkConfig {
         hidden: vec![args.hidden; 2],
         ..NetworkConfig::default()
@@ -129,18 +133,16 @@ fn main() -> Result<()> {
         },
         iql.clone(),
         Some(0.5),
-        o,
-        a,
-        args.seed,
+        init,
     )?;
     rows.push(run("IPL-IQL", &mut agent, &data, &args, &recipe.env)?);
     let reward = RewardModelConfig {
         hidden: vec![args.hidden; 2],
         ..RewardModelConfig::default()
     };
-    let mut agent = mr_iql(td.clone(), iql.clone(), reward, o, a, args.seed)?;
+    let mut agent = mr_iql(td.clone(), iql.clone(), reward, init)?;
     rows.push(run("MR-IQL", &mut agent, &data, &args, &recipe.env)?);
-    let mut agent = oracle_iql(td, iql, o, a, args.seed)?;
+    let mut agent = oracle_iql(td, iql, init)?;
     rows.push(run("Oracle IQL", &mut agent, &data, &args, &recipe.env)?);
 
     // References: the scripted expert and uniform random actions on the same evaluation seeds.
@@ -158,7 +160,7 @@ fn main() -> Result<()> {
         seconds: 0.0,
     });
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(args.seed);
-    let space = ipl::envs::BoxSpace::symmetric_unit(a);
+    let space = ipl::envs::BoxSpace::symmetric_unit(init.act_dim);
     let random = evaluate(
         &mut env,
         &mut |_| Ok(space.sample(&mut rng)),

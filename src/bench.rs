@@ -11,7 +11,7 @@ use crate::testing::random_batch_shaped;
 use anyhow::{Context, Result};
 use ipl_algos::LearnerConfig;
 use ipl_core::nn::{matmul_flops, sgemm, MatRef};
-use ipl_core::{Batch, OfflineRL};
+use ipl_core::{AgentInit, Batch, OfflineRL};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
@@ -109,7 +109,11 @@ impl Workload {
 
     /// The preset's agent, initialised from `seed`.
     pub fn agent(&self, seed: u64) -> Result<Box<dyn OfflineRL + Send>> {
-        Ok(self.config()?.method.build(self.obs, self.act, seed)?)
+        Ok(self.config()?.method.build(AgentInit {
+            obs_dim: self.obs,
+            act_dim: self.act,
+            seed,
+        })?)
     }
 
     /// `(pairs, states per segment, replay transitions)` of one batch.

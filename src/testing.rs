@@ -8,13 +8,16 @@
 //! - save → load into an agent built from another seed gives identical actions (deterministic
 //!   and sampled), an identical next update and identical tensors;
 //! - actions and updates hold their shapes for 1 and 256 rows; ragged observations are errors;
-//! - non-finite batches are errors and do not count as updates.
+//! - non-finite batches are errors and do not count as updates;
+//! - `preference_logits` scores pairs `[E, B]` without training, a deterministic scorer gives
+//!   the swapped pair the negated logit, training on labels that prefer segment 2 raises the
+//!   logits, and an oracle refuses (it has no preference model).
 //!
 //! Each check panics with the method's label and what differed, as a test should.
 
 use crate::algos::{LearnerConfig, MethodConfig};
 use crate::core::nn::CheckpointReader;
-use crate::core::{Batch, IplError, OfflineRL, PreferenceBatch, Transitions};
+use crate::core::{AgentInit, Batch, IplError, OfflineRL, PreferenceBatch, Transitions};
 use ndarray::{Array1, Array2, Array3};
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeMap;
@@ -39,6 +42,7 @@ pub fn conformance_without_descent(method: &MethodConfig) {
     save_load_round_trip_gives_identical_actions_and_next_update(method);
     shapes_hold_for_1_and_256_rows(method);
     non_finite_batches_are_errors_and_do_not_count(method);
+    preference_logits_score_pairs_without_training(method);
 }
 
 /// A random batch: `pairs` segment pairs of `seg` steps with labels 0, ½, 1 in turn, and
@@ -78,6 +82,7 @@ pub fn random_batch_shaped(
             label,
             discount: 0.99,
         }),
+        rankings: None,
     }
 }
 
@@ -111,7 +116,11 @@ fn scratch_path() -> PathBuf {
 
 fn build(method: &MethodConfig, seed: u64) -> Box<dyn OfflineRL + Send> {
     method
-        .build(OBS, ACT, seed)
+        .build(AgentInit {
+            obs_dim: OBS,
+            act_dim: ACT,
+            seed,
+        })
         .unwrap_or_else(|e| panic!("{}: build: {e}", method.label()))
 }
 
@@ -262,6 +271,91 @@ fn shapes_hold_for_1_and_256_rows(method: &MethodConfig) {
     assert!(
         agent.act(&[0.0; OBS + 1], true).is_err(),
         "{label}: ragged observations are an error"
+    );
+}
+
+fn preference_logits_score_pairs_without_training(method: &MethodConfig) {
+    let label = method.label();
+    let mut agent = build(method, 9);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
+    agent
+        .update(&random_batch(&mut rng, 4, 6, 32))
+        .expect("update");
+    let pairs = random_batch(&mut rng, 5, 6, 0)
+        .preference
+        .expect("the batch has pairs");
+    let scored = agent.preference_logits(&pairs);
+    if matches!(method.learner, LearnerConfig::Oracle { .. }) {
+        assert!(
+            matches!(scored, Err(IplError::Unsupported { .. })),
+            "{label}: an oracle has no preference model to score pairs with"
+        );
+        return;
+    }
+    // the learner's random stream may move (a policy sample for V_targ); nothing else may
+    let trained = |a: &dyn OfflineRL| {
+        let mut t = checkpoint_tensors(a);
+        t.retain(|name, _| !name.ends_with("rng"));
+        t
+    };
+    let before = trained(agent.as_ref());
+    let (members, logits) = scored.unwrap_or_else(|e| panic!("{label}: preference_logits: {e}"));
+    assert!(
+        members >= 1 && logits.len() == members * 5,
+        "{label}: logits [E, B]"
+    );
+    assert!(
+        logits.iter().all(|l| l.is_finite()),
+        "{label}: finite logits"
+    );
+    assert_eq!(before, trained(agent.as_ref()), "{label}: scoring trained");
+    // a deterministic scorer sees the pair from the other side as the negated logit
+    let (_, again) = agent.preference_logits(&pairs).expect("logits");
+    if again == logits {
+        let swapped = PreferenceBatch {
+            obs_1: pairs.obs_2.clone(),
+            action_1: pairs.action_2.clone(),
+            obs_2: pairs.obs_1.clone(),
+            action_2: pairs.action_1.clone(),
+            ..pairs.clone()
+        };
+        let (_, mirrored) = agent.preference_logits(&swapped).expect("logits");
+        for (l, m) in logits.iter().zip(&mirrored) {
+            assert!((l + m).abs() < 1e-4, "{label}: logit {l} vs swapped {m}");
+        }
+    }
+    // training on labels that all prefer segment 2 raises the pairs' logits (the sign the
+    // learner scores with is the one it trains with)
+    let method = with_lr(method, 1e-3);
+    let mut agent = build(&method, 13);
+    let mut batch = random_batch(&mut rng, 8, 6, 32);
+    let ones = batch.preference.as_mut().expect("pairs");
+    ones.label.fill(1.0);
+    let seen = ones.clone();
+    let mean_logit = |a: &mut Box<dyn OfflineRL + Send>| {
+        let (_, l) = a.preference_logits(&seen).expect("logits");
+        l.iter().sum::<f32>() / l.len() as f32
+    };
+    let before = mean_logit(&mut agent);
+    for _ in 0..10 {
+        agent.update(&batch).expect("update");
+    }
+    let after = mean_logit(&mut agent);
+    assert!(
+        after > before,
+        "{label}: training on `segment 2 preferred` moved the logits from {before} to {after}"
+    );
+    let narrow = PreferenceBatch {
+        obs_1: pairs.obs_1.slice(ndarray::s![.., .., ..OBS - 1]).to_owned(),
+        obs_2: pairs.obs_2.slice(ndarray::s![.., .., ..OBS - 1]).to_owned(),
+        ..pairs
+    };
+    assert!(
+        matches!(
+            agent.preference_logits(&narrow),
+            Err(IplError::Shape { .. })
+        ),
+        "{label}: pairs of another observation width are a shape error"
     );
 }
 

@@ -1,5 +1,6 @@
 //! `ipl train`: configs and overrides, logs, checkpoints, exact resume, divergence, eval/report.
 
+use ipl::core::AgentInit;
 use ipl::experiment::config::{self, DataConfig};
 use ipl::experiment::run::{self, TrainOptions};
 use ipl::experiment::tensorboard::read_scalars;
@@ -420,7 +421,7 @@ fn an_agent_built_in_code_gets_the_run_directory_machinery() {
     let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("code");
-    let built = |obs: usize, act: usize, seed: u64| -> anyhow::Result<_> {
+    let built = |init: AgentInit| -> anyhow::Result<_> {
         let ipl = IplConfig {
             network: NetworkConfig {
                 hidden: vec![8],
@@ -428,7 +429,7 @@ fn an_agent_built_in_code_gets_the_run_directory_machinery() {
             },
             ..IplConfig::default()
         };
-        let agent = ipl::algos::methods::ipl_iql(ipl, IqlConfig::default(), None, obs, act, seed)?;
+        let agent = ipl::algos::methods::ipl_iql(ipl, IqlConfig::default(), None, init)?;
         Ok(Box::new(agent) as Box<dyn ipl::core::OfflineRL + Send>)
     };
     let done = ipl::experiment::train_with(&cfg, &opts(&out), built).unwrap();
@@ -436,14 +437,15 @@ fn an_agent_built_in_code_gets_the_run_directory_machinery() {
         done.finished && out.join(run::LAST_CKPT).exists() && out.join(run::EVAL_FILE).exists()
     );
     // An agent of other widths than the data is refused before any update.
-    let wrong = |_: usize, act: usize, seed: u64| -> anyhow::Result<_> {
+    let wrong = |init: AgentInit| -> anyhow::Result<_> {
         let agent = ipl::algos::methods::ipl_iql(
             IplConfig::default(),
             IqlConfig::default(),
             None,
-            99,
-            act,
-            seed,
+            AgentInit {
+                obs_dim: 99,
+                ..init
+            },
         )?;
         Ok(Box::new(agent) as Box<dyn ipl::core::OfflineRL + Send>)
     };

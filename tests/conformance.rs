@@ -7,8 +7,10 @@ use ipl::algos::config::{
     AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, SacConfig, TdConfig,
     XqlConfig,
 };
-use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig, PreferenceChoice};
+use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig, Plugin};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
+use ipl::core::AgentInit;
+use ipl::core::{BradleyTerry, PlackettLuce, L2};
 use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, BoxSpace, PointReach};
 use rand::SeedableRng;
@@ -25,11 +27,11 @@ fn network(width: usize) -> NetworkConfig {
 
 /// Every learner × backend, small networks.
 fn methods(width: usize) -> Vec<MethodConfig> {
-    let backends: [fn() -> Box<dyn BackendSpec>; 4] = [
-        || Box::new(IqlConfig::default()),
-        || Box::new(XqlConfig::default()),
-        || Box::new(AwacConfig::default()),
-        || Box::new(SacConfig::default()),
+    let backends: [fn() -> Plugin<dyn BackendSpec>; 4] = [
+        || IqlConfig::default().into(),
+        || XqlConfig::default().into(),
+        || AwacConfig::default().into(),
+        || SacConfig::default().into(),
     ];
     let td = TdConfig {
         network: network(width),
@@ -43,15 +45,22 @@ fn methods(width: usize) -> Vec<MethodConfig> {
                 ..IplConfig::default()
             },
             chi2_replay_weight: Some(0.5),
-            preference: PreferenceChoice::BradleyTerry,
+            preference: BradleyTerry.into(),
+            regularizer: None,
         },
         LearnerConfig::Ipl {
             ipl: IplConfig {
                 network: network(width),
                 ..IplConfig::default()
             },
-            chi2_replay_weight: Some(0.5),
-            preference: PreferenceChoice::PlackettLuce,
+            chi2_replay_weight: None,
+            preference: PlackettLuce.into(),
+            regularizer: Some(
+                L2 {
+                    replay_weight: Some(0.5),
+                }
+                .into(),
+            ),
         },
         LearnerConfig::Mr {
             td: td.clone(),
@@ -106,7 +115,13 @@ fn every_method_beats_random_on_the_built_in_task() {
         .into_iter()
         .filter(|m| m.backend.typetag_name() != "sac");
     for m in offline {
-        let mut agent = m.build(ipl::envs::OBS_DIM, ipl::envs::ACT_DIM, 0).unwrap();
+        let mut agent = m
+            .build(AgentInit {
+                obs_dim: ipl::envs::OBS_DIM,
+                act_dim: ipl::envs::ACT_DIM,
+                seed: 0,
+            })
+            .unwrap();
         let mut s = sampler(&data, cfg.clone(), true, 0).unwrap();
         train(agent.as_mut(), &mut s, 600, |_, _| {}).unwrap();
         let eval = evaluate_agent(agent.as_mut(), &recipe.env, 20, 900).unwrap();

@@ -5,7 +5,7 @@ use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig,
 use ipl::algos::flatten::flatten;
 use ipl::algos::methods::{ipl_iql, mr_iql, IplIql};
 use ipl::core::nn::Mlp;
-use ipl::core::{Batch, IplError, OfflineRL, StepData, ValueUpdate};
+use ipl::core::{AgentInit, Batch, IplError, OfflineRL, StepData, ValueUpdate};
 use ipl::testing::random_batch_shaped;
 use rand::{Rng, SeedableRng};
 
@@ -21,7 +21,17 @@ fn ipl_with(hidden: Vec<usize>, obs: usize, act: usize, seed: u64) -> IplIql {
         network: net(hidden),
         ..IplConfig::default()
     };
-    ipl_iql(cfg, IqlConfig::default(), Some(0.5), obs, act, seed).unwrap()
+    ipl_iql(
+        cfg,
+        IqlConfig::default(),
+        Some(0.5),
+        AgentInit {
+            obs_dim: obs,
+            act_dim: act,
+            seed,
+        },
+    )
+    .unwrap()
 }
 
 #[test]
@@ -56,9 +66,18 @@ fn parameter_counts_equal_the_papers() {
             hidden,
             ..RewardModelConfig::default()
         };
-        mr_iql(td, IqlConfig::default(), reward, obs, act, 0)
-            .unwrap()
-            .num_params()
+        mr_iql(
+            td,
+            IqlConfig::default(),
+            reward,
+            AgentInit {
+                obs_dim: obs,
+                act_dim: act,
+                seed: 0,
+            },
+        )
+        .unwrap()
+        .num_params()
     };
     assert_eq!(mr(vec![256, 256], 11, 3), 348_426, "MR hopper");
     assert_eq!(mr(vec![256, 256], 17, 6), 359_184, "MR walker2d");
@@ -271,18 +290,36 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
         lambda: -0.1,
         ..IplConfig::default()
     };
-    let err = ipl_iql(bad_lambda, IqlConfig::default(), None, 4, 2, 0)
-        .unwrap_err()
-        .to_string();
+    let err = ipl_iql(
+        bad_lambda,
+        IqlConfig::default(),
+        None,
+        AgentInit {
+            obs_dim: 4,
+            act_dim: 2,
+            seed: 0,
+        },
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("ipl.lambda"), "{err}");
     for tau in [0.0, 1.0, 1.5] {
         let iql = IqlConfig {
             expectile: tau,
             ..IqlConfig::default()
         };
-        let err = ipl_iql(IplConfig::default(), iql, None, 4, 2, 0)
-            .unwrap_err()
-            .to_string();
+        let err = ipl_iql(
+            IplConfig::default(),
+            iql,
+            None,
+            AgentInit {
+                obs_dim: 4,
+                act_dim: 2,
+                seed: 0,
+            },
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("iql.expectile"), "{err}");
     }
     let clip_without_lambda = IplConfig {
@@ -290,20 +327,49 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
         target_clipping: true,
         ..IplConfig::default()
     };
-    assert!(ipl_iql(clip_without_lambda, IqlConfig::default(), None, 4, 2, 0).is_err());
+    assert!(ipl_iql(
+        clip_without_lambda,
+        IqlConfig::default(),
+        None,
+        AgentInit {
+            obs_dim: 4,
+            act_dim: 2,
+            seed: 0
+        }
+    )
+    .is_err());
     let no_layers = IplConfig {
         network: net(vec![]),
         ..IplConfig::default()
     };
-    assert!(ipl_iql(no_layers, IqlConfig::default(), None, 4, 2, 0)
-        .unwrap_err()
-        .to_string()
-        .contains("network.hidden"));
+    assert!(ipl_iql(
+        no_layers,
+        IqlConfig::default(),
+        None,
+        AgentInit {
+            obs_dim: 4,
+            act_dim: 2,
+            seed: 0
+        }
+    )
+    .unwrap_err()
+    .to_string()
+    .contains("network.hidden"));
     let bad_weight = IplConfig {
         policy_replay_weight: Some(1.5),
         ..IplConfig::default()
     };
-    assert!(ipl_iql(bad_weight, IqlConfig::default(), None, 4, 2, 0).is_err());
+    assert!(ipl_iql(
+        bad_weight,
+        IqlConfig::default(),
+        None,
+        AgentInit {
+            obs_dim: 4,
+            act_dim: 2,
+            seed: 0
+        }
+    )
+    .is_err());
     let unknown = serde_json::from_str::<IplConfig>(r#"{"lambda": 0.5, "lamda": 1.0}"#);
     assert!(unknown.unwrap_err().to_string().contains("lamda"));
 }

@@ -6,6 +6,7 @@
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use ipl::algos::methods::ipl_iql;
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
+use ipl::core::AgentInit;
 use ipl::data::{PreferenceDataset, SamplerConfig};
 use ipl::envs::{evaluate, BoxSpace, PointReach};
 use rand::SeedableRng;
@@ -45,7 +46,17 @@ fn ipl_learns_point_reach_from_preferences() {
     };
     let learn = |data: &ipl::builtin::TaskData| {
         let (o, a) = (data.transitions.obs_dim(), data.transitions.act_dim());
-        let mut agent = ipl_iql(ipl_cfg.clone(), IqlConfig::default(), Some(0.5), o, a, 0).unwrap();
+        let mut agent = ipl_iql(
+            ipl_cfg.clone(),
+            IqlConfig::default(),
+            Some(0.5),
+            AgentInit {
+                obs_dim: o,
+                act_dim: a,
+                seed: 0,
+            },
+        )
+        .unwrap();
         let mut s = sampler(data, cfg.clone(), true, 0).unwrap();
         train(&mut agent, &mut s, STEPS, |_, _| {}).unwrap();
         evaluate_agent(&mut agent, &recipe.env, EPISODES, 500).unwrap()

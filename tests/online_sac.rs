@@ -9,7 +9,7 @@ use ipl::algos::config::{
 };
 use ipl::algos::{ActorCritic, Sac};
 use ipl::core::nn::Rng;
-use ipl::core::{Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
+use ipl::core::{AgentInit, Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
 use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
 use ipl::online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode, QueryScorer};
 use rand::{Rng as _, SeedableRng};
@@ -215,7 +215,17 @@ fn ipl_agent(seed: u64) -> IplSac {
         lambda: 0.03,
         ..IplConfig::default()
     };
-    ipl_sac(cfg, SacConfig::default(), Some(0.5), OBS_DIM, ACT_DIM, seed).unwrap()
+    ipl_sac(
+        cfg,
+        SacConfig::default(),
+        Some(0.5),
+        AgentInit {
+            obs_dim: OBS_DIM,
+            act_dim: ACT_DIM,
+            seed,
+        },
+    )
+    .unwrap()
 }
 
 fn pebble_agent(seed: u64) -> Pebble {
@@ -225,7 +235,17 @@ fn pebble_agent(seed: u64) -> Pebble {
         max_epochs: 5,
         ..RewardEnsembleConfig::default()
     };
-    pebble(td, SacConfig::pebble(), reward, OBS_DIM, ACT_DIM, seed).unwrap()
+    pebble(
+        td,
+        SacConfig::pebble(),
+        reward,
+        AgentInit {
+            obs_dim: OBS_DIM,
+            act_dim: ACT_DIM,
+            seed,
+        },
+    )
+    .unwrap()
 }
 
 /// 600 steps; rounds at 100, 200, …, 500 of 7 queries but a budget of 30, so the last round
@@ -630,6 +650,7 @@ fn pebble_steps_critics_first_and_its_targets_every_second_update() {
             reward: None,
         }),
         preference: None,
+        rankings: None,
     };
     let targets = |a: &Pebble| {
         let t = &a.actor_critic().target_critic;

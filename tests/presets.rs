@@ -6,6 +6,7 @@ mod common;
 
 use common::tomls;
 use ipl::algos::LearnerConfig;
+use ipl::core::AgentInit;
 use ipl::experiment::config::{self, DataConfig, RunConfig};
 use std::path::{Path, PathBuf};
 
@@ -28,7 +29,7 @@ fn presets() -> Vec<(PathBuf, RunConfig)> {
 
 fn data_env(cfg: &RunConfig) -> Option<&str> {
     match &cfg.data {
-        DataConfig::Files { env, .. } => env.as_deref(),
+        DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. } => env.as_deref(),
         DataConfig::Builtin { .. } => None,
     }
 }
@@ -89,7 +90,14 @@ fn every_paper_preset_has_the_papers_parameter_count() {
             .replace("_labels_only", "")
             .replace("ipl_xql", "ipl_iql");
         let (obs, act) = dims(env);
-        let agent = cfg.method.build(obs, act, 0).unwrap();
+        let agent = cfg
+            .method
+            .build(AgentInit {
+                obs_dim: obs,
+                act_dim: act,
+                seed: 0,
+            })
+            .unwrap();
         assert_eq!(
             agent.num_params(),
             expected_params(env, file),

@@ -6,15 +6,17 @@ use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
 use ipl::builtin::{evaluate_agent, BuiltinData};
+use ipl::core::nn::CheckpointReader;
 use ipl::core::{
-    Batch, BradleyTerry, IplError, OfflineRL, PlackettLuce, PreferenceBatch, PreferenceModel,
-    RankingBatch, Transitions, L2,
+    AgentInit, Batch, BradleyTerry, IplError, OfflineRL, PlackettLuce, PreferenceBatch,
+    PreferenceModel, RankingBatch, Transitions, L2,
 };
-use ipl::data::TransitionDataset;
+use ipl::data::{write_rankings_npz, write_transitions_npz, TransitionDataset};
 use ipl::envs::{evaluate, generate_episodes, rank_segments, BoxSpace, PointReach};
 use ipl::testing::checkpoint_tensors;
 use ndarray::{Array1, Array2, Array4, Axis};
 use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
 
 type IplRank = InversePreference<Iql, PlackettLuce, L2>;
 
@@ -38,9 +40,11 @@ fn learner_with<P: PreferenceModel>(
     };
     InversePreference::new(
         cfg,
-        obs,
-        act,
-        seed,
+        AgentInit {
+            obs_dim: obs,
+            act_dim: act,
+            seed,
+        },
         |c, o, rng| {
             Iql::iql(
                 IqlConfig::default(),
@@ -93,6 +97,7 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
             label,
             discount: 0.99,
         }),
+        rankings: None,
     };
     let ranking = RankingBatch {
         obs: o,
@@ -203,8 +208,18 @@ fn plackett_luce_is_selectable_in_a_config_and_equals_bradley_terry_on_hard_labe
     }
     let (obs, act) = (ipl::testing::OBS, ipl::testing::ACT);
     let (mut a, mut b) = (
-        bt.build(obs, act, 5).unwrap(),
-        pl.build(obs, act, 5).unwrap(),
+        bt.build(AgentInit {
+            obs_dim: obs,
+            act_dim: act,
+            seed: 5,
+        })
+        .unwrap(),
+        pl.build(AgentInit {
+            obs_dim: obs,
+            act_dim: act,
+            seed: 5,
+        })
+        .unwrap(),
     );
     for _ in 0..3 {
         let (ma, mb) = (a.update(&batch).unwrap(), b.update(&batch).unwrap());
@@ -235,4 +250,84 @@ fn plackett_luce_is_selectable_in_a_config_and_equals_bradley_terry_on_hard_labe
         err.contains("bradley_terry") && err.contains("plackett_luce"),
         "{err}"
     );
+}
+
+/// A rankings file and a replay file of the built-in task, and a config that trains on them.
+fn ranking_run(dir: &Path, preference: &str, learner: &str) -> ipl::experiment::RunConfig {
+    let recipe = BuiltinData::default();
+    let episodes = generate_episodes(&recipe.env, &recipe.generator, 0).unwrap();
+    let ranks = rank_segments(&episodes, 30, 3, 10, recipe.gamma, 3).unwrap();
+    let replay = TransitionDataset::from_episodes(&episodes, recipe.gamma).unwrap();
+    let (r, t) = (dir.join("rankings.npz"), dir.join("replay.npz"));
+    write_rankings_npz(&r, &ranks).unwrap();
+    write_transitions_npz(&t, &replay).unwrap();
+    let text = format!(
+        "[method.learner]\n{learner}\n[method.backend]\nname = \"iql\"\n\
+         [data]\nsource = \"rankings\"\nrankings = {r:?}\nreplay = {t:?}\n\
+         [sampler]\npref_batch = 4\nreplay_batch = 16\nsubsample = 8\ndiscount = 0.99\n\
+         [train]\nsteps = 30\nlog_every = 5\neval_every = 10\neval_episodes = 2\nseed = 4\n\
+         [eval]\nenv = \"builtin\"\n"
+    );
+    let text = text.replace("PREFERENCE", preference);
+    ipl::experiment::config::parse(&text, &[]).unwrap()
+}
+
+const IPL_SMALL: &str = "name = \"ipl\"\npreference = \"PREFERENCE\"\n\
+                         [method.learner.ipl.network]\nhidden = [16, 16]";
+
+#[test]
+fn rankings_from_a_file_train_checkpoint_and_resume_through_ipl_train() {
+    use ipl::experiment::run::{self, TrainOptions};
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = ranking_run(tmp.path(), "plackett_luce", IPL_SMALL);
+    let opts = |out: PathBuf| TrainOptions {
+        out,
+        ..Default::default()
+    };
+    let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+    assert!(run::train(&cfg, &opts(whole.clone())).unwrap().finished);
+    let stopped = TrainOptions {
+        stop_after: Some(10),
+        ..opts(split.clone())
+    };
+    assert!(!run::train(&cfg, &stopped).unwrap().finished);
+    let resumed = TrainOptions {
+        resume: true,
+        ..opts(split.clone())
+    };
+    assert!(run::train(&cfg, &resumed).unwrap().finished);
+    let tensors = |dir: &Path| {
+        let r = CheckpointReader::open(&dir.join(run::LAST_CKPT)).unwrap();
+        let names: Vec<String> = r.names().into_iter().map(str::to_string).collect();
+        names
+            .into_iter()
+            .map(|n| (r.tensor_any(&n).unwrap().1.to_vec(), n))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(tensors(&whole), tensors(&split), "resume is bit-identical");
+    // the ranking loss is what trained: its own accuracy metric is logged
+    let metrics = std::fs::read_to_string(whole.join(run::METRICS_FILE)).unwrap();
+    assert!(metrics
+        .lines()
+        .next()
+        .unwrap()
+        .contains("rank_top1_accuracy"));
+
+    // a model without a ranking form, and a pair-only learner, are told why
+    for (preference, learner) in [
+        ("bradley_terry", IPL_SMALL),
+        (
+            "-",
+            "name = \"mr\"\n[method.learner.td.network]\nhidden = [16, 16]",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = ranking_run(dir.path(), preference, learner);
+        let err = run::train(&cfg, &opts(dir.path().join("run"))).unwrap_err();
+        let err = format!("{err:#}");
+        assert!(
+            err.contains("rankings") && err.contains("plackett_luce"),
+            "{err}"
+        );
+    }
 }

@@ -9,9 +9,9 @@ use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, GradTape, Rng, T0, T2};
 use ipl_core::{
-    reduce_ensemble, Batch, IplError, Layout, Metrics, OfflineRL, PolicyObjective, PreferenceBatch,
-    PreferenceModel, RankingBatch, RankingModel, Reduction, Regularizer, Result, StepData,
-    Transitions, ValueUpdate,
+    label_accuracy, reduce_ensemble, AgentInit, Batch, IplError, Layout, Metrics, OfflineRL,
+    PolicyObjective, PreferenceBatch, PreferenceModel, RankingBatch, Reduction, Regularizer,
+    Result, StepData, Transitions, ValueUpdate,
 };
 use std::path::Path;
 
@@ -30,16 +30,14 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
     /// (after the actor and critics), so one seed fixes every initial parameter.
     pub fn new(
         cfg: IplConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
+        init: AgentInit,
         make_backend: impl FnOnce(&IplConfig, usize, &mut Rng) -> Result<V>,
         preference: P,
         regularizer: R,
     ) -> Result<Self> {
         cfg.validate()?;
-        let mut ac = ActorCritic::new(&cfg.network, obs_dim, act_dim, seed)?;
-        let backend = make_backend(&cfg, obs_dim, &mut ac.rng)?;
+        let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
+        let backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
         Ok(Self {
             cfg,
             ac,
@@ -69,63 +67,25 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
         (&mut self.ac, &mut self.backend)
     }
 
-    /// Each critic's preference logits for the segment pairs of `pairs` (labels are ignored):
-    /// the implicit rewards `r_e = Q_e(s, a) − γ·V_targ(s')` of the current networks, with the
-    /// same target clipping as [`OfflineRL::update`], reduced by the preference model. Returns
-    /// `(E, logits)` with `logits` row-major `[E, B]`. Nothing is trained; the backend's
-    /// `V_targ` may draw from the learner's RNG (SAC, AWAC).
-    pub fn preference_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        pairs.validate()?;
-        let flat = flatten(Some(pairs), None);
-        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
-            return Err(IplError::shape(
-                "preference pairs",
-                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
-                (flat.obs_dim, flat.act_dim),
-            ));
-        }
-        let (n, e, layout) = (flat.layout.len(), self.ac.critic.ensemble(), flat.layout);
-        let sa = flat.obs_action();
-        let q_target = self.ac.target_min(&sa, n)?;
-        let step = StepData {
-            obs: &flat.obs,
-            action: &flat.action,
-            next_obs: &flat.next_obs,
-            discount: &flat.discount,
-            layout,
-            q_target: &q_target,
-            q_online: None,
-        };
-        let mut v_next = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.target_value(&step, &nets, rng)?
-        };
-        if self.cfg.target_clipping {
-            clip_next_value(&mut v_next, &flat.discount, self.cfg.lambda);
-        }
-        let gv: Vec<f32> = (0..e)
-            .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
-            .collect();
-        let r = self
-            .ac
-            .critic_taped(&sa, n)?
-            .try_sub(t2(&self.ac.dev, gv, e, n)?)
-            .map_err(backend_err)?;
-        let dummy = vec![0.5; pairs.pairs()];
-        let (_, logits) = self.preference.loss(r, &layout, &dummy)?;
-        Ok((e, logits))
-    }
-}
-
-impl<V: ValueUpdate, P: RankingModel, R: Regularizer> InversePreference<V, P, R> {
     /// One update on K-way rankings (the paper's appendix "IPL with Rankings"): the same
     /// critic, value and actor steps as [`OfflineRL::update`], with the preference loss replaced
     /// by the ranking model's negative log-likelihood of each query's order. `replay` is D_o.
+    /// [`OfflineRL::update`] comes here for a batch that carries rankings.
+    ///
+    /// Errors: [`IplError::Unsupported`] when the preference model has no ranking form
+    /// ([`PreferenceModel::as_ranking`]: Bradley-Terry has none, Plackett-Luce has).
     pub fn update_rankings(
         &mut self,
         rankings: &RankingBatch,
         replay: Option<&Transitions>,
     ) -> Result<Metrics> {
+        let model = self
+            .preference
+            .as_ranking()
+            .ok_or_else(|| IplError::Unsupported {
+                learner: "this preference model".into(),
+                what: "K-way rankings (choose `preference = \"plackett_luce\"`)".into(),
+            })?;
         rankings.validate()?;
         if let Some(r) = replay {
             r.validate()?;
@@ -141,7 +101,7 @@ impl<V: ValueUpdate, P: RankingModel, R: Regularizer> InversePreference<V, P, R>
         }
         let flat = flatten_rankings(rankings, replay);
         let order: Vec<usize> = rankings.order.iter().copied().collect();
-        let (model, k) = (&self.preference, flat.layout.segments);
+        let k = flat.layout.segments;
         let objective = |r: T2<GradTape>, layout: &Layout| {
             let (e, values) = (r.shape().0, r.as_vec());
             let loss = model.ranking_loss(r, layout, &order)?;
@@ -301,30 +261,23 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
 {
     fn update(&mut self, batch: &Batch) -> Result<Metrics> {
         batch.validate()?;
+        if let Some(rankings) = &batch.rankings {
+            return self.update_rankings(rankings, batch.replay.as_ref());
+        }
         let pref = batch.preference.as_ref().ok_or_else(|| {
             IplError::config(
                 "batch.preference",
-                "inverse preference learning needs a preference batch every update",
+                "inverse preference learning needs a preference (or ranking) batch every update",
             )
         })?;
         let flat = flatten(Some(pref), batch.replay.as_ref());
         let label = pref.label.to_vec();
         let model = &self.preference;
         let objective = |r: T2<GradTape>, layout: &Layout| {
-            let e = r.shape().0;
             let (loss, logits) = model.loss(r, layout, &label)?;
-            let correct = logits
-                .iter()
-                .enumerate()
-                .filter(|(i, l)| {
-                    let y = label[i % layout.queries];
-                    y != 0.5 && ((**l > 0.0) == (y > 0.5))
-                })
-                .count();
-            let decided = label.iter().filter(|y| **y != 0.5).count() * e;
             let mut m = Metrics::new();
-            if decided > 0 {
-                m.insert("pref_accuracy".into(), correct as f64 / decided as f64);
+            if let Some(a) = label_accuracy(&logits, &label) {
+                m.insert("pref_accuracy".into(), a);
             }
             Ok((loss, m))
         };
@@ -374,6 +327,51 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
         backend.load("backend", &r)?;
         (self.ac, self.backend) = (ac, backend);
         Ok(())
+    }
+
+    /// Each critic's logits from the implicit rewards `r_e = Q_e(s, a) − γ·V_targ(s')` of the
+    /// current networks, with the same target clipping as [`OfflineRL::update`], reduced by the
+    /// preference model. The backend's `V_targ` may draw from the learner's RNG (SAC, AWAC).
+    fn preference_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        pairs.validate()?;
+        let flat = flatten(Some(pairs), None);
+        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
+            return Err(IplError::shape(
+                "preference pairs",
+                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
+                (flat.obs_dim, flat.act_dim),
+            ));
+        }
+        let (n, e, layout) = (flat.layout.len(), self.ac.critic.ensemble(), flat.layout);
+        let sa = flat.obs_action();
+        let q_target = self.ac.target_min(&sa, n)?;
+        let step = StepData {
+            obs: &flat.obs,
+            action: &flat.action,
+            next_obs: &flat.next_obs,
+            discount: &flat.discount,
+            layout,
+            q_target: &q_target,
+            q_online: None,
+        };
+        let mut v_next = {
+            let (nets, rng) = self.ac.nets_rng();
+            self.backend.target_value(&step, &nets, rng)?
+        };
+        if self.cfg.target_clipping {
+            clip_next_value(&mut v_next, &flat.discount, self.cfg.lambda);
+        }
+        let gv: Vec<f32> = (0..e)
+            .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
+            .collect();
+        let r = self
+            .ac
+            .critic_taped(&sa, n)?
+            .try_sub(t2(&self.ac.dev, gv, e, n)?)
+            .map_err(backend_err)?;
+        let dummy = vec![0.5; pairs.pairs()];
+        let (_, logits) = self.preference.loss(r, &layout, &dummy)?;
+        Ok((e, logits))
     }
 }
 

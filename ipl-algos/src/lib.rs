@@ -4,7 +4,9 @@
 //! - [`TwoPhase`]: TD on a known or learned reward, the baselines of the paper's Table 1:
 //!   oracle IQL ([`OracleReward`]) and MR ([`MarkovianReward`]).
 //! - backends: [`Iql`] and [`Xql`] (a learned `V`, [`ValueNet`]) and [`Awac`] (no `V`).
-//! - [`methods`]: one-call constructors for every method.
+//! - [`methods`]: every method as config data ([`MethodConfig`]) and one-call constructors.
+//! - [`plugin`]: the open registries configs choose backends ([`BackendSpec`]), preference
+//!   models ([`PreferenceSpec`]) and regularisers ([`RegularizerSpec`]) from by name.
 //! - [`Sac`] (soft values, reparameterised actor, learned temperature) for online preference
 //!   learning: IPL-SAC ([`ipl_sac`]) and the PEBBLE baseline ([`pebble`]), trained by the
 //!   online loop of the `ipl` crate (`ipl::online`).
@@ -16,6 +18,7 @@ pub mod config;
 pub mod flatten;
 pub mod ipl;
 pub mod methods;
+pub mod plugin;
 pub mod reward;
 pub mod sac;
 pub mod td;
@@ -29,8 +32,9 @@ pub use config::{
 };
 pub use ipl::InversePreference;
 pub use methods::{
-    ipl_sac, pebble, BackendSpec, IplSac, LearnerConfig, MethodConfig, Pebble, PreferenceChoice,
+    ipl_sac, pebble, BackendSpec, IplSac, IplWith, LearnerConfig, MethodConfig, Pebble,
 };
+pub use plugin::{Plugin, PreferenceSpec, RegularizerSpec};
 pub use reward::{MarkovianReward, OracleReward, RewardEnsemble, RewardSource};
 pub use sac::Sac;
 pub use td::TwoPhase;

@@ -7,16 +7,19 @@ use crate::config::{
     XqlConfig,
 };
 use crate::ipl::InversePreference;
+use crate::plugin::{Plugin, PreferenceSpec, RegularizerSpec};
 use crate::reward::{MarkovianReward, OracleReward, RewardEnsemble};
 use crate::sac::Sac;
 use crate::td::TwoPhase;
 use crate::value_net::{Iql, Xql};
 use ipl_core::nn::Rng;
-use ipl_core::{BradleyTerry, OfflineRL, PlackettLuce, Result, ValueUpdate, L2};
+use ipl_core::{AgentInit, BradleyTerry, IplError, OfflineRL, Result, ValueUpdate, L2};
 use serde::{Deserialize, Serialize};
 
 /// IPL with the IQL backend, Bradley-Terry preferences and the L2 regulariser.
 pub type IplIql = InversePreference<Iql, BradleyTerry, L2>;
+/// IPL with a backend and the preference model and regulariser a config names.
+pub type IplWith<V> = InversePreference<V, Plugin<dyn PreferenceSpec>, Plugin<dyn RegularizerSpec>>;
 /// MR: a Markovian reward network, IQL on its rewards.
 pub type MrIql = TwoPhase<Iql, MarkovianReward>;
 /// IQL on the dataset's reward.
@@ -30,7 +33,7 @@ pub type OracleIql = TwoPhase<Iql, OracleReward>;
 ///
 /// ```
 /// use ipl_algos::{BackendSpec, LearnerConfig};
-/// use ipl_core::{OfflineRL, Result};
+/// use ipl_core::{AgentInit, OfflineRL, Result};
 /// # use ipl_algos::config::IqlConfig;
 /// # use ipl_algos::Iql;
 ///
@@ -42,16 +45,10 @@ pub type OracleIql = TwoPhase<Iql, OracleReward>;
 ///
 /// #[typetag::serde(name = "half_iql")]
 /// impl BackendSpec for HalfIql {
-///     fn build(
-///         &self,
-///         learner: &LearnerConfig,
-///         obs_dim: usize,
-///         act_dim: usize,
-///         seed: u64,
-///     ) -> Result<Box<dyn OfflineRL + Send>> {
+///     fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
 ///         let iql = IqlConfig { expectile: 0.5, beta: self.beta, ..IqlConfig::default() };
-///         learner.build_with(obs_dim, act_dim, seed, |hidden, lr, rng| {
-///             Iql::iql(iql, obs_dim, hidden, lr, rng)
+///         learner.build_with(init, |hidden, lr, rng| {
+///             Iql::iql(iql, init.obs_dim, hidden, lr, rng)
 ///         })
 ///     }
 /// }
@@ -68,62 +65,33 @@ pub trait BackendSpec: std::fmt::Debug + Send + Sync {
         self.typetag_name().to_uppercase()
     }
 
-    /// Validates the backend's parameters and builds `learner` with it, usually through
-    /// [`LearnerConfig::build_with`].
-    fn build(
-        &self,
-        learner: &LearnerConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>>;
-}
-
-/// The config as plain data, for comparing and copying any registered backend.
-fn as_value(spec: &dyn BackendSpec) -> serde_json::Value {
-    serde_json::to_value(spec).expect("a registered backend config serialises")
+    /// Validates the backend's parameters and builds `learner` with it for `init`, usually
+    /// through [`LearnerConfig::build_with`].
+    fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>>;
 }
 
 #[typetag::serde(name = "iql")]
 impl BackendSpec for IqlConfig {
-    fn build(
-        &self,
-        learner: &LearnerConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>> {
-        learner.build_with(obs_dim, act_dim, seed, |hidden, lr, rng| {
-            Iql::iql(self.clone(), obs_dim, hidden, lr, rng)
+    fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(init, |hidden, lr, rng| {
+            Iql::iql(self.clone(), init.obs_dim, hidden, lr, rng)
         })
     }
 }
 
 #[typetag::serde(name = "xql")]
 impl BackendSpec for XqlConfig {
-    fn build(
-        &self,
-        learner: &LearnerConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>> {
-        learner.build_with(obs_dim, act_dim, seed, |hidden, lr, rng| {
-            Xql::xql(self.clone(), obs_dim, hidden, lr, rng)
+    fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(init, |hidden, lr, rng| {
+            Xql::xql(self.clone(), init.obs_dim, hidden, lr, rng)
         })
     }
 }
 
 #[typetag::serde(name = "awac")]
 impl BackendSpec for AwacConfig {
-    fn build(
-        &self,
-        learner: &LearnerConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>> {
-        learner.build_with(obs_dim, act_dim, seed, |_, _, _| Awac::new(self.clone()))
+    fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(init, |_, _, _| Awac::new(self.clone()))
     }
 }
 
@@ -131,29 +99,19 @@ impl BackendSpec for AwacConfig {
 /// the same backend the online loop uses.
 #[typetag::serde(name = "sac")]
 impl BackendSpec for SacConfig {
-    fn build(
-        &self,
-        learner: &LearnerConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>> {
-        learner.build_with(obs_dim, act_dim, seed, |_, lr, _| {
-            Sac::new(self.clone(), act_dim, lr)
-        })
+    fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
+        learner.build_with(init, |_, lr, _| Sac::new(self.clone(), init.act_dim, lr))
     }
 }
 
-/// How IPL's implicit rewards explain the labels (docs/algorithm.md §2.4, §2.8).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PreferenceChoice {
-    /// Bradley-Terry over segment sums ([`BradleyTerry`]).
-    #[default]
-    BradleyTerry,
-    /// Plackett-Luce ([`PlackettLuce`]); on pairs it equals Bradley-Terry, and it also learns
-    /// from K-way rankings (`InversePreference::update_rankings`).
-    PlackettLuce,
+impl<B: BackendSpec + 'static> From<B> for Plugin<dyn BackendSpec> {
+    fn from(b: B) -> Self {
+        Plugin::new(Box::new(b))
+    }
+}
+
+fn bradley_terry() -> Plugin<dyn PreferenceSpec> {
+    BradleyTerry.into()
 }
 
 /// How the critic is trained.
@@ -165,12 +123,18 @@ pub enum LearnerConfig {
         /// The learner's hyper-parameters.
         #[serde(default)]
         ipl: IplConfig,
-        /// The L2 regulariser's D_o weight.
+        /// The L2 regulariser's D_o weight: shorthand for `regularizer = { name = "l2",
+        /// replay_weight = w }`, so give at most one of the two.
         #[serde(default)]
         chi2_replay_weight: Option<f32>,
-        /// The preference model (`bradley_terry`, the default, or `plackett_luce`).
-        #[serde(default)]
-        preference: PreferenceChoice,
+        /// The preference model by registered name ([`PreferenceSpec`]): `bradley_terry`, the
+        /// default, `plackett_luce` (which also learns from K-way rankings), or a plugin's.
+        #[serde(default = "bradley_terry")]
+        preference: Plugin<dyn PreferenceSpec>,
+        /// The regulariser ψ by registered name ([`RegularizerSpec`]); unset: L2 with
+        /// `chi2_replay_weight`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        regularizer: Option<Plugin<dyn RegularizerSpec>>,
     },
     /// MR: a Markovian reward network trained on the preferences, TD on its reward.
     Mr {
@@ -190,71 +154,57 @@ pub enum LearnerConfig {
 }
 
 /// One method: a learner and a backend.
-#[derive(Debug, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodConfig {
     /// The learner.
     pub learner: LearnerConfig,
     /// The backend, by registered name ([`BackendSpec`]).
-    pub backend: Box<dyn BackendSpec>,
-}
-
-impl Clone for MethodConfig {
-    /// The backend is copied through its own serde representation (every registered type has
-    /// one), so any plugin backend is copyable without a method of its own.
-    fn clone(&self) -> Self {
-        Self {
-            learner: self.learner.clone(),
-            backend: serde_json::from_value(as_value(self.backend.as_ref()))
-                .expect("a registered backend config deserialises from what it serialised"),
-        }
-    }
-}
-
-impl PartialEq for MethodConfig {
-    /// Equal learners, and backends of the same registered type with the same fields.
-    fn eq(&self, other: &Self) -> bool {
-        self.learner == other.learner
-            && as_value(self.backend.as_ref()) == as_value(other.backend.as_ref())
-    }
+    pub backend: Plugin<dyn BackendSpec>,
 }
 
 impl MethodConfig {
     /// A readable name such as `IPL-IQL`, `MR-XQL`, `Oracle AWAC` (`IPL-IQL (Plackett-Luce)`
-    /// with that preference model), by which reports group runs.
+    /// with another preference model or regulariser than the defaults), by which reports group
+    /// runs.
     pub fn label(&self) -> String {
         let b = self.backend.label();
-        match self.learner {
+        match &self.learner {
             LearnerConfig::Ipl {
-                preference: PreferenceChoice::PlackettLuce,
+                preference,
+                regularizer,
                 ..
-            } => format!("IPL-{b} (Plackett-Luce)"),
-            LearnerConfig::Ipl { .. } => format!("IPL-{b}"),
+            } => {
+                let mut parts = Vec::new();
+                if preference.name() != "bradley_terry" {
+                    parts.push(preference.label());
+                }
+                if let Some(r) = regularizer.as_ref().filter(|r| r.name() != "l2") {
+                    parts.push(r.label());
+                }
+                match parts.is_empty() {
+                    true => format!("IPL-{b}"),
+                    false => format!("IPL-{b} ({})", parts.join(", ")),
+                }
+            }
             LearnerConfig::Mr { .. } => format!("MR-{b}"),
             LearnerConfig::Oracle { .. } => format!("Oracle {b}"),
         }
     }
 
-    /// Validates and builds the agent for `obs_dim`/`act_dim` from `seed`.
-    pub fn build(
-        &self,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>> {
-        self.backend.build(&self.learner, obs_dim, act_dim, seed)
+    /// Validates and builds the agent for `init`.
+    pub fn build(&self, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
+        self.backend.build(&self.learner, init)
     }
 }
 
 impl LearnerConfig {
-    /// Builds this learner around the backend `make` returns; `make` receives the hidden
-    /// widths, the learning rate and the learner's RNG (draw any network from it, so the run
-    /// stays a pure function of `seed`). This is what a [`BackendSpec`] calls.
+    /// Builds this learner for `init` around the backend `make` returns; `make` receives the
+    /// hidden widths, the learning rate and the learner's RNG (draw any network from it, so the
+    /// run stays a pure function of the seed). This is what a [`BackendSpec`] calls.
     pub fn build_with<V>(
         &self,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
+        init: AgentInit,
         make: impl FnOnce(&[usize], f64, &mut Rng) -> Result<V>,
     ) -> Result<Box<dyn OfflineRL + Send>>
     where
@@ -265,47 +215,37 @@ impl LearnerConfig {
                 ipl,
                 chi2_replay_weight,
                 preference,
+                regularizer,
             } => {
-                let chi2 = L2 {
-                    replay_weight: *chi2_replay_weight,
+                let regularizer = match (regularizer, chi2_replay_weight) {
+                    (Some(r), None) => r.clone(),
+                    (None, w) => L2 { replay_weight: *w }.into(),
+                    (Some(_), Some(_)) => {
+                        return Err(IplError::config(
+                            "method.learner.chi2_replay_weight",
+                            "is the L2 regulariser's shorthand; with `regularizer` set, give \
+                             its weight there (`regularizer = { name = \"l2\", replay_weight = … }`)",
+                        ))
+                    }
                 };
-                let make = |c: &IplConfig, _: usize, rng: &mut Rng| {
-                    make(&c.network.hidden, c.network.lr, rng)
-                };
-                match preference {
-                    PreferenceChoice::BradleyTerry => Box::new(InversePreference::new(
-                        ipl.clone(),
-                        obs_dim,
-                        act_dim,
-                        seed,
-                        make,
-                        BradleyTerry,
-                        chi2,
-                    )?),
-                    PreferenceChoice::PlackettLuce => Box::new(InversePreference::new(
-                        ipl.clone(),
-                        obs_dim,
-                        act_dim,
-                        seed,
-                        make,
-                        PlackettLuce,
-                        chi2,
-                    )?),
-                }
+                let agent: IplWith<V> = InversePreference::new(
+                    ipl.clone(),
+                    init,
+                    |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
+                    preference.clone(),
+                    regularizer,
+                )?;
+                Box::new(agent)
             }
             LearnerConfig::Mr { td, reward } => Box::new(TwoPhase::new(
                 td.clone(),
-                obs_dim,
-                act_dim,
-                seed,
+                init,
                 |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
-                |rng| MarkovianReward::new(reward.clone(), obs_dim, act_dim, rng),
+                |rng| MarkovianReward::new(reward.clone(), init.obs_dim, init.act_dim, rng),
             )?),
             LearnerConfig::Oracle { td } => Box::new(TwoPhase::new(
                 td.clone(),
-                obs_dim,
-                act_dim,
-                seed,
+                init,
                 |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
                 |_| Ok(OracleReward),
             )?),
@@ -318,15 +258,11 @@ pub fn ipl_iql(
     cfg: IplConfig,
     iql: IqlConfig,
     chi2_replay_weight: Option<f32>,
-    obs_dim: usize,
-    act_dim: usize,
-    seed: u64,
+    init: AgentInit,
 ) -> Result<IplIql> {
     InversePreference::new(
         cfg,
-        obs_dim,
-        act_dim,
-        seed,
+        init,
         |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         BradleyTerry,
         L2 {
@@ -340,33 +276,21 @@ pub fn mr_iql(
     cfg: TdConfig,
     iql: IqlConfig,
     reward: RewardModelConfig,
-    obs_dim: usize,
-    act_dim: usize,
-    seed: u64,
+    init: AgentInit,
 ) -> Result<MrIql> {
     TwoPhase::new(
         cfg,
-        obs_dim,
-        act_dim,
-        seed,
+        init,
         |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
-        |rng| MarkovianReward::new(reward, obs_dim, act_dim, rng),
+        |rng| MarkovianReward::new(reward, init.obs_dim, init.act_dim, rng),
     )
 }
 
 /// Oracle IQL on the dataset reward.
-pub fn oracle_iql(
-    cfg: TdConfig,
-    iql: IqlConfig,
-    obs_dim: usize,
-    act_dim: usize,
-    seed: u64,
-) -> Result<OracleIql> {
+pub fn oracle_iql(cfg: TdConfig, iql: IqlConfig, init: AgentInit) -> Result<OracleIql> {
     TwoPhase::new(
         cfg,
-        obs_dim,
-        act_dim,
-        seed,
+        init,
         |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         |_| Ok(OracleReward),
     )
@@ -382,16 +306,12 @@ pub fn ipl_sac(
     cfg: IplConfig,
     sac: SacConfig,
     chi2_replay_weight: Option<f32>,
-    obs_dim: usize,
-    act_dim: usize,
-    seed: u64,
+    init: AgentInit,
 ) -> Result<IplSac> {
     InversePreference::new(
         cfg,
-        obs_dim,
-        act_dim,
-        seed,
-        |c, _, _| Sac::new(sac, act_dim, c.network.lr),
+        init,
+        |c, _, _| Sac::new(sac, init.act_dim, c.network.lr),
         BradleyTerry,
         L2 {
             replay_weight: chi2_replay_weight,
@@ -404,16 +324,12 @@ pub fn pebble(
     cfg: TdConfig,
     sac: SacConfig,
     reward: RewardEnsembleConfig,
-    obs_dim: usize,
-    act_dim: usize,
-    seed: u64,
+    init: AgentInit,
 ) -> Result<Pebble> {
     TwoPhase::new(
         cfg,
-        obs_dim,
-        act_dim,
-        seed,
-        |c, _, _| Sac::new(sac, act_dim, c.network.lr),
-        |rng| RewardEnsemble::new(reward, obs_dim, act_dim, rng),
+        init,
+        |c, _, _| Sac::new(sac, init.act_dim, c.network.lr),
+        |rng| RewardEnsemble::new(reward, init.obs_dim, init.act_dim, rng),
     )
 }

@@ -27,6 +27,37 @@ pub trait RewardSource {
     fn save(&self, w: &mut CheckpointWriter);
     /// Restores its state.
     fn load(&mut self, r: &CheckpointReader) -> Result<()>;
+    /// Each member's logit of `P(segment 2 ≻ segment 1)` for the pairs of `pairs`:
+    /// `(E, logits)`, row-major `[E, B]` ([`ipl_core::OfflineRL::preference_logits`]). The
+    /// default, for sources without a preference model (oracle), is
+    /// [`IplError::Unsupported`].
+    fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        let _ = pairs;
+        Err(IplError::Unsupported {
+            learner: format!("the {} reward", self.name()),
+            what: "scoring preference pairs (it reads the dataset's reward)".into(),
+        })
+    }
+}
+
+/// Each member's Bradley-Terry logit `Σ_t r̂_e(seg2) − Σ_t r̂_e(seg1)` under the reward
+/// network `net`, over all S steps of both segments of every pair: `(E, logits)`, row-major
+/// `[E, B]`.
+fn reward_net_logits(net: &Mlp, dev: &Cpu, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+    pairs.validate()?;
+    let (sa, layout) = segment_steps(pairs);
+    let (e, n, b, t) = (net.ensemble(), layout.len(), pairs.pairs(), layout.steps);
+    let r = net.forward(net.shared_input(dev, &sa, n)?)?.as_vec();
+    let mut logits = vec![0f32; e * b];
+    for m in 0..e {
+        for q in 0..b {
+            // segment_steps rows: [seg 1 of every pair (B·S), seg 2 of every pair (B·S)]
+            let sum =
+                |seg: usize| -> f32 { (0..t).map(|s| r[m * n + (seg * b + q) * t + s]).sum() };
+            logits[m * b + q] = sum(1) - sum(0);
+        }
+    }
+    Ok((e, logits))
 }
 
 /// The dataset's own reward (oracle IQL, docs/algorithm.md §4.2).
@@ -151,6 +182,10 @@ impl RewardSource for MarkovianReward {
         r.mlp("reward", &mut self.net)?;
         r.adam("optim.reward", &mut self.opt)
     }
+
+    fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        reward_net_logits(&self.net, &self.dev, pairs)
+    }
 }
 
 /// PEBBLE's reward ensemble `r̂_e(s, a)` (docs/algorithm.md §4.4): `E` Markovian reward networks
@@ -220,30 +255,6 @@ impl RewardEnsemble {
     pub fn member_rewards(&self, sa: &[f32], n: usize) -> Result<Vec<f32>> {
         let x = self.net.shared_input(&self.dev, sa, n)?;
         Ok(self.net.forward(x)?.as_vec())
-    }
-
-    /// Each member's Bradley-Terry logit `Σ_t r̂_e(seg2) − Σ_t r̂_e(seg1)` over all S steps, for
-    /// the pairs of `pairs` (labels ignored): `(E, logits)` with `logits` row-major `[E, B]`.
-    pub fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        pairs.validate()?;
-        let (sa, layout) = segment_steps(pairs);
-        let (e, n, b, t) = (
-            self.net.ensemble(),
-            layout.len(),
-            pairs.pairs(),
-            layout.steps,
-        );
-        let r = self.member_rewards(&sa, n)?;
-        let mut logits = vec![0f32; e * b];
-        for m in 0..e {
-            for q in 0..b {
-                // segment_steps rows: [seg 1 of every pair (B·S), seg 2 of every pair (B·S)]
-                let sum =
-                    |seg: usize| -> f32 { (0..t).map(|s| r[m * n + (seg * b + q) * t + s]).sum() };
-                logits[m * b + q] = sum(1) - sum(0);
-            }
-        }
-        Ok((e, logits))
     }
 
     /// Trains on every pair of `data` in shuffled minibatches of `cfg.batch`, epoch after epoch,
@@ -346,5 +357,9 @@ impl RewardSource for RewardEnsemble {
         self.rng = r.rng("reward.rng")?;
         self.epochs = r.meta_parse("reward.epochs")?;
         Ok(())
+    }
+
+    fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        reward_net_logits(&self.net, &self.dev, pairs)
     }
 }

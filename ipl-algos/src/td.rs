@@ -9,7 +9,8 @@ use crate::reward::RewardSource;
 use dfdx::prelude::*;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{
-    Batch, IplError, Metrics, OfflineRL, PolicyObjective, Result, StepData, ValueUpdate,
+    AgentInit, Batch, IplError, Metrics, OfflineRL, PolicyObjective, PreferenceBatch, Result,
+    StepData, ValueUpdate,
 };
 use std::path::Path;
 
@@ -29,15 +30,13 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
     /// Builds the learner; backend then reward source draw their networks from the learner's RNG.
     pub fn new(
         cfg: TdConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
+        init: AgentInit,
         make_backend: impl FnOnce(&TdConfig, usize, &mut Rng) -> Result<V>,
         make_reward: impl FnOnce(&mut Rng) -> Result<S>,
     ) -> Result<Self> {
         cfg.validate()?;
-        let mut ac = ActorCritic::new(&cfg.network, obs_dim, act_dim, seed)?;
-        let backend = make_backend(&cfg, obs_dim, &mut ac.rng)?;
+        let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
+        let backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
         let reward = make_reward(&mut ac.rng)?;
         Ok(Self {
             cfg,
@@ -158,6 +157,14 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
 impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, S> {
     fn update(&mut self, batch: &Batch) -> Result<Metrics> {
         batch.validate()?;
+        if batch.rankings.is_some() {
+            return Err(IplError::Unsupported {
+                learner: format!("the {} learner", self.reward.name()),
+                what: "K-way rankings (its reward model learns from pairs; use IPL with \
+                       `preference = \"plackett_luce\"`)"
+                    .into(),
+            });
+        }
         // The reward model trains first, on the preference batch (MR); the TD step then reads
         // the live reward.
         let mut m = self.reward.update(batch, self.ac.steps)?;
@@ -269,5 +276,17 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         reward.load(&r)?;
         (self.ac, self.backend, self.reward) = (ac, backend, reward);
         Ok(())
+    }
+
+    /// The reward model's members' logits ([`RewardSource::pair_logits`]).
+    fn preference_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        if (pairs.obs_dim(), pairs.act_dim()) != (self.ac.obs_dim(), self.ac.act_dim()) {
+            return Err(IplError::shape(
+                "preference pairs",
+                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
+                (pairs.obs_dim(), pairs.act_dim()),
+            ));
+        }
+        self.reward.pair_logits(pairs)
     }
 }

@@ -4,6 +4,7 @@
 //! Arrays are `ndarray` in row-major layout; the learners copy them into tensors once per step.
 
 use crate::error::{IplError, Result};
+use crate::ranking::RankingBatch;
 use ndarray::{Array1, Array2, Array3};
 
 /// A batch of transitions `(s, a, s', γ·(1 − terminal))`, optionally with rewards.
@@ -38,13 +39,17 @@ pub struct PreferenceBatch {
     pub discount: f32,
 }
 
-/// One update's input: replay transitions from D_o and/or a preference batch from D_p.
+/// One update's input: replay transitions from D_o and/or feedback from D_p, as segment pairs
+/// or as K-way rankings (one kind per batch).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Batch {
     /// Transitions from the unlabelled data D_o (may be absent: D_o = D_p).
     pub replay: Option<Transitions>,
     /// Segment pairs from D_p (absent for reward-supervised learners such as oracle IQL).
     pub preference: Option<PreferenceBatch>,
+    /// K-way rankings from D_p, for learners whose preference model ranks
+    /// ([`crate::PreferenceModel::as_ranking`]); never together with `preference`.
+    pub rankings: Option<RankingBatch>,
 }
 
 fn check_finite<'a>(what: &str, values: impl IntoIterator<Item = &'a f32>) -> Result<()> {
@@ -201,7 +206,7 @@ impl PreferenceBatch {
 }
 
 impl Batch {
-    /// Validates both parts and checks that they agree on observation and action widths.
+    /// Validates every part and checks that they agree on observation and action widths.
     pub fn validate(&self) -> Result<()> {
         if let Some(r) = &self.replay {
             r.validate()?;
@@ -209,11 +214,26 @@ impl Batch {
         if let Some(p) = &self.preference {
             p.validate()?;
         }
-        if let (Some(r), Some(p)) = (&self.replay, &self.preference) {
-            if r.obs_dim() != p.obs_dim() || r.act_dim() != p.act_dim() {
+        if let Some(k) = &self.rankings {
+            k.validate()?;
+        }
+        let feedback = match (&self.preference, &self.rankings) {
+            (Some(_), Some(_)) => {
                 return Err(IplError::shape(
-                    "replay vs preference batch",
-                    format!("obs/act widths {}/{}", p.obs_dim(), p.act_dim()),
+                    "batch feedback",
+                    "segment pairs or rankings, not both",
+                    "both",
+                ))
+            }
+            (Some(p), None) => Some(("preference", p.obs_dim(), p.act_dim())),
+            (None, Some(k)) => Some(("ranking", k.obs.shape()[3], k.action.shape()[3])),
+            (None, None) => None,
+        };
+        if let (Some(r), Some((what, o, a))) = (&self.replay, feedback) {
+            if r.obs_dim() != o || r.act_dim() != a {
+                return Err(IplError::shape(
+                    format!("replay vs {what} batch"),
+                    format!("obs/act widths {o}/{a}"),
                     (r.obs_dim(), r.act_dim()),
                 ));
             }

@@ -76,6 +76,15 @@ pub enum IplError {
     /// The tensor backend failed (allocation).
     #[error("tensor backend: {0}")]
     Backend(String),
+    /// A learner was asked for something it does not do (rankings for a pair-only learner,
+    /// preference logits from a learner without a preference model).
+    #[error("{learner} does not support {what}")]
+    Unsupported {
+        /// The learner or model (e.g. `MR-IQL`, `BradleyTerry`).
+        learner: String,
+        /// What was asked of it.
+        what: String,
+    },
     /// An external simulator (MuJoCo, a Python environment) is missing or failed.
     #[error("simulator {env}: {reason}")]
     Simulator {

@@ -23,14 +23,14 @@ pub mod ranking;
 pub mod regularizer;
 
 pub use agent::{
-    reduce_ensemble, Metrics, Nets, OfflineRL, PolicyObjective, Reduction, StepData, ValueStep,
-    ValueUpdate,
+    reduce_ensemble, AgentInit, Metrics, Nets, OfflineRL, PolicyObjective, Reduction, StepData,
+    ValueStep, ValueUpdate,
 };
 pub use batch::{Batch, PreferenceBatch, Transitions};
 pub use env::{BoxSpace, Env, Step};
 pub use error::{IplError, Result};
 pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
-pub use preference::{BradleyTerry, PreferenceModel};
+pub use preference::{label_accuracy, BradleyTerry, PreferenceModel};
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

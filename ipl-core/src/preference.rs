@@ -4,9 +4,42 @@ use crate::error::{IplError, Result};
 use crate::layout::Layout;
 use crate::losses::bce_with_logits_mean;
 use crate::nn::{backend_err, t2, GradTape, T0, T2};
+use crate::ranking::RankingModel;
 use dfdx::prelude::*;
 
 /// A preference model turns per-step (implicit) rewards into a loss against the labels.
+///
+/// Bradley-Terry with a temperature, written on top of [`BradleyTerry`]: the learner hands the
+/// taped `[E, N]` rewards in, and the model returns a taped loss (and the logits for metrics).
+///
+/// ```
+/// use ipl_core::nn::dfdx::prelude::*;
+/// use ipl_core::nn::{backend_err, t2, GradTape, T0, T2};
+/// use ipl_core::{BradleyTerry, Layout, PreferenceModel, Result};
+///
+/// /// `P(2 ≻ 1) = σ((R₂ − R₁) / T)`.
+/// struct Tempered(f32);
+///
+/// impl PreferenceModel for Tempered {
+///     fn loss(
+///         &self,
+///         rewards: T2<GradTape>,
+///         layout: &Layout,
+///         labels: &[f32],
+///     ) -> Result<(T0<GradTape>, Vec<f32>)> {
+///         let scaled = rewards.try_mul(1.0 / self.0).map_err(backend_err)?;
+///         BradleyTerry.loss(scaled, layout, labels)
+///     }
+/// }
+///
+/// let dev = ipl_core::nn::Cpu::default();
+/// // one pair of one-step segments (columns: segment 1, segment 2), one critic
+/// let r = t2(&dev, vec![0.0, 2.0], 1, 2)?.retaped::<GradTape>();
+/// let (loss, logits) = Tempered(2.0).loss(r, &Layout::pairs(1, 1, 0), &[1.0])?;
+/// assert_eq!(logits, vec![1.0]); // (2 − 0) / 2
+/// assert!((loss.array() - (1.0 + (-1f32).exp()).ln()).abs() < 1e-6); // −log σ(1)
+/// # Ok::<(), ipl_core::IplError>(())
+/// ```
 pub trait PreferenceModel {
     /// Loss of `rewards` `[E, N]` (one row per critic, columns as in `layout`) against the labels
     /// `y = P(segment 2 preferred)` `[B]`. Returns the taped mean loss and the per-critic logits
@@ -17,6 +50,46 @@ pub trait PreferenceModel {
         layout: &Layout,
         labels: &[f32],
     ) -> Result<(T0<GradTape>, Vec<f32>)>;
+
+    /// The same model over K-way rankings, when it has one ([`crate::PlackettLuce`] does):
+    /// learners train on ranking batches only through this.
+    fn as_ranking(&self) -> Option<&dyn RankingModel> {
+        None
+    }
+}
+
+impl<P: PreferenceModel + ?Sized> PreferenceModel for Box<P> {
+    fn loss(
+        &self,
+        rewards: T2<GradTape>,
+        layout: &Layout,
+        labels: &[f32],
+    ) -> Result<(T0<GradTape>, Vec<f32>)> {
+        (**self).loss(rewards, layout, labels)
+    }
+
+    fn as_ranking(&self) -> Option<&dyn RankingModel> {
+        (**self).as_ranking()
+    }
+}
+
+/// The fraction of decided pairs (label ≠ 0.5) whose logit `logit(P(2 ≻ 1))` has the label's
+/// side, over every row of `logits` (`[E·B]`, row-major, `B = labels.len()`); `None` when no
+/// pair is decided. Soft labels count for the side they lean to.
+pub fn label_accuracy(logits: &[f32], labels: &[f32]) -> Option<f64> {
+    let b = labels.len();
+    if b == 0 {
+        return None;
+    }
+    let (mut correct, mut decided) = (0usize, 0usize);
+    for (i, l) in logits.iter().enumerate() {
+        let y = labels[i % b];
+        if y != 0.5 {
+            decided += 1;
+            correct += usize::from((*l > 0.0) == (y > 0.5));
+        }
+    }
+    (decided > 0).then(|| correct as f64 / decided as f64)
 }
 
 /// Bradley-Terry over undiscounted segment sums: `logit = Σ_t r(seg2) − Σ_t r(seg1)`, BCE with
@@ -67,5 +140,23 @@ impl PreferenceModel for BradleyTerry {
         let y: Vec<f32> = (0..e).flat_map(|_| labels.iter().copied()).collect();
         let flat = logits.try_reshape_like(&(e * b,)).map_err(backend_err)?;
         Ok((bce_with_logits_mean(flat, &y, &dev)?, logit_values))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::label_accuracy;
+
+    #[test]
+    fn label_accuracy_counts_decided_pairs_of_every_row() {
+        // two rows (critics) over three pairs; the tie (0.5) is not counted
+        let labels = [1.0, 0.0, 0.5];
+        let logits = [2.0, 1.0, 9.0, 0.5, -1.0, -9.0];
+        // row 0: right, wrong; row 1: right, right → 3 of 4
+        assert_eq!(label_accuracy(&logits, &labels), Some(0.75));
+        // a logit of exactly 0 does not say "segment 2"
+        assert_eq!(label_accuracy(&[0.0], &[1.0]), Some(0.0));
+        assert_eq!(label_accuracy(&[1.0], &[0.5]), None);
+        assert_eq!(label_accuracy(&[], &[]), None);
     }
 }

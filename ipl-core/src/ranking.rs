@@ -156,6 +156,10 @@ impl RankingModel for PlackettLuce {
 }
 
 impl PreferenceModel for PlackettLuce {
+    fn as_ranking(&self) -> Option<&dyn RankingModel> {
+        Some(self)
+    }
+
     /// Pairs as 2-way rankings: a soft label `y` mixes the two orders,
     /// `y·(−log P(2 ≻ 1)) + (1 − y)·(−log P(1 ≻ 2))`.
     fn loss(

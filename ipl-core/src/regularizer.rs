@@ -34,6 +34,12 @@ pub trait Regularizer {
     fn penalty(&self, rewards: T2<GradTape>, layout: &Layout) -> Result<T0<GradTape>>;
 }
 
+impl<R: Regularizer + ?Sized> Regularizer for Box<R> {
+    fn penalty(&self, rewards: T2<GradTape>, layout: &Layout) -> Result<T0<GradTape>> {
+        (**self).penalty(rewards, layout)
+    }
+}
+
 /// The L2 (χ²) regulariser `ψ(r) = (1 − w)·mean_{D_p}(r²) + w·mean_{D_o}(r²)`, means taken over the
 /// critic ensemble too; without a replay weight (or replay data) the plain mean of `r²`
 /// (docs/algorithm.md §2.5).

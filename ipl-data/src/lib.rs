@@ -3,7 +3,8 @@
 //! the seeded sampler that turns them into one [`ipl_core::Batch`] per update step.
 //!
 //! Formats, all read natively (no Python at run time):
-//! * the project's own `.npz` files for preference pairs and transitions ([`npz`]);
+//! * the project's own `.npz` files for preference pairs, K-way rankings and transitions
+//!   ([`npz`]);
 //! * Preference Transformer and Uni-RLHF human label pickles, joined with the replay data into
 //!   segment pairs ([`labels`], [`pickle`], [`qlearning`]);
 //! * with the `hdf5` feature: D4RL, robomimic and Minari HDF5 (module `h5`).
@@ -46,12 +47,12 @@ pub use labels::{
     LocatedLabels, PT_CLIP_ACTION, PT_DEFAULT_SEGMENT_LEN,
 };
 pub use npz::{
-    npz_keys, read_preferences_npz, read_transitions_npz, write_preferences_npz,
-    write_transitions_npz, PREFERENCE_KEYS, TRANSITION_KEYS,
+    npz_keys, read_preferences_npz, read_rankings_npz, read_transitions_npz, write_preferences_npz,
+    write_rankings_npz, write_transitions_npz, PREFERENCE_KEYS, RANKING_KEYS, TRANSITION_KEYS,
 };
 pub use pickle::read_int_pickle;
 pub use preference::{LabelCounts, PreferenceDataset, ACTION_CLIP};
 pub use qlearning::QLearningView;
 pub use ranking::RankingDataset;
-pub use sampler::{PreferenceStreamState, Sampler, SamplerConfig, SamplerState};
+pub use sampler::{Feedback, PreferenceStreamState, Sampler, SamplerConfig, SamplerState};
 pub use transitions::{Episode, TransitionDataset};

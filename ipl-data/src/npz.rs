@@ -1,12 +1,13 @@
 //! Reading and writing the project's own portable format: `.npz` archives of feedback datasets
 //! in the reference layout (`np.savez_compressed` with keys `obs_1`, `obs_2`, `action_1`,
-//! `action_2`, `label`) and of transition datasets (`obs`, `action`, `next_obs`, `reward`,
-//! `discount`).
+//! `action_2`, `label`), of transition datasets (`obs`, `action`, `next_obs`, `reward`,
+//! `discount`) and of K-way ranking datasets (`obs`, `action`, `order`).
 
 use crate::preference::{check_parts, PreferenceDataset, ACTION_CLIP};
+use crate::ranking::RankingDataset;
 use crate::transitions::TransitionDataset;
 use ipl_core::{IplError, Result};
-use ndarray::{Array1, Array2, Array3, ArrayD, Ix1, Ix2, Ix3};
+use ndarray::{Array1, Array2, Array3, Array4, ArrayD, Ix1, Ix2, Ix3, Ix4};
 use ndarray_npy::{NpzReader, NpzWriter, ReadNpyError, ReadNpzError};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, Write};
@@ -337,7 +338,13 @@ pub fn read_transitions_npz(path: impl AsRef<Path>) -> Result<TransitionDataset>
     let reward = into_rank1(path, "reward", reward)?;
     let discount = read_float_array(&mut npz, path, "discount")?;
     let discount = into_rank1(path, "discount", discount)?;
-    TransitionDataset::new(obs, action, next_obs, discount, reward).map_err(|e| match e {
+    TransitionDataset::new(obs, action, next_obs, discount, reward).map_err(|e| in_file(path, e))
+}
+
+/// A validation error of arrays read from `path` as a [`IplError::Format`] naming the file and
+/// the array (the last word of the error's `what`).
+fn in_file(path: &Path, e: IplError) -> IplError {
+    match e {
         IplError::Shape {
             what,
             expected,
@@ -357,7 +364,7 @@ pub fn read_transitions_npz(path: impl AsRef<Path>) -> Result<TransitionDataset>
             format!("{reason} at flat index {index}"),
         ),
         other => other,
-    })
+    }
 }
 
 /// Writes a transition dataset as a compressed `.npz` of float32 arrays under
@@ -386,6 +393,137 @@ pub fn write_transitions_npz(path: impl AsRef<Path>, data: &TransitionDataset) -
         npz.add_array(key, array)
             .map_err(|e| write_failed(key, e))?;
     }
+    let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
+    writer.flush().map_err(io_error)?;
+    Ok(())
+}
+
+/// The arrays of a ranking file, in the order they are checked: `obs [N, K, L, obs_dim]`,
+/// `action [N, K, L, act_dim]` (float32 or float64) and `order [N, K]` (integers: `order[n, k]`
+/// is the segment of query `n` ranked `k`-th, best first).
+pub const RANKING_KEYS: [&str; 3] = ["obs", "action", "order"];
+
+fn into_rank4(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<Array4<f32>> {
+    let shape = a.shape().to_vec();
+    a.into_dimensionality::<Ix4>().map_err(|_| {
+        format_error(
+            path,
+            key,
+            format!("expected a 4-D array {expected}, found shape {shape:?}"),
+        )
+    })
+}
+
+/// Reads `order` as `[N, K]` indices from int64, int32 or uint8 storage (what `numpy.argsort`
+/// and hand-written files give), refusing negative entries.
+fn read_order<R: Read + Seek>(npz: &mut NpzReader<R>, path: &Path) -> Result<Array2<usize>> {
+    let key = "order";
+    let wide: ArrayD<i64> = match npz.by_name::<ndarray::OwnedRepr<i64>, ndarray::IxDyn>(key) {
+        Ok(a) => a,
+        Err(ReadNpzError::Npy(ReadNpyError::WrongDescriptor(_))) => {
+            match npz.by_name::<ndarray::OwnedRepr<i32>, ndarray::IxDyn>(key) {
+                Ok(a) => a.mapv(i64::from),
+                Err(ReadNpzError::Npy(ReadNpyError::WrongDescriptor(_))) => npz
+                    .by_name::<ndarray::OwnedRepr<u8>, ndarray::IxDyn>(key)
+                    .map(|a| a.mapv(i64::from))
+                    .map_err(|e| {
+                        format_error(
+                            path,
+                            key,
+                            format!("expected int64, int32 or uint8 elements: {e}"),
+                        )
+                    })?,
+                Err(e) => return Err(format_error(path, key, format!("cannot read array: {e}"))),
+            }
+        }
+        Err(e) => return Err(format_error(path, key, format!("cannot read array: {e}"))),
+    };
+    if let Some((index, v)) = wide.iter().enumerate().find(|(_, v)| **v < 0) {
+        return Err(format_error(
+            path,
+            key,
+            format!("expected segment indices ≥ 0, found {v} at flat index {index}"),
+        ));
+    }
+    let shape = wide.shape().to_vec();
+    wide.mapv(|v| v as usize)
+        .into_dimensionality::<Ix2>()
+        .map_err(|_| {
+            format_error(
+                path,
+                key,
+                format!("expected a 2-D array [N, K], found shape {shape:?}"),
+            )
+        })
+}
+
+/// Loads a K-way ranking dataset from an `.npz` with [`RANKING_KEYS`] (as written by
+/// [`write_rankings_npz`]). Values are checked like [`RankingDataset::new`] (shapes, every
+/// `order` row a permutation of `0..K`, finiteness); actions are then clipped to
+/// `±ACTION_CLIP` like preference files.
+///
+/// Errors: [`IplError::Io`] when the file cannot be opened; [`IplError::Format`] naming the file
+/// and the array for a missing key, wrong dtype, rank or shape, a row of `order` that is not a
+/// permutation, a non-finite value, or an empty dataset.
+pub fn read_rankings_npz(path: impl AsRef<Path>) -> Result<RankingDataset> {
+    let path = path.as_ref();
+    check_declared_sizes(path)?;
+    let names = npz_keys(path)?;
+    if let Some(missing) = RANKING_KEYS.iter().find(|k| !names.iter().any(|n| n == *k)) {
+        return Err(format_error(
+            path,
+            missing,
+            format!("missing array; expected keys {RANKING_KEYS:?}, the file holds {names:?}"),
+        ));
+    }
+    let file = File::open(path).map_err(|source| IplError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut npz = NpzReader::new(BufReader::new(file))
+        .map_err(|e| format_error(path, "-", format!("not a readable npz archive: {e}")))?;
+    let obs = read_float_array(&mut npz, path, "obs")?;
+    let obs = into_rank4(path, "obs", "[N, K, L, obs_dim]", obs)?;
+    let action = read_float_array(&mut npz, path, "action")?;
+    let action = into_rank4(path, "action", "[N, K, L, act_dim]", action)?;
+    let order = read_order(&mut npz, path)?;
+    if obs.shape()[0] != order.nrows() || obs.shape()[1] != order.ncols() {
+        return Err(format_error(
+            path,
+            "order",
+            format!(
+                "expected shape [{}, {}] (N and K of obs), found {:?}",
+                obs.shape()[0],
+                obs.shape()[1],
+                order.shape()
+            ),
+        ));
+    }
+    // checked before clipping, so that an infinite action is reported, not clamped
+    let data = RankingDataset::new(obs, action, order).map_err(|e| in_file(path, e))?;
+    Ok(data.with_clipped_actions(ACTION_CLIP))
+}
+
+/// Writes a ranking dataset as a compressed `.npz` under [`RANKING_KEYS`] (`obs`, `action` as
+/// float32, `order` as int64), readable by [`read_rankings_npz`] and `numpy.load`.
+///
+/// Errors: [`IplError::Io`] / [`IplError::Format`] as [`write_preferences_npz`].
+pub fn write_rankings_npz(path: impl AsRef<Path>, data: &RankingDataset) -> Result<()> {
+    let path = path.as_ref();
+    let io_error = |source| IplError::Io {
+        path: PathBuf::from(path),
+        source,
+    };
+    let file = File::create(path).map_err(io_error)?;
+    let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
+    let write_failed =
+        |field: &str, e: ndarray_npy::WriteNpzError| format_error(path, field, e.to_string());
+    for (key, array) in [("obs", data.obs()), ("action", data.action())] {
+        npz.add_array(key, array)
+            .map_err(|e| write_failed(key, e))?;
+    }
+    npz.add_array("order", &data.order().mapv(|v| v as i64))
+        .map_err(|e| write_failed("order", e))?;
     let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
     writer.flush().map_err(io_error)?;
     Ok(())

@@ -59,6 +59,46 @@ impl RankingDataset {
         &self.obs
     }
 
+    /// Actions `[N, K, L, act_dim]`.
+    pub fn action(&self) -> &Array4<f32> {
+        &self.action
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs.shape()[3]
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.action.shape()[3]
+    }
+
+    /// The first `k` queries (the data-scaling experiments); errors when `k` is 0 or above
+    /// [`RankingDataset::len`].
+    pub fn with_capacity(self, k: usize) -> Result<Self> {
+        if k == 0 || k > self.len() {
+            return Err(IplError::config(
+                "data.capacity",
+                format!(
+                    "must be in 1..={} (the queries in the file), got {k}",
+                    self.len()
+                ),
+            ));
+        }
+        Ok(Self {
+            obs: self.obs.slice(s![..k, .., .., ..]).to_owned(),
+            action: self.action.slice(s![..k, .., .., ..]).to_owned(),
+            order: self.order.slice(s![..k, ..]).to_owned(),
+        })
+    }
+
+    /// Actions clamped to `±bound` (what loaders do after validation, as for pairs).
+    pub(crate) fn with_clipped_actions(mut self, bound: f32) -> Self {
+        self.action.mapv_inplace(|v| v.clamp(-bound, bound));
+        self
+    }
+
     /// The queries `indices`, cut to the window `[start, start + len)`, as a batch.
     pub fn batch(
         &self,
@@ -84,16 +124,27 @@ impl RankingDataset {
                 reason: format!("only {} queries", self.len()),
             });
         }
+        Ok(self.batch_unchecked(indices, start, len, discount))
+    }
+
+    /// [`RankingDataset::batch`] for indices and a window the caller has checked (the sampler).
+    pub(crate) fn batch_unchecked(
+        &self,
+        indices: &[usize],
+        start: usize,
+        len: usize,
+        discount: f32,
+    ) -> RankingBatch {
         let cut = |a: &Array4<f32>| {
             a.select(Axis(0), indices)
                 .slice(s![.., .., start..start + len, ..])
                 .to_owned()
         };
-        Ok(RankingBatch {
+        RankingBatch {
             obs: cut(&self.obs),
             action: cut(&self.action),
             order: self.order.select(Axis(0), indices),
             discount,
-        })
+        }
     }
 }

@@ -1,8 +1,9 @@
-//! The seeded sampler that yields one [`Batch`] per update step: a preference batch drawn in
-//! epochs from D_p (with subsample augmentation) and a replay batch drawn with replacement from
-//! D_o (docs/algorithm.md §5.1, §5.2, §5.3 and D4).
+//! The seeded sampler that yields one [`Batch`] per update step: a feedback batch (segment
+//! pairs or K-way rankings) drawn in epochs from D_p (with subsample augmentation) and a replay
+//! batch drawn with replacement from D_o (docs/algorithm.md §5.1, §5.2, §5.3 and D4).
 
 use crate::preference::PreferenceDataset;
+use crate::ranking::RankingDataset;
 use crate::transitions::TransitionDataset;
 use ipl_core::{Batch, IplError, Result};
 use rand::seq::SliceRandom;
@@ -14,7 +15,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SamplerConfig {
-    /// Segment pairs per preference batch (≥ 1 when there is preference data).
+    /// Queries (segment pairs, or rankings) per feedback batch (≥ 1 when there is feedback
+    /// data).
     pub pref_batch: usize,
     /// Transitions per replay batch (≥ 1 when there is replay data).
     pub replay_batch: usize,
@@ -52,10 +54,50 @@ pub struct PreferenceStreamState {
     pub word_pos: String,
 }
 
+/// The feedback dataset D_p: labelled segment pairs or K-way rankings.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Feedback {
+    /// Segment pairs with preference labels.
+    Pairs(PreferenceDataset),
+    /// Queries of K segments with the order a teacher gave them.
+    Rankings(RankingDataset),
+}
+
+impl Feedback {
+    /// Queries `N`.
+    pub fn len(&self) -> usize {
+        match self {
+            Feedback::Pairs(p) => p.len(),
+            Feedback::Rankings(r) => r.len(),
+        }
+    }
+
+    /// True when empty (never, after validation).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Steps per segment `L`.
+    pub fn segment_len(&self) -> usize {
+        match self {
+            Feedback::Pairs(p) => p.segment_len(),
+            Feedback::Rankings(r) => r.segment_len(),
+        }
+    }
+
+    /// Observation and action widths.
+    pub fn dims(&self) -> (usize, usize) {
+        match self {
+            Feedback::Pairs(p) => (p.obs_dim(), p.act_dim()),
+            Feedback::Rankings(r) => (r.obs_dim(), r.act_dim()),
+        }
+    }
+}
+
 /// Epoch iteration over D_p.
 #[derive(Debug, Clone)]
 struct PreferenceStream {
-    data: PreferenceDataset,
+    data: Feedback,
     /// The current epoch's order of pair indices.
     order: Vec<usize>,
     /// Position in `order` of the next batch; `order.len()` means "epoch finished".
@@ -111,6 +153,17 @@ impl Sampler {
         cfg: SamplerConfig,
         seed: u64,
     ) -> Result<Sampler> {
+        Self::with_feedback(preferences.map(Feedback::Pairs), replay, cfg, seed)
+    }
+
+    /// [`Sampler::new`] for either kind of feedback: ranking data yields batches whose
+    /// `rankings` part is set (`pref_batch` queries of K segments, cut to the same window).
+    pub fn with_feedback(
+        preferences: Option<Feedback>,
+        replay: Option<TransitionDataset>,
+        cfg: SamplerConfig,
+        seed: u64,
+    ) -> Result<Sampler> {
         if preferences.is_none() && replay.is_none() {
             return Err(IplError::config(
                 "sampler",
@@ -137,7 +190,7 @@ impl Sampler {
         }
         if let Some(s) = cfg.subsample {
             // 2 is the shortest window that still holds a transition.
-            let upper = preferences.as_ref().map(PreferenceDataset::segment_len);
+            let upper = preferences.as_ref().map(Feedback::segment_len);
             if s < 2 || upper.is_some_and(|l| s > l) {
                 let range = upper.map_or("at least 2".to_string(), |l| {
                     format!("in 2..={l} (the segment length)")
@@ -149,10 +202,11 @@ impl Sampler {
             }
         }
         if let (Some(p), Some(r)) = (&preferences, &replay) {
-            if p.obs_dim() != r.obs_dim() || p.act_dim() != r.act_dim() {
+            let (o, a) = p.dims();
+            if (o, a) != (r.obs_dim(), r.act_dim()) {
                 return Err(IplError::shape(
                     "replay vs preference data obs/act widths",
-                    format!("{}/{} (the preference data's)", p.obs_dim(), p.act_dim()),
+                    format!("{o}/{a} (the preference data's)"),
                     (r.obs_dim(), r.act_dim()),
                 ));
             }
@@ -186,7 +240,8 @@ impl Sampler {
     pub fn next_batch(&mut self) -> Batch {
         let discount = self.cfg.discount;
         let pref_batch = self.cfg.pref_batch;
-        let preference = self.preferences.as_mut().map(|p| {
+        let (mut preference, mut rankings) = (None, None);
+        if let Some(p) = self.preferences.as_mut() {
             if p.cursor >= p.order.len() {
                 // A new epoch: shuffling the previous order in place is as uniform as shuffling
                 // the identity, and allocates nothing.
@@ -204,9 +259,15 @@ impl Sampler {
             } else {
                 p.rng.gen_range(0..=l - p.window)
             };
-            p.data
-                .segments_unchecked(indices, start, p.window, discount)
-        });
+            match &p.data {
+                Feedback::Pairs(d) => {
+                    preference = Some(d.segments_unchecked(indices, start, p.window, discount))
+                }
+                Feedback::Rankings(d) => {
+                    rankings = Some(d.batch_unchecked(indices, start, p.window, discount))
+                }
+            }
+        }
         let replay_batch = self.cfg.replay_batch;
         let replay = self.replay.as_mut().map(|r| {
             let n = r.data.len();
@@ -215,7 +276,11 @@ impl Sampler {
                 .extend((0..replay_batch).map(|_| r.rng.gen_range(0..n)));
             r.data.gather_unchecked(&r.indices)
         });
-        Batch { replay, preference }
+        Batch {
+            replay,
+            preference,
+            rankings,
+        }
     }
 
     /// The configuration in use.
@@ -223,8 +288,16 @@ impl Sampler {
         &self.cfg
     }
 
-    /// The preference data, if any.
+    /// The preference pairs, if the feedback is pairs.
     pub fn preferences(&self) -> Option<&PreferenceDataset> {
+        match self.feedback()? {
+            Feedback::Pairs(p) => Some(p),
+            Feedback::Rankings(_) => None,
+        }
+    }
+
+    /// The feedback data, if any.
+    pub fn feedback(&self) -> Option<&Feedback> {
         self.preferences.as_ref().map(|p| &p.data)
     }
 

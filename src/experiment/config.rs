@@ -76,6 +76,22 @@ pub enum DataConfig {
         #[serde(default)]
         env: Option<String>,
     },
+    /// Files: a K-way ranking npz (`ipl_data::write_rankings_npz` writes them; keys `obs`,
+    /// `action`, `order`) and an optional transition npz. Learned by a preference model with a
+    /// ranking form (`[method.learner] preference = "plackett_luce"`).
+    Rankings {
+        /// The rankings (`.npz`).
+        rankings: PathBuf,
+        /// The unlabelled replay data D_o (`.npz`); none: D_o = D_p.
+        #[serde(default)]
+        replay: Option<PathBuf>,
+        /// Keep only the first N queries.
+        #[serde(default)]
+        capacity: Option<usize>,
+        /// The data set's name; it picks the evaluation task when `eval.env` is unset.
+        #[serde(default)]
+        env: Option<String>,
+    },
 }
 
 fn yes() -> bool {
@@ -127,7 +143,7 @@ impl RunConfig {
             (None, DataConfig::Builtin { task, .. }) => {
                 return Ok(Some(EvalTask::Builtin(task.env.clone())))
             }
-            (None, DataConfig::Files { env, .. }) => {
+            (None, DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. }) => {
                 match env.as_deref().and_then(EvalTask::default_name_for_data) {
                     Some(n) => n,
                     None => return Ok(None),

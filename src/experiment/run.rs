@@ -6,8 +6,10 @@ use super::tensorboard::EventWriter;
 use crate::builtin;
 use anyhow::{anyhow, bail, Context, Result};
 pub use ipl_core::fs::write_atomic;
-use ipl_core::{evaluate_lockstep, Env, IplError, Metrics, OfflineRL};
-use ipl_data::{read_preferences_npz, read_transitions_npz, Sampler, SamplerState};
+use ipl_core::{evaluate_lockstep, AgentInit, Env, IplError, Metrics, OfflineRL};
+use ipl_data::{
+    read_preferences_npz, read_rankings_npz, read_transitions_npz, Feedback, Sampler, SamplerState,
+};
 use ipl_envs::EvalTask;
 use std::collections::HashMap;
 use std::io::Write;
@@ -213,29 +215,54 @@ pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
             env,
         } => {
             need_file(preferences, "data.preferences")?;
-            if let Some(r) = replay {
-                need_file(r, "data.replay")?;
-            }
             let mut p = read_preferences_npz(preferences)?;
             if let Some(k) = capacity {
                 p = p.with_capacity(*k)?;
             }
-            let r = replay.as_ref().map(read_transitions_npz).transpose()?;
-            let (obs_dim, act_dim) = (p.obs_dim(), p.act_dim());
-            if eval_task.is_none() && cfg.eval.env.is_none() {
-                eprintln!(
-                    "note: data.env {env:?} names no known simulator and eval.env is unset; \
-                     the run is not evaluated"
-                );
+            files_prepared(cfg, seed, Feedback::Pairs(p), replay, env, eval_task)
+        }
+        DataConfig::Rankings {
+            rankings,
+            replay,
+            capacity,
+            env,
+        } => {
+            need_file(rankings, "data.rankings")?;
+            let mut r = read_rankings_npz(rankings)?;
+            if let Some(k) = capacity {
+                r = r.with_capacity(*k)?;
             }
-            Ok(Prepared {
-                sampler: Sampler::new(Some(p), r, cfg.sampler.clone(), seed)?,
-                obs_dim,
-                act_dim,
-                eval_task,
-            })
+            files_prepared(cfg, seed, Feedback::Rankings(r), replay, env, eval_task)
         }
     }
+}
+
+/// The sampler over file feedback and the optional replay file.
+fn files_prepared(
+    cfg: &RunConfig,
+    seed: u64,
+    feedback: Feedback,
+    replay: &Option<PathBuf>,
+    env: &Option<String>,
+    eval_task: Option<EvalTask>,
+) -> Result<Prepared> {
+    if let Some(r) = replay {
+        need_file(r, "data.replay")?;
+    }
+    let r = replay.as_ref().map(read_transitions_npz).transpose()?;
+    let (obs_dim, act_dim) = feedback.dims();
+    if eval_task.is_none() && cfg.eval.env.is_none() {
+        eprintln!(
+            "note: data.env {env:?} names no known simulator and eval.env is unset; \
+             the run is not evaluated"
+        );
+    }
+    Ok(Prepared {
+        sampler: Sampler::with_feedback(Some(feedback), r, cfg.sampler.clone(), seed)?,
+        obs_dim,
+        act_dim,
+        eval_task,
+    })
 }
 
 /// The git revision of the working directory, or `unknown`.
@@ -317,19 +344,17 @@ fn append(path: &Path, header: &str, row: &str) -> Result<()> {
 
 /// Runs (or resumes) `cfg` with seed `cfg.train.seed` into `opts.out`.
 pub fn train(cfg: &RunConfig, opts: &TrainOptions) -> Result<RunSummary> {
-    train_with(cfg, opts, |obs_dim, act_dim, seed| {
-        Ok(cfg.method.build(obs_dim, act_dim, seed)?)
-    })
+    train_with(cfg, opts, |init| Ok(cfg.method.build(init)?))
 }
 
 /// [`train`] with an agent built in code rather than from `cfg.method`: `make` receives the
-/// data's observation and action widths and the run's seed. Everything else (data, sampler,
+/// data's observation and action widths and the run's seed ([`AgentInit`]). Everything else (data, sampler,
 /// evaluation, logs, checkpoints, `--resume`) is the run directory machinery of `cfg`, whose
 /// `method` then only names the run (`cfg.label()`) and must stay the same across a resume.
 pub fn train_with(
     cfg: &RunConfig,
     opts: &TrainOptions,
-    make: impl FnOnce(usize, usize, u64) -> Result<Box<dyn OfflineRL + Send>>,
+    make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
 ) -> Result<RunSummary> {
     let seed = cfg.train.seed;
     let t = cfg.train.clone();
@@ -364,7 +389,11 @@ pub fn train_with(
     if let Some(e) = &evaluator {
         e.check_widths(prep.obs_dim, prep.act_dim)?;
     }
-    let mut agent = make(prep.obs_dim, prep.act_dim, seed)?;
+    let mut agent = make(AgentInit {
+        obs_dim: prep.obs_dim,
+        act_dim: prep.act_dim,
+        seed,
+    })?;
     if (agent.obs_dim(), agent.act_dim()) != (prep.obs_dim, prep.act_dim) {
         bail!(
             "the agent has obs/act widths {}/{}, the run's data {}/{}",
@@ -605,9 +634,11 @@ pub fn eval_run(dir: &Path, which: &str, episodes: Option<usize>) -> Result<Eval
     let episodes = episodes.unwrap_or(cfg.train.eval_episodes);
     let mut evaluator = Evaluator::new(task, cfg.eval.lanes, episodes, cfg.train.seed)?;
     evaluator.check_widths(prep.obs_dim, prep.act_dim)?;
-    let mut agent = cfg
-        .method
-        .build(prep.obs_dim, prep.act_dim, cfg.train.seed)?;
+    let mut agent = cfg.method.build(AgentInit {
+        obs_dim: prep.obs_dim,
+        act_dim: prep.act_dim,
+        seed: cfg.train.seed,
+    })?;
     agent.load(&path)?;
     let step = agent.steps().saturating_sub(1);
     evaluator.run(agent.as_mut(), step)

@@ -203,6 +203,7 @@ where
                 let batch = Batch {
                     replay: Some(replay.sample(&mut replay_rng, cfg.replay_batch)?),
                     preference,
+                    rankings: None,
                 };
                 last_metrics = agent.update(&batch)?;
                 updates += 1;

@@ -6,7 +6,8 @@ use super::replay::ReplayBuffer;
 use ipl_algos::{InversePreference, OnlineConfig, OracleReward, RewardEnsemble, TwoPhase};
 use ipl_core::nn::Rng;
 use ipl_core::{
-    IplError, Metrics, PreferenceBatch, PreferenceModel, Regularizer, Result, ValueUpdate,
+    IplError, Metrics, OfflineRL, PreferenceBatch, PreferenceModel, Regularizer, Result,
+    ValueUpdate,
 };
 use ipl_data::PreferenceDataset;
 use ipl_envs::teacher_label;
@@ -30,16 +31,16 @@ pub trait QueryScorer {
 impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> QueryScorer
     for InversePreference<V, P, R>
 {
-    /// The critic ensemble's implicit-reward logits ([`InversePreference::preference_logits`]).
+    /// The critic ensemble's implicit-reward logits ([`OfflineRL::preference_logits`]).
     fn query_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
         self.preference_logits(pairs)
     }
 }
 
 impl<V: ValueUpdate + Clone> QueryScorer for TwoPhase<V, RewardEnsemble> {
-    /// The reward ensemble's logits ([`RewardEnsemble::pair_logits`]).
+    /// The reward ensemble's logits ([`OfflineRL::preference_logits`]).
     fn query_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        self.reward_source().pair_logits(pairs)
+        self.preference_logits(pairs)
     }
 
     /// Trains the reward ensemble on the whole buffer ([`RewardEnsemble::fit`]).

@@ -1,15 +1,18 @@
 //! "Mean-Q", a backend written outside ipl and registered by name, so that `ipl train` (the
 //! program in `src/main.rs`) trains it from a TOML file like the shipped backends
-//! (`configs/meanq.toml`: `[method.backend] name = "meanq"`).
+//! (`configs/meanq.toml`: `[method.backend] name = "meanq"`); [`models`] registers a
+//! preference model and a regulariser the same way.
 //!
 //! Mean-Q is a TD3-style deterministic bootstrap with no value network:
 //! `V_targ(s') = mean_e Q̄_e(s', μ(s'))` with μ the policy's mean action, the advantage is
 //! `q̂(s, a) − mean_e Q̄_e(s, μ(s))`, and the policy weights are `min(exp(β·A), 100)`.
 
+pub mod models;
+
 use ipl::algos::{BackendSpec, LearnerConfig};
 use ipl::core::losses::awr_weights;
 use ipl::core::nn::Rng;
-use ipl::core::{Nets, OfflineRL, Result, StepData, ValueUpdate};
+use ipl::core::{AgentInit, Nets, OfflineRL, Result, StepData, ValueUpdate};
 use serde::{Deserialize, Serialize};
 
 /// The backend: stateless, everything it needs comes through [`Nets`] and [`StepData`].
@@ -59,14 +62,8 @@ pub struct MeanQConfig {
 
 #[typetag::serde(name = "meanq")]
 impl BackendSpec for MeanQConfig {
-    fn build(
-        &self,
-        learner: &LearnerConfig,
-        obs_dim: usize,
-        act_dim: usize,
-        seed: u64,
-    ) -> Result<Box<dyn OfflineRL + Send>> {
+    fn build(&self, learner: &LearnerConfig, init: AgentInit) -> Result<Box<dyn OfflineRL + Send>> {
         let beta = self.beta;
-        learner.build_with(obs_dim, act_dim, seed, |_, _, _| Ok(MeanQ { beta }))
+        learner.build_with(init, |_, _, _| Ok(MeanQ { beta }))
     }
 }

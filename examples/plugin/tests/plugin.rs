@@ -128,3 +128,52 @@ fn mean_q_passes_the_conformance_harness_with_every_learner() {
         ipl::testing::conformance(&method);
     }
 }
+
+#[test]
+fn a_preference_model_and_a_regulariser_named_in_toml_are_the_ones_trained() {
+    let plugins = [
+        "method.learner.preference={ name = \"tempered_bradley_terry\", temperature = 4.0 }",
+        "method.learner.regularizer=\"mean_abs\"",
+    ];
+    let mut sets = tiny(10);
+    sets.extend(plugins.iter().map(|s| s.to_string()));
+    let cfg = config::load(Path::new("configs/meanq.toml"), &sets).unwrap();
+    assert_eq!(
+        cfg.method.label(),
+        "IPL-MEANQ (tempered_bradley_terry, mean_abs)"
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = |name: &str, cfg: &config::RunConfig| {
+        let out = tmp.path().join(name);
+        let opts = TrainOptions {
+            out: out.clone(),
+            ..Default::default()
+        };
+        assert!(run::train(cfg, &opts).unwrap().finished);
+        out
+    };
+    let plugged = run_dir("plugged", &cfg);
+    // the run directory records them by name, and a resume reads them back
+    let recorded = std::fs::read_to_string(plugged.join(run::CONFIG_FILE)).unwrap();
+    assert!(recorded.contains("tempered_bradley_terry") && recorded.contains("mean_abs"));
+    assert_eq!(config::parse(&recorded, &[]).unwrap(), cfg);
+    // the default models on the same data and seed log other losses from the first row on
+    let default = config::load(Path::new("configs/meanq.toml"), &tiny(10)).unwrap();
+    let plain = run_dir("plain", &default);
+    let first_row = |dir: &Path| {
+        let text = std::fs::read_to_string(dir.join(run::METRICS_FILE)).unwrap();
+        text.lines().nth(1).unwrap().to_string()
+    };
+    assert_ne!(first_row(&plugged), first_row(&plain));
+
+    let err = config::load(
+        Path::new("configs/meanq.toml"),
+        &["method.learner.regularizer=\"mean_ab\"".to_string()],
+    )
+    .unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("mean_abs") && msg.contains("l2") && msg.contains("did you mean"),
+        "{msg}"
+    );
+}
