@@ -39,7 +39,7 @@ use ipl::envs::{
     evaluate, expert_action, observed_goal, BoxSpace, EvalStats, PointReach, PointReachConfig,
 };
 use ipl::experiment::report::{aggregate, mean_std, Curve};
-use ipl::online::{ipl_sac, pebble, run_online, OnlineRun, QueryScorer};
+use ipl::online::{ipl_sac, pebble, run_online, OnlineRun};
 use rand::SeedableRng;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -165,7 +165,7 @@ struct Row {
     uses_labels: bool,
 }
 
-fn train<A: OfflineRL + QueryScorer>(
+fn train<A: OfflineRL>(
     name: &'static str,
     agent: &mut A,
     env: &PointReach,

@@ -9,7 +9,6 @@
 use crate::experiment::config::{parse, RunConfig};
 use crate::testing::random_batch_shaped;
 use anyhow::{Context, Result};
-use ipl_algos::LearnerConfig;
 use ipl_core::nn::{matmul_flops, sgemm, MatRef};
 use ipl_core::{AgentInit, Batch, OfflineRL};
 use rand::SeedableRng;
@@ -129,11 +128,11 @@ impl Workload {
     /// transitions of one batch through the first hidden layer's width.
     pub fn main_layer(&self) -> Result<(usize, usize)> {
         let (pairs, seg, replay) = self.batch_shape()?;
-        let network = match &self.config()?.method.learner {
-            LearnerConfig::Ipl { ipl, .. } => ipl.network.clone(),
-            LearnerConfig::Mr { td, .. } | LearnerConfig::Oracle { td } => td.network.clone(),
-        };
-        Ok((pairs * 2 * (seg - 1) + replay, network.hidden[0]))
+        let cfg = self.config()?;
+        Ok((
+            pairs * 2 * (seg - 1) + replay,
+            cfg.method.learner.network().hidden[0],
+        ))
     }
 
     /// `count` random batches of the preset's shape, drawn from `seed`.

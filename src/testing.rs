@@ -126,22 +126,17 @@ fn build(method: &MethodConfig, seed: u64) -> Box<dyn OfflineRL + Send> {
 
 /// The Polyak rate of the method's critics.
 fn tau(method: &MethodConfig) -> f32 {
-    match &method.learner {
-        LearnerConfig::Ipl { ipl, .. } => ipl.network.tau as f32,
-        LearnerConfig::Mr { td, .. } | LearnerConfig::Oracle { td } => td.network.tau as f32,
-    }
+    method.learner.network().tau as f32
 }
 
 /// The method with every learning rate scaled to `lr`.
 fn with_lr(method: &MethodConfig, lr: f64) -> MethodConfig {
     let mut m = method.clone();
+    m.learner.network_mut().lr = lr;
     match &mut m.learner {
-        LearnerConfig::Ipl { ipl, .. } => ipl.network.lr = lr,
-        LearnerConfig::Mr { td, reward } => {
-            td.network.lr = lr;
-            reward.lr = lr;
-        }
-        LearnerConfig::Oracle { td } => td.network.lr = lr,
+        LearnerConfig::Mr { reward, .. } => reward.lr = lr,
+        LearnerConfig::Pebble { reward, .. } => reward.lr = lr,
+        LearnerConfig::Ipl { .. } | LearnerConfig::Oracle { .. } => {}
     }
     m
 }

@@ -55,8 +55,9 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
             );
         }
     }
-    // 3 built-in + 16 D4RL + 14 robomimic + 40 MetaWorld + 20 parameter-efficiency presets.
-    assert_eq!(presets, 93);
+    // 3 built-in + 16 D4RL + 14 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
+    // 2 built-in + 4 MetaWorld online ones.
+    assert_eq!(presets, 99);
     assert_eq!(sweeps, 6);
     let lambda = expand(Path::new("configs/sweeps/lambda_robomimic.toml"), None).unwrap();
     assert_eq!(lambda.runs.len(), 2 * 3 * 4);

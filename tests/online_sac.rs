@@ -11,7 +11,7 @@ use ipl::algos::{ActorCritic, Sac};
 use ipl::core::nn::Rng;
 use ipl::core::{AgentInit, Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
 use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
-use ipl::online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode, QueryScorer};
+use ipl::online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode};
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
 
@@ -276,11 +276,7 @@ fn env() -> PointReach {
     PointReach::new(PointReachConfig::default()).unwrap()
 }
 
-fn short_run<A: OfflineRL + QueryScorer>(
-    mut agent: A,
-    seed: u64,
-    cfg: OnlineConfig,
-) -> (OnlineRun, A) {
+fn short_run<A: OfflineRL>(mut agent: A, seed: u64, cfg: OnlineConfig) -> (OnlineRun, A) {
     let budget = cfg.max_feedback;
     let mut seen_steps = 0;
     let run = run_online(&mut agent, &env(), &cfg, seed, |p| {

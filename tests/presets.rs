@@ -30,7 +30,7 @@ fn presets() -> Vec<(PathBuf, RunConfig)> {
 fn data_env(cfg: &RunConfig) -> Option<&str> {
     match &cfg.data {
         DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. } => env.as_deref(),
-        DataConfig::Builtin { .. } => None,
+        DataConfig::Builtin { .. } | DataConfig::Online { .. } => None,
     }
 }
 
@@ -166,10 +166,7 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
         if !tau.is_nan() {
             assert_eq!(tau, 0.7, "{}: expectile", path.display());
         }
-        let network = match &cfg.method.learner {
-            LearnerConfig::Ipl { ipl, .. } => &ipl.network,
-            LearnerConfig::Mr { td, .. } | LearnerConfig::Oracle { td } => &td.network,
-        };
+        let network = cfg.method.learner.network();
         // The authors' robomimic actor has dropout 0.1 (docs/algorithm.md D11e); no other does.
         let want_dropout = if env.starts_with("robomimic") {
             0.1
@@ -201,4 +198,47 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
             assert_eq!(ipl.lambda, want_lambda, "{}: λ", path.display());
         }
     }
+}
+
+#[test]
+fn online_metaworld_presets_follow_the_papers_online_setting() {
+    let mut checked = 0;
+    for (path, cfg) in presets() {
+        let DataConfig::Online { env, .. } = &cfg.data else {
+            continue;
+        };
+        if !env.starts_with("metaworld/") {
+            continue;
+        }
+        // docs/algorithm.md §7.3: feedback every 5,000 steps, 20,000 queries in all
+        let o = cfg.online(0).unwrap();
+        let p = path.display();
+        assert_eq!(
+            (
+                o.total_steps,
+                o.random_steps,
+                o.feedback_every,
+                o.max_feedback
+            ),
+            (1_000_000, 10_000, 5_000, 20_000),
+            "{p}"
+        );
+        assert_eq!(
+            (o.segment_len, o.subsample, o.replay_batch, o.pref_batch),
+            (25, Some(13), 256, 32),
+            "{p}"
+        );
+        assert_eq!((o.discount, o.updates_per_step), (0.99, 1), "{p}");
+        assert_eq!(
+            (cfg.train.eval_every, cfg.train.eval_episodes),
+            (10_000, 25),
+            "{p}"
+        );
+        assert_eq!(cfg.method.learner.network().hidden, vec![256; 3], "{p}");
+        assert_eq!(cfg.method.backend.typetag_name(), "sac", "{p}");
+        assert_eq!(backend_f32(&cfg, "init_alpha"), Some(0.1), "{p}");
+        checked += 1;
+    }
+    // IPL-SAC and PEBBLE on button-press and drawer-open
+    assert_eq!(checked, 4);
 }

@@ -3,8 +3,8 @@
 
 use crate::awac::Awac;
 use crate::config::{
-    AwacConfig, IplConfig, IqlConfig, RewardEnsembleConfig, RewardModelConfig, SacConfig, TdConfig,
-    XqlConfig,
+    AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardEnsembleConfig, RewardModelConfig,
+    SacConfig, TdConfig, XqlConfig,
 };
 use crate::ipl::InversePreference;
 use crate::plugin::{Plugin, PreferenceSpec, RegularizerSpec};
@@ -145,6 +145,18 @@ pub enum LearnerConfig {
         #[serde(default)]
         reward: RewardModelConfig,
     },
+    /// PEBBLE (docs/algorithm.md §4.4): TD on the mean reward of a reward ensemble that trains
+    /// on the whole preference buffer after each online feedback round (online runs only: it
+    /// does not learn during the updates).
+    Pebble {
+        /// The TD learner's hyper-parameters (PEBBLE's authors: `critic_first = true`,
+        /// `target_every = 2`).
+        #[serde(default)]
+        td: TdConfig,
+        /// The reward ensemble.
+        #[serde(default)]
+        reward: RewardEnsembleConfig,
+    },
     /// TD on the dataset's reward.
     Oracle {
         /// The TD learner's hyper-parameters.
@@ -188,6 +200,8 @@ impl MethodConfig {
                 }
             }
             LearnerConfig::Mr { .. } => format!("MR-{b}"),
+            LearnerConfig::Pebble { .. } if b == "SAC" => "PEBBLE".into(),
+            LearnerConfig::Pebble { .. } => format!("PEBBLE-{b}"),
             LearnerConfig::Oracle { .. } => format!("Oracle {b}"),
         }
     }
@@ -199,6 +213,26 @@ impl MethodConfig {
 }
 
 impl LearnerConfig {
+    /// The actor and critic networks' settings (widths, learning rate, Polyak rate).
+    pub fn network(&self) -> &NetworkConfig {
+        match self {
+            LearnerConfig::Ipl { ipl, .. } => &ipl.network,
+            LearnerConfig::Mr { td, .. }
+            | LearnerConfig::Pebble { td, .. }
+            | LearnerConfig::Oracle { td } => &td.network,
+        }
+    }
+
+    /// [`LearnerConfig::network`], mutably.
+    pub fn network_mut(&mut self) -> &mut NetworkConfig {
+        match self {
+            LearnerConfig::Ipl { ipl, .. } => &mut ipl.network,
+            LearnerConfig::Mr { td, .. }
+            | LearnerConfig::Pebble { td, .. }
+            | LearnerConfig::Oracle { td } => &mut td.network,
+        }
+    }
+
     /// Builds this learner for `init` around the backend `make` returns; `make` receives the
     /// hidden widths, the learning rate and the learner's RNG (draw any network from it, so the
     /// run stays a pure function of the seed). This is what a [`BackendSpec`] calls.
@@ -242,6 +276,12 @@ impl LearnerConfig {
                 init,
                 |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
                 |rng| MarkovianReward::new(reward.clone(), init.obs_dim, init.act_dim, rng),
+            )?),
+            LearnerConfig::Pebble { td, reward } => Box::new(TwoPhase::new(
+                td.clone(),
+                init,
+                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
+                |rng| RewardEnsemble::new(reward.clone(), init.obs_dim, init.act_dim, rng),
             )?),
             LearnerConfig::Oracle { td } => Box::new(TwoPhase::new(
                 td.clone(),

@@ -38,6 +38,13 @@ pub trait RewardSource {
             what: "scoring preference pairs (it reads the dataset's reward)".into(),
         })
     }
+    /// The online loop's hook after a feedback round, with every labelled pair so far
+    /// ([`ipl_core::OfflineRL::feedback_added`]); by default nothing (sources that learn during
+    /// the updates, or not at all).
+    fn fit_feedback(&mut self, feedback: &PreferenceBatch) -> Result<Metrics> {
+        let _ = feedback;
+        Ok(Metrics::new())
+    }
 }
 
 /// Each member's Bradley-Terry logit `Σ_t r̂_e(seg2) − Σ_t r̂_e(seg1)` under the reward
@@ -361,5 +368,18 @@ impl RewardSource for RewardEnsemble {
 
     fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
         reward_net_logits(&self.net, &self.dev, pairs)
+    }
+
+    /// Trains on the whole preference buffer ([`RewardEnsemble::fit`]).
+    fn fit_feedback(&mut self, feedback: &PreferenceBatch) -> Result<Metrics> {
+        let p = feedback;
+        let data = PreferenceDataset::new(
+            p.obs_1.clone(),
+            p.action_1.clone(),
+            p.obs_2.clone(),
+            p.action_2.clone(),
+            p.label.clone(),
+        )?;
+        self.fit(&data)
     }
 }

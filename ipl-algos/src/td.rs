@@ -278,6 +278,12 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         Ok(())
     }
 
+    /// Trains the reward source on the whole buffer ([`RewardSource::fit_feedback`]).
+    fn feedback_added(&mut self, feedback: &PreferenceBatch) -> Result<Metrics> {
+        feedback.validate()?;
+        self.reward.fit_feedback(feedback)
+    }
+
     /// The reward model's members' logits ([`RewardSource::pair_logits`]).
     fn preference_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
         if (pairs.obs_dim(), pairs.act_dim()) != (self.ac.obs_dim(), self.ac.act_dim()) {

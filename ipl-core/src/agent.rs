@@ -116,6 +116,14 @@ pub trait OfflineRL {
             what: "scoring preference pairs (it has no preference model)".into(),
         })
     }
+
+    /// Called by the online loop after every feedback round with the whole preference buffer,
+    /// every labelled pair so far (PEBBLE trains its reward ensemble here). The default does
+    /// nothing: learners that train on preference batches need no hook.
+    fn feedback_added(&mut self, feedback: &PreferenceBatch) -> Result<Metrics> {
+        let _ = feedback;
+        Ok(Metrics::new())
+    }
 }
 
 /// The networks a learner owns, lent to its backend for one call.

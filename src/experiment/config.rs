@@ -4,7 +4,7 @@
 
 use crate::builtin::BuiltinData;
 use anyhow::{anyhow, bail, Context, Result};
-use ipl_algos::MethodConfig;
+use ipl_algos::{MethodConfig, OnlineConfig};
 use ipl_data::SamplerConfig;
 use ipl_envs::EvalTask;
 use serde::{Deserialize, Serialize};
@@ -92,6 +92,91 @@ pub enum DataConfig {
         #[serde(default)]
         env: Option<String>,
     },
+    /// No data: the agent collects its own in `env` (docs/algorithm.md §4.3) while a scripted
+    /// teacher labels segment pairs of its replay buffer. `train.steps` counts environment
+    /// steps, `train.eval_every` / `train.log_every` too; `sampler` gives the replay and
+    /// preference batch sizes, the subsample window and γ.
+    Online {
+        /// The task trained on by name ([`ipl_envs::registry::TASK_NAMES`]); evaluated on too
+        /// unless `eval.env` says otherwise.
+        env: String,
+        /// The loop's schedule: random steps, feedback rounds, the query budget.
+        #[serde(default)]
+        online: OnlineSchedule,
+    },
+}
+
+/// What an online run's `[data.online]` table sets; the rest of [`OnlineConfig`] comes from
+/// `train` and `sampler`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnlineSchedule {
+    /// Uniform-random actions for the first `random_steps` steps; no update before them.
+    pub random_steps: u64,
+    /// A feedback round every this many steps after `random_steps`, while labels are left.
+    pub feedback_every: u64,
+    /// Queries per round.
+    pub queries_per_round: usize,
+    /// The query budget.
+    pub max_feedback: usize,
+    /// Observations per queried segment.
+    pub segment_len: usize,
+    /// Rounds with uniform queries before disagreement selection.
+    pub uniform_rounds: usize,
+    /// Candidates per query in a disagreement round.
+    pub candidate_multiplier: usize,
+    /// Candidates from the newest transitions only (`None`: the whole buffer).
+    pub query_window: Option<usize>,
+    /// Gradient updates per environment step.
+    pub updates_per_step: usize,
+}
+
+impl Default for OnlineSchedule {
+    fn default() -> Self {
+        let c = OnlineConfig::default();
+        Self {
+            random_steps: c.random_steps,
+            feedback_every: c.feedback_every,
+            queries_per_round: c.queries_per_round,
+            max_feedback: c.max_feedback,
+            segment_len: c.segment_len,
+            uniform_rounds: c.uniform_rounds,
+            candidate_multiplier: c.candidate_multiplier,
+            query_window: c.query_window,
+            updates_per_step: c.updates_per_step,
+        }
+    }
+}
+
+impl RunConfig {
+    /// The online loop's config of an online run (`None` for offline data): the schedule,
+    /// `train`'s steps and evaluations, `sampler`'s batches, and evaluation seeds from
+    /// `eval_seed` (the same start states as offline runs).
+    pub fn online(&self, eval_seed: u64) -> Option<OnlineConfig> {
+        let DataConfig::Online { online: o, .. } = &self.data else {
+            return None;
+        };
+        let (t, s) = (&self.train, &self.sampler);
+        Some(OnlineConfig {
+            total_steps: t.steps,
+            random_steps: o.random_steps,
+            feedback_every: o.feedback_every,
+            queries_per_round: o.queries_per_round,
+            max_feedback: o.max_feedback,
+            segment_len: o.segment_len,
+            subsample: s.subsample,
+            uniform_rounds: o.uniform_rounds,
+            candidate_multiplier: o.candidate_multiplier,
+            query_window: o.query_window,
+            updates_per_step: o.updates_per_step,
+            replay_batch: s.replay_batch,
+            pref_batch: s.pref_batch,
+            discount: s.discount,
+            eval_every: Some(t.eval_every),
+            eval_episodes: t.eval_episodes,
+            eval_seed,
+        })
+    }
 }
 
 fn yes() -> bool {
@@ -143,6 +228,7 @@ impl RunConfig {
             (None, DataConfig::Builtin { task, .. }) => {
                 return Ok(Some(EvalTask::Builtin(task.env.clone())))
             }
+            (None, DataConfig::Online { env, .. }) => env.clone(),
             (None, DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. }) => {
                 match env.as_deref().and_then(EvalTask::default_name_for_data) {
                     Some(n) => n,
@@ -174,6 +260,11 @@ impl RunConfig {
         }
         if self.eval.lanes == Some(0) {
             bail!("invalid config: eval.lanes must be at least 1");
+        }
+        if let Some(online) = self.online(0) {
+            online.validate().context(
+                "an online run's loop (`online.x` is data.online.x, or sampler.x, or train.x)",
+            )?;
         }
         Ok(())
     }

@@ -7,6 +7,7 @@ pub mod cli;
 #[cfg(feature = "cli")]
 pub mod command;
 pub mod config;
+mod online;
 #[cfg(feature = "cli")]
 pub mod plot;
 pub mod report;

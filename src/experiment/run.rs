@@ -6,6 +6,7 @@ use super::tensorboard::EventWriter;
 use crate::builtin;
 use anyhow::{anyhow, bail, Context, Result};
 pub use ipl_core::fs::write_atomic;
+use ipl_core::nn::{CheckpointReader, CheckpointWriter};
 use ipl_core::{evaluate_lockstep, AgentInit, Env, IplError, Metrics, OfflineRL};
 use ipl_data::{
     read_preferences_npz, read_rankings_npz, read_transitions_npz, Feedback, Sampler, SamplerState,
@@ -234,6 +235,25 @@ pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
             }
             files_prepared(cfg, seed, Feedback::Rankings(r), replay, env, eval_task)
         }
+        DataConfig::Online { .. } => {
+            bail!("an online run collects its own data; `ipl train` runs it, there is nothing to prepare")
+        }
+    }
+}
+
+/// The observation and action widths of a run's data (an online run's: its environment's) and
+/// its evaluation task.
+fn run_widths(cfg: &RunConfig) -> Result<(usize, usize, Option<EvalTask>)> {
+    let seed = cfg.train.seed;
+    match &cfg.data {
+        DataConfig::Online { env, .. } => {
+            let e = EvalTask::parse(env, cfg.eval.horizon)?.make(seed)?;
+            Ok((e.obs_dim(), e.act_dim(), cfg.eval_task()?))
+        }
+        _ => {
+            let prep = prepare(cfg, seed)?;
+            Ok((prep.obs_dim, prep.act_dim, prep.eval_task))
+        }
     }
 }
 
@@ -280,21 +300,28 @@ pub fn git_revision() -> String {
 
 /// Saves the agent plus run metadata (`run.*` keys) to `path` atomically ([`write_atomic`]).
 pub fn save_checkpoint(agent: &dyn OfflineRL, path: &Path, extra: &[(&str, String)]) -> Result<()> {
+    save_checkpoint_with(agent, path, extra, |_| Ok(()))
+}
+
+/// [`save_checkpoint`] with more state in the same file: `add` writes it (an online run's
+/// replay buffer and loop state), so agent and run never disagree after a crash.
+pub fn save_checkpoint_with(
+    agent: &dyn OfflineRL,
+    path: &Path,
+    extra: &[(&str, String)],
+    add: impl FnOnce(&mut CheckpointWriter) -> ipl_core::Result<()>,
+) -> Result<()> {
     let tmp_agent = path.with_extension("agent.tmp");
-    let saved = agent.save(&tmp_agent);
-    let bytes = saved.map_err(anyhow::Error::from).and_then(|()| {
-        std::fs::read(&tmp_agent).with_context(|| format!("reading {}", tmp_agent.display()))
-    });
+    let read = agent
+        .save(&tmp_agent)
+        .and_then(|()| CheckpointReader::open(&tmp_agent));
     let _ = std::fs::remove_file(&tmp_agent);
-    let bytes = bytes?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
-    let mut meta = header.metadata().clone().unwrap_or_default();
+    let mut w = CheckpointWriter::from_checkpoint(&read?);
     for (k, v) in extra {
-        meta.insert(format!("run.{k}"), v.clone());
+        w.meta(format!("run.{k}"), v);
     }
-    let st = safetensors::SafeTensors::deserialize(&bytes)?;
-    let out = safetensors::serialize(st.tensors(), Some(meta))?;
-    Ok(write_atomic(path, &out)?)
+    add(&mut w)?;
+    Ok(w.write(path)?)
 }
 
 /// The `run.*` metadata of a checkpoint.
@@ -311,7 +338,7 @@ pub fn checkpoint_meta(path: &Path) -> Result<HashMap<String, String>> {
 }
 
 /// Keeps the header and the rows whose first column (the step) is below `end`.
-fn truncate_csv(path: &Path, end: u64) -> Result<()> {
+pub(super) fn truncate_csv(path: &Path, end: u64) -> Result<()> {
     if !path.exists() {
         return Ok(());
     }
@@ -356,30 +383,15 @@ pub fn train_with(
     opts: &TrainOptions,
     make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
 ) -> Result<RunSummary> {
+    if let DataConfig::Online { .. } = &cfg.data {
+        return super::online::train_online(cfg, opts, make);
+    }
     let seed = cfg.train.seed;
     let t = cfg.train.clone();
     let dir = &opts.out;
     let last_path = dir.join(LAST_CKPT);
     let best_path = dir.join(BEST_CKPT);
-    let resolved = cfg.to_toml()?;
-    let resuming = opts.resume && last_path.exists();
-    if dir.join(CONFIG_FILE).exists() {
-        let old = std::fs::read_to_string(dir.join(CONFIG_FILE))?;
-        if !opts.resume {
-            bail!(
-                "{} already holds a run; pass --resume to continue it or choose another --out",
-                dir.display()
-            );
-        }
-        // The same run even if a newer ipl writes its config with more (defaulted) fields.
-        let same = old == resolved || super::config::parse(&old, &[]).is_ok_and(|o| &o == cfg);
-        if !same {
-            bail!(
-                "{} holds a run of a different config; resume with the same config and --set",
-                dir.display()
-            );
-        }
-    }
+    let (resolved, resuming) = open_run(cfg, opts)?;
     let mut prep = prepare(cfg, seed)?;
     let mut evaluator = prep
         .eval_task
@@ -403,9 +415,7 @@ pub fn train_with(
             prep.act_dim
         );
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    write_atomic(&dir.join(CONFIG_FILE), resolved.as_bytes())?;
-    write_atomic(&dir.join(GIT_FILE), (git_revision() + "\n").as_bytes())?;
+    write_run_files(dir, &resolved)?;
 
     let mut start = 0u64;
     let mut best: Option<f64> = None;
@@ -423,15 +433,7 @@ pub fn train_with(
         let st: SamplerState = serde_json::from_str(get("sampler")?)?;
         prep.sampler.restore(&st)?;
         best = meta.get("best_score").and_then(|s| s.parse().ok());
-        if let Some(w) = meta.get("window") {
-            let (n, bits): (u64, std::collections::BTreeMap<String, u64>) =
-                serde_json::from_str(w)?;
-            window_n = n;
-            window = bits
-                .into_iter()
-                .map(|(k, b)| (k, f64::from_bits(b)))
-                .collect();
-        }
+        (window_n, window) = read_window(&meta)?;
         if agent.steps() != start {
             bail!(
                 "{}: agent has {} updates, the run {start}",
@@ -440,9 +442,7 @@ pub fn train_with(
             );
         }
     } else {
-        for f in [METRICS_FILE, EVAL_FILE, DONE_FILE, LAST_CKPT, BEST_CKPT] {
-            let _ = std::fs::remove_file(dir.join(f));
-        }
+        clear_outputs(dir);
     }
     truncate_csv(&dir.join(METRICS_FILE), start)?;
     truncate_csv(&dir.join(EVAL_FILE), start)?;
@@ -509,30 +509,12 @@ pub fn train_with(
         window_n += 1;
         let updates = i + 1;
         if updates % t.log_every == 0 || updates == t.steps {
-            let keys: Vec<&String> = window.keys().collect();
-            let header = std::iter::once("step".to_string())
-                .chain(keys.iter().map(|k| k.to_string()))
-                .collect::<Vec<_>>()
-                .join(",");
-            let mut row = i.to_string();
-            for k in &keys {
-                let v = window[*k] / window_n as f64;
-                row.push_str(&format!(",{v}"));
-                tb.scalar(&format!("train/{k}"), i, v as f32)?;
-            }
-            append(&dir.join(METRICS_FILE), &header, &row)?;
-            window.clear();
-            window_n = 0;
+            log_window(dir, &mut tb, i, &mut window, &mut window_n)?;
         }
         if i % t.eval_every == 0 || updates == t.steps {
             if let Some(evaluator) = evaluator.as_mut() {
                 let e = evaluator.run(agent.as_mut(), i)?;
-                append(&dir.join(EVAL_FILE), EVAL_HEADER, &e.csv(updates))?;
-                tb.scalar("eval/return", i, e.return_mean as f32)?;
-                tb.scalar("eval/success_rate", i, e.success_rate as f32)?;
-                if e.metric != "return" {
-                    tb.scalar(&format!("eval/{}", e.metric), i, e.score_mean as f32)?;
-                }
+                log_eval(dir, &mut tb, &e, updates)?;
                 bar.set_message(format!("eval {:.2} (step {i})", e.return_mean));
                 if best.is_none_or(|b| e.score_mean > b) {
                     best = Some(e.score_mean);
@@ -574,26 +556,128 @@ fn meta(
     window: &Metrics,
     window_n: u64,
 ) -> Vec<(&'static str, String)> {
+    let mut m = run_meta(best, window, window_n);
+    m.push(("updates", updates.to_string()));
+    m.push((
+        "sampler",
+        serde_json::to_string(&prep.sampler.state()).expect("serialisable"),
+    ));
+    m
+}
+
+/// The `run.*` metadata every run's checkpoint carries: the partial metrics window (exact, as
+/// f64 bits, so resumed logs match too) and the best score.
+pub(super) fn run_meta(
+    best: Option<f64>,
+    window: &Metrics,
+    window_n: u64,
+) -> Vec<(&'static str, String)> {
     let bits: std::collections::BTreeMap<&String, u64> =
         window.iter().map(|(k, v)| (k, v.to_bits())).collect();
-    let mut m = vec![
-        (
-            "window",
-            serde_json::to_string(&(window_n, bits)).expect("serialisable"),
-        ),
-        ("updates", updates.to_string()),
-        (
-            "sampler",
-            serde_json::to_string(&prep.sampler.state()).expect("serialisable"),
-        ),
-    ];
+    let mut m = vec![(
+        "window",
+        serde_json::to_string(&(window_n, bits)).expect("serialisable"),
+    )];
     if let Some(b) = best {
         m.push(("best_score", b.to_string()));
     }
     m
 }
 
-fn finish(
+/// The partial metrics window of [`run_meta`] (empty when the checkpoint has none).
+pub(super) fn read_window(meta: &HashMap<String, String>) -> Result<(u64, Metrics)> {
+    let Some(w) = meta.get("window") else {
+        return Ok((0, Metrics::new()));
+    };
+    let (n, bits): (u64, std::collections::BTreeMap<String, u64>) =
+        serde_json::from_str(w).with_context(|| format!("checkpoint metadata run.window {w:?}"))?;
+    Ok((
+        n,
+        bits.into_iter()
+            .map(|(k, b)| (k, f64::from_bits(b)))
+            .collect(),
+    ))
+}
+
+/// Checks `opts.out` against `cfg`: a directory of another run is refused, and one of the
+/// same run only with `--resume`. Returns the resolved config text and whether a checkpoint
+/// is resumed.
+pub(super) fn open_run(cfg: &RunConfig, opts: &TrainOptions) -> Result<(String, bool)> {
+    let dir = &opts.out;
+    let resolved = cfg.to_toml()?;
+    if dir.join(CONFIG_FILE).exists() {
+        let old = std::fs::read_to_string(dir.join(CONFIG_FILE))?;
+        if !opts.resume {
+            bail!(
+                "{} already holds a run; pass --resume to continue it or choose another --out",
+                dir.display()
+            );
+        }
+        // The same run even if a newer ipl writes its config with more (defaulted) fields.
+        let same = old == resolved || super::config::parse(&old, &[]).is_ok_and(|o| &o == cfg);
+        if !same {
+            bail!(
+                "{} holds a run of a different config; resume with the same config and --set",
+                dir.display()
+            );
+        }
+    }
+    Ok((resolved, opts.resume && dir.join(LAST_CKPT).exists()))
+}
+
+/// Creates the run directory with its config and git revision.
+pub(super) fn write_run_files(dir: &Path, resolved: &str) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_atomic(&dir.join(CONFIG_FILE), resolved.as_bytes())?;
+    write_atomic(&dir.join(GIT_FILE), (git_revision() + "\n").as_bytes())?;
+    Ok(())
+}
+
+/// Removes what an earlier run of a directory left (a fresh start).
+pub(super) fn clear_outputs(dir: &Path) {
+    for f in [METRICS_FILE, EVAL_FILE, DONE_FILE, LAST_CKPT, BEST_CKPT] {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+}
+
+/// Writes the mean of the metrics window as the `metrics.csv` row of `step` (and to
+/// TensorBoard), then empties the window.
+pub(super) fn log_window(
+    dir: &Path,
+    tb: &mut EventWriter,
+    step: u64,
+    window: &mut Metrics,
+    window_n: &mut u64,
+) -> Result<()> {
+    let keys: Vec<&String> = window.keys().collect();
+    let header = std::iter::once("step".to_string())
+        .chain(keys.iter().map(|k| k.to_string()))
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut row = step.to_string();
+    for k in &keys {
+        let v = window[*k] / *window_n as f64;
+        row.push_str(&format!(",{v}"));
+        tb.scalar(&format!("train/{k}"), step, v as f32)?;
+    }
+    append(&dir.join(METRICS_FILE), &header, &row)?;
+    window.clear();
+    *window_n = 0;
+    Ok(())
+}
+
+/// Appends an evaluation to `eval.csv` (and TensorBoard).
+pub(super) fn log_eval(dir: &Path, tb: &mut EventWriter, e: &EvalRow, updates: u64) -> Result<()> {
+    append(&dir.join(EVAL_FILE), EVAL_HEADER, &e.csv(updates))?;
+    tb.scalar("eval/return", e.step, e.return_mean as f32)?;
+    tb.scalar("eval/success_rate", e.step, e.success_rate as f32)?;
+    if e.metric != "return" {
+        tb.scalar(&format!("eval/{}", e.metric), e.step, e.score_mean as f32)?;
+    }
+    Ok(())
+}
+
+pub(super) fn finish(
     dir: &Path,
     updates: u64,
     steps: u64,
@@ -623,8 +707,8 @@ pub fn eval_run(dir: &Path, which: &str, episodes: Option<usize>) -> Result<Eval
     if !path.exists() {
         bail!("{} does not exist", path.display());
     }
-    let prep = prepare(&cfg, cfg.train.seed)?;
-    let task = prep.eval_task.clone().ok_or_else(|| {
+    let (obs_dim, act_dim, task) = run_widths(&cfg)?;
+    let task = task.ok_or_else(|| {
         anyhow!(
             "{}: the run has no evaluation task (eval.env = \"none\", or data.env names no \
              known simulator); set eval.env in its config",
@@ -633,10 +717,10 @@ pub fn eval_run(dir: &Path, which: &str, episodes: Option<usize>) -> Result<Eval
     })?;
     let episodes = episodes.unwrap_or(cfg.train.eval_episodes);
     let mut evaluator = Evaluator::new(task, cfg.eval.lanes, episodes, cfg.train.seed)?;
-    evaluator.check_widths(prep.obs_dim, prep.act_dim)?;
+    evaluator.check_widths(obs_dim, act_dim)?;
     let mut agent = cfg.method.build(AgentInit {
-        obs_dim: prep.obs_dim,
-        act_dim: prep.act_dim,
+        obs_dim,
+        act_dim,
         seed: cfg.train.seed,
     })?;
     agent.load(&path)?;

@@ -3,10 +3,17 @@
 //! query budget is spent (uniform queries first, then ensemble disagreement), and make
 //! `updates_per_step` gradient updates per step on a replay batch and a preference batch.
 //!
-//! The loop is generic over the agent: anything that learns from [`Batch`]es ([`OfflineRL`])
-//! and can score candidate queries ([`QueryScorer`]). IPL-SAC ([`ipl_algos::methods::ipl_sac`])
-//! scores with its critic ensemble's implicit rewards, PEBBLE ([`ipl_algos::methods::pebble`])
-//! with its reward ensemble (which also trains after each round).
+//! The loop is generic over the agent: anything that learns from [`Batch`]es ([`OfflineRL`]).
+//! Candidate queries are scored by [`OfflineRL::preference_logits`]: IPL-SAC
+//! ([`ipl_algos::methods::ipl_sac`]) with its critic ensemble's implicit rewards, PEBBLE
+//! ([`ipl_algos::methods::pebble`]) with its reward ensemble, which also trains after each round
+//! ([`OfflineRL::feedback_added`]); an agent without a preference model (SAC on the true
+//! reward) gets uniform queries.
+//!
+//! [`OnlineLoop`] is the loop's state, one environment step at a time, and checkpointable at
+//! episode boundaries ([`OnlineLoop::save`]); [`run_online`] runs it start to finish, and `ipl
+//! train` runs it from a config (`[data] source = "online"`) with logs, checkpoints and
+//! `--resume`.
 //!
 //! - [`replay`]: the replay buffer.
 //! - [`query`]: query scoring and feedback rounds.
@@ -16,14 +23,17 @@ pub mod replay;
 
 pub use ipl_algos::methods::{ipl_sac, pebble, IplSac, Pebble};
 pub use ipl_algos::OnlineConfig;
-pub use query::{disagreement, FeedbackRound, Query, QueryMode, QueryScorer};
+pub use query::{disagreement, FeedbackRound, Query, QueryMode};
 pub use replay::ReplayBuffer;
 
-use ipl_core::nn::Rng;
-use ipl_core::{evaluate_lockstep, Batch, Env, EvalStats, IplError, Metrics, OfflineRL, Result};
-use ipl_data::{Sampler, SamplerConfig};
+use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
+use ipl_core::{
+    evaluate_lockstep, Batch, BoxSpace, Env, EvalStats, IplError, Metrics, OfflineRL, Result,
+};
+use ipl_data::{PreferenceDataset, Sampler, SamplerConfig, SamplerState};
 use query::{feedback_round, preference_dataset};
 use rand::{Rng as _, SeedableRng};
+use serde::{Deserialize, Serialize};
 
 /// What the loop reports to its `progress` callback after every environment step.
 #[derive(Debug, Clone, Copy)]
@@ -76,16 +86,341 @@ fn stream(seed: u64, id: u64) -> Rng {
     r
 }
 
-/// Runs online preference learning of `agent` on copies of `env` (one for training, one for
-/// evaluation), deterministically from `seed` (the agent's own seed fixes its networks).
+/// What one environment step of [`OnlineLoop::step`] did.
+#[derive(Debug, Clone, Default)]
+pub struct StepReport {
+    /// The feedback round, when one ran before the step.
+    pub round: Option<FeedbackRound>,
+    /// The metrics of each update made after the step (`updates_per_step` of them once
+    /// `random_steps` are collected, else none).
+    pub updates: Vec<Metrics>,
+    /// The training episode's ground-truth return, when the step ended it.
+    pub episode_return: Option<f64>,
+}
+
+/// The loop's state besides the agent, the replay buffer and the environment, as a checkpoint
+/// records it (JSON in the metadata; RNGs as ChaCha word positions).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Progress {
+    step: u64,
+    updates: u64,
+    episode: u64,
+    episode_return: f64,
+    episode_len: usize,
+    queries: Vec<Query>,
+    rounds: Vec<FeedbackRound>,
+    train_returns: Vec<f64>,
+    rngs: [String; 3],
+    sampler: Option<SamplerState>,
+}
+
+/// The metadata key of [`Progress`] in a checkpoint.
+const PROGRESS_KEY: &str = "online.progress";
+
+/// Online preference learning one environment step at a time, deterministic from `seed` (the
+/// agent's own seed fixes its networks; see [`run_online`] for what a step does).
 ///
-/// Per environment step: a feedback round first when one is due (steps `random_steps + k ·
-/// feedback_every` while labels are left); then an action (uniform random for the first
-/// `random_steps` steps, else sampled from the policy; clamped to the action space and stored
-/// as executed); then, from step `random_steps` on, `updates_per_step` updates, each on a
-/// replay batch and a preference batch.
-/// Training episodes are reset with seeds drawn from the run's RNG; evaluations are
-/// deterministic and reset episode `i` with `cfg.eval_seed + i`.
+/// Between training episodes ([`OnlineLoop::at_episode_boundary`]) the whole state fits a
+/// checkpoint: the replay buffer, the labelled queries, the rounds, the counters and the RNG
+/// positions ([`OnlineLoop::save`]). A loop rebuilt from the same config, env and seed and
+/// [`OnlineLoop::restore`]d continues exactly as the original would have, because the next
+/// episode is reset with a seed drawn from the restored RNG; mid-episode the environment's own
+/// state is not saved, so a checkpoint must wait for the boundary.
+pub struct OnlineLoop<E: Env> {
+    cfg: OnlineConfig,
+    seed: u64,
+    env: E,
+    space: BoxSpace,
+    env_rng: Rng,
+    query_rng: Rng,
+    replay_rng: Rng,
+    replay: ReplayBuffer,
+    queries: Vec<Query>,
+    rounds: Vec<FeedbackRound>,
+    sampler: Option<Sampler>,
+    step: u64,
+    updates: u64,
+    episode: u64,
+    episode_return: f64,
+    episode_len: usize,
+    train_returns: Vec<f64>,
+    /// The current observation; `None` between episodes (the next step resets the env).
+    obs: Option<Vec<f32>>,
+}
+
+impl<E: Env> OnlineLoop<E> {
+    /// Validates `cfg` against the env and the agent's widths `(obs_dim, act_dim)`.
+    ///
+    /// Errors: an invalid config, an env whose widths differ from the agent's or whose
+    /// episodes are shorter than a segment.
+    pub fn new(env: E, agent_dims: (usize, usize), cfg: &OnlineConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
+        if (obs_dim, act_dim) != agent_dims {
+            return Err(IplError::shape(
+                "online env vs agent",
+                format!("obs/act widths {}/{}", agent_dims.0, agent_dims.1),
+                (obs_dim, act_dim),
+            ));
+        }
+        if env.max_episode_steps() < cfg.segment_len {
+            return Err(IplError::config(
+                "online.segment_len",
+                format!(
+                    "must not exceed the episode length {}, got {}",
+                    env.max_episode_steps(),
+                    cfg.segment_len
+                ),
+            ));
+        }
+        Ok(Self {
+            cfg: cfg.clone(),
+            seed,
+            space: env.action_space().clone(),
+            env,
+            env_rng: stream(seed, ENV_STREAM),
+            query_rng: stream(seed, QUERY_STREAM),
+            replay_rng: stream(seed, REPLAY_STREAM),
+            replay: ReplayBuffer::new(obs_dim, act_dim),
+            queries: Vec::new(),
+            rounds: Vec::new(),
+            sampler: None,
+            step: 0,
+            updates: 0,
+            episode: 0,
+            episode_return: 0.0,
+            episode_len: 0,
+            train_returns: Vec::new(),
+            obs: None,
+        })
+    }
+
+    /// Environment steps collected.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// Whether every step of the config has been made.
+    pub fn finished(&self) -> bool {
+        self.step >= self.cfg.total_steps
+    }
+
+    /// Gradient updates made.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Labels asked so far.
+    pub fn queries(&self) -> &[Query] {
+        &self.queries
+    }
+
+    /// Between training episodes: the state is whole in a checkpoint.
+    pub fn at_episode_boundary(&self) -> bool {
+        self.obs.is_none()
+    }
+
+    /// One environment step: the next episode's reset when the last one ended; a feedback round
+    /// when one is due (steps `random_steps + k · feedback_every` while labels are left); an
+    /// action (uniform random for the first `random_steps` steps, else a policy sample; clamped
+    /// to the action space and stored as executed); then, from step `random_steps` on,
+    /// `updates_per_step` updates, each on a replay batch and a preference batch.
+    pub fn step<A: OfflineRL + ?Sized>(&mut self, agent: &mut A) -> Result<StepReport> {
+        let cfg = &self.cfg;
+        let step = self.step;
+        let mut report = StepReport::default();
+        let obs = match self.obs.take() {
+            Some(o) => o,
+            None => self.env.reset(self.env_rng.gen())?,
+        };
+        if step >= cfg.random_steps
+            && (step - cfg.random_steps).is_multiple_of(cfg.feedback_every)
+            && self.queries.len() < cfg.max_feedback
+        {
+            let mut round = feedback_round(
+                agent,
+                &self.replay,
+                cfg,
+                self.rounds.len(),
+                step,
+                &mut self.query_rng,
+                &mut self.queries,
+            )?;
+            let data = preference_dataset(&self.replay, &self.queries, cfg.segment_len)?;
+            round.metrics = agent.feedback_added(&whole_buffer(&data, cfg.discount)?)?;
+            self.rounds.push(round.clone());
+            self.sampler = Some(self.sampler_over(data)?);
+            report.round = Some(round);
+        }
+
+        let mut action = if step < cfg.random_steps {
+            self.space.sample(&mut self.env_rng)
+        } else {
+            agent.act(&obs, false)?
+        };
+        self.space.clamp(&mut action);
+        let st = self.env.step(&action)?;
+        let discount = if st.terminated { 0.0 } else { cfg.discount };
+        let (reward, episode) = (st.reward as f32, self.episode);
+        self.replay
+            .push(&obs, &action, reward, &st.obs, discount, episode);
+        self.episode_return += st.reward;
+        self.episode_len += 1;
+        if st.terminated || st.truncated || self.episode_len >= self.env.max_episode_steps() {
+            self.train_returns.push(self.episode_return);
+            report.episode_return = Some(self.episode_return);
+            self.episode += 1;
+            (self.episode_return, self.episode_len) = (0.0, 0);
+        } else {
+            self.obs = Some(st.obs);
+        }
+
+        if step >= cfg.random_steps {
+            for _ in 0..cfg.updates_per_step {
+                let preference = self
+                    .sampler
+                    .as_mut()
+                    .and_then(|s| s.next_batch().preference);
+                let batch = Batch {
+                    replay: Some(self.replay.sample(&mut self.replay_rng, cfg.replay_batch)?),
+                    preference,
+                    rankings: None,
+                };
+                report.updates.push(agent.update(&batch)?);
+                self.updates += 1;
+            }
+        }
+        self.step += 1;
+        Ok(report)
+    }
+
+    /// The preference sampler over the buffer after round `self.rounds.len()`: its own seed per
+    /// round, so a restored loop rebuilds the same one.
+    fn sampler_over(&self, data: PreferenceDataset) -> Result<Sampler> {
+        let cfg = &self.cfg;
+        let sampler_cfg = SamplerConfig {
+            pref_batch: cfg.pref_batch,
+            replay_batch: cfg.replay_batch,
+            subsample: cfg.subsample,
+            discount: cfg.discount,
+        };
+        let seed = self.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(self.rounds.len() as u64));
+        Sampler::new(Some(data), None, sampler_cfg, seed)
+    }
+
+    /// Adds the loop's state to a checkpoint (the agent saves its own).
+    ///
+    /// Errors: [`IplError::InvalidConfig`] (field `online.checkpoint`) in the middle of an
+    /// episode ([`OnlineLoop::at_episode_boundary`]).
+    pub fn save(&self, w: &mut CheckpointWriter) -> Result<()> {
+        if !self.at_episode_boundary() {
+            return Err(IplError::config(
+                "online.checkpoint",
+                format!(
+                    "a checkpoint is taken between episodes; step {} is inside one",
+                    self.step
+                ),
+            ));
+        }
+        self.replay.save(w);
+        let progress = Progress {
+            step: self.step,
+            updates: self.updates,
+            episode: self.episode,
+            episode_return: self.episode_return,
+            episode_len: self.episode_len,
+            queries: self.queries.clone(),
+            rounds: self.rounds.clone(),
+            train_returns: self.train_returns.clone(),
+            rngs: [&self.env_rng, &self.query_rng, &self.replay_rng]
+                .map(|r| r.get_word_pos().to_string()),
+            sampler: self.sampler.as_ref().map(Sampler::state),
+        };
+        let json = serde_json::to_string(&progress)
+            .map_err(|e| IplError::config("online.checkpoint", e.to_string()))?;
+        w.meta(PROGRESS_KEY, json);
+        Ok(())
+    }
+
+    /// Moves a fresh loop (same config, env and seed) to the state [`OnlineLoop::save`] wrote.
+    pub fn restore(&mut self, r: &CheckpointReader) -> Result<()> {
+        let bad = |why: String| IplError::config("online.checkpoint", why);
+        let p: Progress = serde_json::from_str(r.meta(PROGRESS_KEY)?)
+            .map_err(|e| bad(format!("unreadable {PROGRESS_KEY}: {e}")))?;
+        let replay = ReplayBuffer::load(r, self.replay.obs_dim(), self.replay.act_dim())?;
+        if replay.len() as u64 != p.step {
+            return Err(bad(format!(
+                "{} replay transitions for {} steps",
+                replay.len(),
+                p.step
+            )));
+        }
+        let mut rngs = [
+            stream(self.seed, ENV_STREAM),
+            stream(self.seed, QUERY_STREAM),
+            stream(self.seed, REPLAY_STREAM),
+        ];
+        for (rng, pos) in rngs.iter_mut().zip(&p.rngs) {
+            let pos = pos
+                .parse::<u128>()
+                .map_err(|_| bad(format!("malformed RNG position {pos:?}")))?;
+            rng.set_word_pos(pos);
+        }
+        self.replay = replay;
+        self.queries = p.queries;
+        self.rounds = p.rounds;
+        let sampler = match &p.sampler {
+            Some(state) => {
+                // the round's sampler, rebuilt over the same buffer with the same seed
+                let data = preference_dataset(&self.replay, &self.queries, self.cfg.segment_len)?;
+                let mut sampler = self.sampler_over(data)?;
+                sampler.restore(state)?;
+                Some(sampler)
+            }
+            None => None,
+        };
+        self.sampler = sampler;
+        [self.env_rng, self.query_rng, self.replay_rng] = rngs;
+        (self.step, self.updates, self.episode) = (p.step, p.updates, p.episode);
+        (self.episode_return, self.episode_len) = (p.episode_return, p.episode_len);
+        self.train_returns = p.train_returns;
+        self.obs = None;
+        Ok(())
+    }
+
+    /// Everything the loop produced, with `final_eval` and the evaluations made along the way.
+    fn into_run(
+        self,
+        evals: Vec<(u64, EvalStats)>,
+        final_eval: EvalStats,
+        last: Metrics,
+    ) -> OnlineRun {
+        OnlineRun {
+            env_steps: self.step,
+            updates: self.updates,
+            queries_used: self.queries.len(),
+            rounds: self.rounds,
+            queries: self.queries,
+            evals,
+            final_eval,
+            train_returns: self.train_returns,
+            replay: self.replay,
+            last_metrics: last,
+        }
+    }
+}
+
+/// The whole preference buffer as one batch (what [`OfflineRL::feedback_added`] receives).
+fn whole_buffer(data: &PreferenceDataset, discount: f32) -> Result<ipl_core::PreferenceBatch> {
+    let all: Vec<usize> = (0..data.len()).collect();
+    data.segments(&all, 0, data.segment_len(), discount)
+}
+
+/// Runs online preference learning of `agent` on copies of `env` (one for training, one per
+/// evaluation episode), deterministically from `seed` ([`OnlineLoop`]), evaluating every
+/// `eval_every` steps and at the end (deterministic, episode `i` reset with
+/// `cfg.eval_seed + i`). Training episodes are reset with seeds drawn from the run's RNG.
 ///
 /// Errors: an invalid config, an env whose widths differ from the agent's or whose episodes
 /// are shorter than a segment, and anything the agent or the env reports.
@@ -97,150 +432,36 @@ pub fn run_online<A, E>(
     mut progress: impl FnMut(&OnlineProgress<'_>),
 ) -> Result<OnlineRun>
 where
-    A: OfflineRL + QueryScorer + ?Sized,
+    A: OfflineRL + ?Sized,
     E: Env + Clone,
 {
-    cfg.validate()?;
-    let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
-    if obs_dim != agent.obs_dim() || act_dim != agent.act_dim() {
-        return Err(IplError::shape(
-            "online env vs agent",
-            format!("obs/act widths {}/{}", agent.obs_dim(), agent.act_dim()),
-            (obs_dim, act_dim),
-        ));
-    }
-    if env.max_episode_steps() < cfg.segment_len {
-        return Err(IplError::config(
-            "online.segment_len",
-            format!(
-                "must not exceed the episode length {}, got {}",
-                env.max_episode_steps(),
-                cfg.segment_len
-            ),
-        ));
-    }
-    let mut train_env = env.clone();
+    let mut run = OnlineLoop::new(env.clone(), (agent.obs_dim(), agent.act_dim()), cfg, seed)?;
     let mut eval_envs = vec![env.clone(); cfg.eval_episodes];
-    let space = train_env.action_space().clone();
-    let (mut env_rng, mut query_rng, mut replay_rng) = (
-        stream(seed, ENV_STREAM),
-        stream(seed, QUERY_STREAM),
-        stream(seed, REPLAY_STREAM),
-    );
-    let mut replay = ReplayBuffer::new(obs_dim, act_dim);
-    let mut queries: Vec<Query> = Vec::new();
-    let mut rounds: Vec<FeedbackRound> = Vec::new();
-    let mut evals = Vec::new();
-    let mut train_returns = Vec::new();
-    let mut sampler: Option<Sampler> = None;
-    let mut last_metrics = Metrics::new();
-    let mut updates = 0u64;
-
-    let mut episode = 0u64;
-    let mut episode_return = 0f64;
-    let mut episode_len = 0usize;
-    let mut obs = train_env.reset(env_rng.gen())?;
-    for step in 0..cfg.total_steps {
-        // 1. A feedback round when one is due and labels are left.
-        let mut round_done = None;
-        let used = queries.len();
-        if step >= cfg.random_steps
-            && (step - cfg.random_steps).is_multiple_of(cfg.feedback_every)
-            && used < cfg.max_feedback
-        {
-            let round = feedback_round(
-                agent,
-                &replay,
-                cfg,
-                rounds.len(),
-                step,
-                &mut query_rng,
-                &mut queries,
-            )?;
-            let data = preference_dataset(&replay, &queries, cfg.segment_len)?;
-            let mut round = round;
-            round.metrics = agent.feedback_added(&data)?;
-            let sampler_cfg = SamplerConfig {
-                pref_batch: cfg.pref_batch,
-                replay_batch: cfg.replay_batch,
-                subsample: cfg.subsample,
-                discount: cfg.discount,
-            };
-            let sampler_seed =
-                seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(rounds.len() as u64 + 1));
-            sampler = Some(Sampler::new(Some(data), None, sampler_cfg, sampler_seed)?);
-            rounds.push(round);
-            round_done = rounds.last();
+    let (mut evals, mut last_metrics) = (Vec::new(), Metrics::new());
+    while !run.finished() {
+        let report = run.step(agent)?;
+        let step = run.steps();
+        if let Some(m) = report.updates.last() {
+            last_metrics = m.clone();
         }
-
-        // 2. One environment step.
-        let action = if step < cfg.random_steps {
-            space.sample(&mut env_rng)
-        } else {
-            agent.act(&obs, false)?
-        };
-        let mut action = action;
-        space.clamp(&mut action);
-        let st = train_env.step(&action)?;
-        let discount = if st.terminated { 0.0 } else { cfg.discount };
-        replay.push(&obs, &action, st.reward as f32, &st.obs, discount, episode);
-        episode_return += st.reward;
-        episode_len += 1;
-        if st.terminated || st.truncated || episode_len >= train_env.max_episode_steps() {
-            train_returns.push(episode_return);
-            episode += 1;
-            (episode_return, episode_len) = (0.0, 0);
-            obs = train_env.reset(env_rng.gen())?;
-        } else {
-            obs = st.obs;
-        }
-
-        // 3. `updates_per_step` updates, each on a fresh (replay batch, preference batch).
-        let mut updated = false;
-        if step >= cfg.random_steps {
-            for _ in 0..cfg.updates_per_step {
-                let preference = sampler.as_mut().and_then(|s| s.next_batch().preference);
-                let batch = Batch {
-                    replay: Some(replay.sample(&mut replay_rng, cfg.replay_batch)?),
-                    preference,
-                    rankings: None,
-                };
-                last_metrics = agent.update(&batch)?;
-                updates += 1;
-            }
-            updated = true;
-        }
-
-        // 4. Intermediate evaluation.
         let mut eval_done = None;
         if let Some(every) = cfg.eval_every {
-            if (step + 1) % every == 0 && step + 1 < cfg.total_steps {
+            if step % every == 0 && step < cfg.total_steps {
                 let stats = evaluate_policy(agent, &mut eval_envs, cfg)?;
-                evals.push((step + 1, stats));
+                evals.push((step, stats));
                 eval_done = evals.last().map(|(_, s)| s);
             }
         }
         progress(&OnlineProgress {
-            step: step + 1,
-            queries_used: queries.len(),
-            metrics: updated.then_some(&last_metrics),
-            round: round_done,
+            step,
+            queries_used: run.queries().len(),
+            metrics: report.updates.last(),
+            round: report.round.as_ref(),
             eval: eval_done,
         });
     }
     let final_eval = evaluate_policy(agent, &mut eval_envs, cfg)?;
-    Ok(OnlineRun {
-        env_steps: cfg.total_steps,
-        updates,
-        queries_used: queries.len(),
-        rounds,
-        queries,
-        evals,
-        final_eval,
-        train_returns,
-        replay,
-        last_metrics,
-    })
+    Ok(run.into_run(evals, final_eval, last_metrics))
 }
 
 /// The deterministic evaluation, every episode's copy stepped in lockstep (one batched actor

@@ -1,61 +1,15 @@
-//! Choosing and labelling queries: the [`QueryScorer`] an agent implements to rank candidate
-//! pairs, the disagreement score, and one feedback round (uniform, or the most disputed of a
-//! candidate pool), answered by the scripted teacher ([`teacher_label`]).
+//! Choosing and labelling queries: the disagreement score of the agent's pair logits
+//! ([`OfflineRL::preference_logits`]), and one feedback round (uniform, or the most disputed of
+//! a candidate pool), answered by the scripted teacher ([`teacher_label`]).
 
 use super::replay::ReplayBuffer;
-use ipl_algos::{InversePreference, OnlineConfig, OracleReward, RewardEnsemble, TwoPhase};
+use ipl_algos::OnlineConfig;
 use ipl_core::nn::Rng;
-use ipl_core::{
-    IplError, Metrics, OfflineRL, PreferenceBatch, PreferenceModel, Regularizer, Result,
-    ValueUpdate,
-};
+use ipl_core::{IplError, Metrics, OfflineRL, Result};
 use ipl_data::PreferenceDataset;
 use ipl_envs::teacher_label;
 use rand::Rng as _;
-
-/// What the online loop needs from an agent besides learning: scoring candidate queries, and
-/// (optionally) reacting to new labels.
-pub trait QueryScorer {
-    /// Each ensemble member's logit of `P(segment 2 preferred)` for the pairs of `pairs`
-    /// (labels are ignored): `(E, logits)` with `logits` row-major `[E, B]`.
-    fn query_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)>;
-
-    /// Called after every feedback round with the whole preference buffer. The default does
-    /// nothing; PEBBLE trains its reward ensemble here.
-    fn feedback_added(&mut self, feedback: &PreferenceDataset) -> Result<Metrics> {
-        let _ = feedback;
-        Ok(Metrics::new())
-    }
-}
-
-impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> QueryScorer
-    for InversePreference<V, P, R>
-{
-    /// The critic ensemble's implicit-reward logits ([`OfflineRL::preference_logits`]).
-    fn query_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        self.preference_logits(pairs)
-    }
-}
-
-impl<V: ValueUpdate + Clone> QueryScorer for TwoPhase<V, RewardEnsemble> {
-    /// The reward ensemble's logits ([`OfflineRL::preference_logits`]).
-    fn query_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        self.preference_logits(pairs)
-    }
-
-    /// Trains the reward ensemble on the whole buffer ([`RewardEnsemble::fit`]).
-    fn feedback_added(&mut self, feedback: &PreferenceDataset) -> Result<Metrics> {
-        self.reward_source_mut().fit(feedback)
-    }
-}
-
-impl<V: ValueUpdate + Clone> QueryScorer for TwoPhase<V, OracleReward> {
-    /// An oracle learner reads the true reward and has no use for labels: one member with
-    /// logit 0 everywhere, so a disagreement round keeps the first candidates (uniform).
-    fn query_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        Ok((1, vec![0.0; pairs.pairs()]))
-    }
-}
+use serde::{Deserialize, Serialize};
 
 /// The disagreement score of every query: the (population) standard deviation over the `E`
 /// members of `sigmoid(logit)`, for `logits` row-major `[E, B]` (docs/algorithm.md §4.3).
@@ -77,7 +31,7 @@ pub fn disagreement(members: usize, logits: &[f32]) -> Vec<f32> {
 }
 
 /// How a round chose its queries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum QueryMode {
     /// Uniform pairs of segments from the replay buffer.
     Uniform,
@@ -86,7 +40,7 @@ pub enum QueryMode {
 }
 
 /// One feedback round.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FeedbackRound {
     /// Environment steps collected when the round ran.
     pub step: u64,
@@ -105,7 +59,7 @@ pub struct FeedbackRound {
 }
 
 /// One labelled query: two segments of the replay buffer and the teacher's answer.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Query {
     /// Replay index of the first segment's first transition.
     pub start_1: usize,
@@ -122,7 +76,7 @@ pub struct Query {
 }
 
 /// Chooses, labels and records one round's queries.
-pub(super) fn feedback_round<A: QueryScorer + ?Sized>(
+pub(super) fn feedback_round<A: OfflineRL + ?Sized>(
     agent: &mut A,
     replay: &ReplayBuffer,
     cfg: &OnlineConfig,
@@ -170,7 +124,12 @@ pub(super) fn feedback_round<A: QueryScorer + ?Sized>(
         QueryMode::Uniform => (candidates, None, None),
         QueryMode::Disagreement => {
             let batch = replay.pairs(&candidates, len, vec![0.5; n_cand], cfg.discount)?;
-            let (members, logits) = agent.query_logits(&batch)?;
+            // an agent without a preference model (the true reward) has nothing to dispute:
+            // one member at logit 0 keeps the first candidates, a uniform draw
+            let (members, logits) = match agent.preference_logits(&batch) {
+                Err(IplError::Unsupported { .. }) => (1, vec![0.0; n_cand]),
+                scored => scored?,
+            };
             let scores = disagreement(members, &logits);
             if scores.len() != n_cand {
                 return Err(IplError::shape(

@@ -1,7 +1,7 @@
 //! The online loop's replay buffer: every transition collected, in order, with the episode it
 //! belongs to, so that query segments never cross an episode boundary.
 
-use ipl_core::nn::Rng;
+use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{IplError, PreferenceBatch, Result, Transitions};
 use ipl_envs::discounted_return;
 use ndarray::{Array1, Array2, Array3};
@@ -28,6 +28,16 @@ impl ReplayBuffer {
             act_dim,
             ..Self::default()
         }
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
     }
 
     /// Number of transitions.
@@ -76,6 +86,43 @@ impl ReplayBuffer {
         self.reward.push(reward);
         self.discount.push(discount);
         self.episode.push(episode);
+    }
+
+    /// Adds every transition to a checkpoint under `online.replay.*`.
+    pub fn save(&self, w: &mut CheckpointWriter) {
+        let n = self.len();
+        let (o, a) = (self.obs_dim, self.act_dim);
+        w.tensor("online.replay.obs", &[n, o], &self.obs);
+        w.tensor("online.replay.action", &[n, a], &self.action);
+        w.tensor("online.replay.next_obs", &[n, o], &self.next_obs);
+        w.tensor("online.replay.reward", &[n], &self.reward);
+        w.tensor("online.replay.discount", &[n], &self.discount);
+        // episode ids are exact in f32 below 2^24 (16.7M episodes)
+        let episode: Vec<f32> = self.episode.iter().map(|&e| e as f32).collect();
+        w.tensor("online.replay.episode", &[n], &episode);
+    }
+
+    /// The buffer [`ReplayBuffer::save`] wrote, for the given widths.
+    pub fn load(r: &CheckpointReader, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        let n = r.tensor_any("online.replay.reward")?.1.len();
+        let get = |name: &str, width: Option<usize>| -> Result<Vec<f32>> {
+            let shape: Vec<usize> = std::iter::once(n).chain(width).collect();
+            Ok(r.tensor(&format!("online.replay.{name}"), &shape)?.to_vec())
+        };
+        let episode = get("episode", None)?
+            .into_iter()
+            .map(|e| e as u64)
+            .collect();
+        Ok(Self {
+            obs_dim,
+            act_dim,
+            obs: get("obs", Some(obs_dim))?,
+            action: get("action", Some(act_dim))?,
+            next_obs: get("next_obs", Some(obs_dim))?,
+            reward: get("reward", None)?,
+            discount: get("discount", None)?,
+            episode,
+        })
     }
 
     /// Every start `i` of a window of `len` consecutive transitions inside one episode.

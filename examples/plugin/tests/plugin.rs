@@ -117,13 +117,9 @@ fn mean_q_passes_the_conformance_harness_with_every_learner() {
         let text =
             format!("[learner]\nname = \"{learner}\"\n[backend]\nname = \"meanq\"\nbeta = 3.0\n");
         let mut method: ipl::algos::MethodConfig = toml::from_str(&text).unwrap();
-        match &mut method.learner {
-            ipl::algos::LearnerConfig::Ipl { ipl, .. } => ipl.network.hidden = vec![16, 16],
-            ipl::algos::LearnerConfig::Mr { td, reward } => {
-                td.network.hidden = vec![16, 16];
-                reward.hidden = vec![16, 16];
-            }
-            ipl::algos::LearnerConfig::Oracle { td } => td.network.hidden = vec![16, 16],
+        method.learner.network_mut().hidden = vec![16, 16];
+        if let ipl::algos::LearnerConfig::Mr { reward, .. } = &mut method.learner {
+            reward.hidden = vec![16, 16];
         }
         ipl::testing::conformance(&method);
     }

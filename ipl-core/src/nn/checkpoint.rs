@@ -164,6 +164,21 @@ pub struct CheckpointReader {
     metadata: HashMap<String, String>,
 }
 
+impl CheckpointWriter {
+    /// Every tensor and metadata entry of `r` (the checksum is recomputed on write), to add to:
+    /// how a run adds its own state to an agent's checkpoint in one file.
+    pub fn from_checkpoint(r: &CheckpointReader) -> Self {
+        let mut w = Self::new();
+        for (name, (shape, values)) in &r.tensors {
+            w.tensor(name.clone(), shape, values);
+        }
+        for (k, v) in r.metadata.iter().filter(|(k, _)| *k != CHECKSUM_KEY) {
+            w.meta(k.clone(), v);
+        }
+        w
+    }
+}
+
 impl CheckpointReader {
     /// Reads and parses a safetensors file.
     pub fn open(path: &Path) -> Result<Self> {

@@ -1,0 +1,160 @@
+//! `ipl train` of an online run (`[data] source = "online"`): the loop of [`crate::online`] in
+//! a run directory, with the same logs, evaluations and checkpoints as an offline run. Steps are
+//! environment steps. A checkpoint holds the agent and the whole loop (replay buffer, queries,
+//! RNGs), taken at the first episode boundary at or after each evaluation, so `--resume`
+//! continues bit-identically from there.
+
+use super::config::{DataConfig, RunConfig};
+use super::run::{
+    checkpoint_meta, clear_outputs, finish, log_eval, log_window, open_run, read_window, run_meta,
+    save_checkpoint, save_checkpoint_with, truncate_csv, write_run_files, EvalRow, Evaluator,
+    RunSummary, TrainOptions, BEST_CKPT, EVAL_FILE, EVAL_SEED, LAST_CKPT, METRICS_FILE,
+};
+use super::tensorboard::EventWriter;
+use crate::online::OnlineLoop;
+use anyhow::{anyhow, bail, Context, Result};
+use ipl_core::nn::CheckpointReader;
+use ipl_core::{AgentInit, Env, Metrics, OfflineRL};
+use ipl_envs::EvalTask;
+
+/// Runs (or resumes) the online run `cfg` into `opts.out` with the agent `make` builds;
+/// `opts.stop_after` counts environment steps here.
+pub(super) fn train_online(
+    cfg: &RunConfig,
+    opts: &TrainOptions,
+    make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
+) -> Result<RunSummary> {
+    let DataConfig::Online { env, .. } = &cfg.data else {
+        bail!("not an online run: data.source is not \"online\"");
+    };
+    let (t, seed, dir) = (&cfg.train, cfg.train.seed, &opts.out);
+    let online = cfg
+        .online(EVAL_SEED)
+        .ok_or_else(|| anyhow!("not an online run"))?;
+    let last_path = dir.join(LAST_CKPT);
+    let (resolved, resuming) = open_run(cfg, opts)?;
+    let train_env = EvalTask::parse(env, cfg.eval.horizon)?
+        .make(seed)
+        .with_context(|| format!("data.env {env:?}"))?;
+    let init = AgentInit {
+        obs_dim: train_env.obs_dim(),
+        act_dim: train_env.act_dim(),
+        seed,
+    };
+    let mut evaluator = cfg
+        .eval_task()?
+        .map(|task| Evaluator::new(task, cfg.eval.lanes, t.eval_episodes, seed))
+        .transpose()?;
+    if let Some(e) = &evaluator {
+        e.check_widths(init.obs_dim, init.act_dim)?;
+    }
+    let mut agent = make(init)?;
+    let mut run = OnlineLoop::new(train_env, (agent.obs_dim(), agent.act_dim()), &online, seed)?;
+    write_run_files(dir, &resolved)?;
+
+    let (mut best, mut window_n, mut window) = (None, 0u64, Metrics::new());
+    if resuming {
+        agent.load(&last_path)?;
+        let meta = checkpoint_meta(&last_path)?;
+        best = meta.get("best_score").and_then(|s| s.parse().ok());
+        (window_n, window) = read_window(&meta)?;
+        let steps: u64 = meta
+            .get("steps")
+            .ok_or_else(|| anyhow!("{}: missing run.steps", last_path.display()))?
+            .parse()?;
+        if steps >= t.steps {
+            return finish(dir, steps, t.steps, None, best);
+        }
+        run.restore(&CheckpointReader::open(&last_path)?)
+            .with_context(|| format!("resuming {}", last_path.display()))?;
+    } else {
+        clear_outputs(dir);
+    }
+    // rows logged after the checkpoint are made again
+    truncate_csv(&dir.join(METRICS_FILE), run.steps() + 1)?;
+    truncate_csv(&dir.join(EVAL_FILE), run.steps() + 1)?;
+    let mut tb = EventWriter::create(&dir.join("tb"))?;
+    let mut last_eval: Option<EvalRow> = None;
+    let mut scored = Scored {
+        evaluator: evaluator.as_mut(),
+        dir,
+        best: &mut best,
+    };
+    if !resuming {
+        last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
+    }
+    // a checkpoint is due from the last evaluation until the next episode boundary
+    let mut due = !resuming;
+    loop {
+        if due && run.at_episode_boundary() {
+            tb.flush()?;
+            let mut m = run_meta(*scored.best, &window, window_n);
+            m.push(("steps", run.steps().to_string()));
+            save_checkpoint_with(agent.as_ref(), &last_path, &m, |w| run.save(w))?;
+            due = false;
+            if opts.stop_after.is_some_and(|k| run.steps() >= k) {
+                return Ok(RunSummary {
+                    updates: run.steps(),
+                    finished: false,
+                    last_eval,
+                    best_score: *scored.best,
+                });
+            }
+        }
+        if run.finished() {
+            break;
+        }
+        let report = run.step(agent.as_mut())?;
+        for m in &report.updates {
+            for (k, v) in m {
+                *window.entry(k.clone()).or_default() += v;
+            }
+            window_n += 1;
+        }
+        let step = run.steps();
+        if (step.is_multiple_of(t.log_every) || step == t.steps) && window_n > 0 {
+            log_window(dir, &mut tb, step, &mut window, &mut window_n)?;
+        }
+        if step.is_multiple_of(t.eval_every) || step == t.steps {
+            last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
+            due = step < t.steps;
+        }
+    }
+    tb.flush()?;
+    let best = *scored.best;
+    // the final agent, for `ipl eval` (the loop may stand mid-episode: the run is over)
+    let mut m = run_meta(best, &window, window_n);
+    m.push(("steps", run.steps().to_string()));
+    save_checkpoint(agent.as_ref(), &last_path, &m)?;
+    finish(dir, run.steps(), t.steps, last_eval, best)
+}
+
+/// Evaluations of a run, with the best score and its checkpoint.
+struct Scored<'a> {
+    evaluator: Option<&'a mut Evaluator>,
+    dir: &'a std::path::Path,
+    best: &'a mut Option<f64>,
+}
+
+impl Scored<'_> {
+    /// Evaluates the agent after `run.steps()` steps (nothing without an evaluation task),
+    /// logs the row and keeps `best.safetensors`.
+    fn evaluate(
+        &mut self,
+        agent: &mut Box<dyn OfflineRL + Send>,
+        run: &OnlineLoop<Box<dyn Env>>,
+        tb: &mut EventWriter,
+    ) -> Result<Option<EvalRow>> {
+        let Some(evaluator) = self.evaluator.as_deref_mut() else {
+            return Ok(None);
+        };
+        let e = evaluator.run(agent.as_mut(), run.steps())?;
+        log_eval(self.dir, tb, &e, run.updates())?;
+        if self.best.is_none_or(|b| e.score_mean > b) {
+            *self.best = Some(e.score_mean);
+            let meta = run_meta(*self.best, &Metrics::new(), 0);
+            save_checkpoint(agent.as_ref(), &self.dir.join(BEST_CKPT), &meta)?;
+        }
+        Ok(Some(e))
+    }
+}
