@@ -33,7 +33,11 @@ mkdir -p /etc/munge /var/lib/munge /var/log/munge /run/munge
 [[ -s /etc/munge/munge.key ]] || dd if=/dev/urandom of=/etc/munge/munge.key bs=1024 count=1 2>/dev/null
 chown -R munge:munge /etc/munge /var/lib/munge /var/log/munge /run/munge
 chmod 0400 /etc/munge/munge.key
-pgrep -x munged >/dev/null || runuser -u munge -- munged
+started_munge=""
+if ! pgrep -x munged >/dev/null; then
+    runuser -u munge -- munged
+    started_munge=1
+fi
 
 echo "== slurm.conf for node $host"
 conf_dir=/etc/slurm
@@ -67,6 +71,7 @@ stop() {
     scancel --user root >/dev/null 2>&1 || true
     [[ -f "$work/slurmd.pid" ]] && kill "$(cat "$work/slurmd.pid")" 2>/dev/null || true
     [[ -f "$work/slurmctld.pid" ]] && kill "$(cat "$work/slurmctld.pid")" 2>/dev/null || true
+    [[ -n "$started_munge" ]] && pkill -x munged 2>/dev/null || true
 }
 trap stop EXIT
 echo "== slurmctld, slurmd"
@@ -98,6 +103,7 @@ while [[ -z "$requeued" ]]; do
             && squeue -h -j "${job}_$i" -t RUNNING | grep -q .; then
             scontrol requeue "${job}_$i"
             requeued="$i ($dir)"
+            requeued_dir="$dir"
             break
         fi
     done
@@ -131,5 +137,9 @@ while IFS= read -r done_file; do
 done < <(find "$work/slurm-runs" -name done.json | sort)
 echo "$runs runs compared; requeued: $requeued"
 [[ "$runs" -gt 0 ]] || status=1
+# the requeued run started twice (one TensorBoard file per start) and resumed the second time
+starts=$(find "$requeued_dir/tb" -name 'events.out.tfevents.*' | wc -l)
+echo "the requeued run started $starts times"
+[[ "$starts" -ge 2 ]] || { echo "the requeued run did not start again" >&2; status=1; }
 [[ "$status" == 0 ]] && echo "OK: every run under SLURM (one requeued mid-run) equals its local run"
 exit "$status"

@@ -90,17 +90,21 @@ pub fn random_batch_shaped(
 pub fn checkpoint_tensors(agent: &dyn OfflineRL) -> BTreeMap<String, Vec<f32>> {
     let path = scratch_path();
     agent.save(&path).expect("the agent saves a checkpoint");
-    let r = CheckpointReader::open(&path).expect("the checkpoint reads back");
-    let tensors = r
-        .names()
+    let tensors = checkpoint_file(&path);
+    let _ = std::fs::remove_file(&path);
+    tensors
+}
+
+/// Every tensor of the checkpoint file `path` by name (to compare two runs' checkpoints).
+pub fn checkpoint_file(path: &std::path::Path) -> BTreeMap<String, Vec<f32>> {
+    let r = CheckpointReader::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    r.names()
         .into_iter()
         .map(|n| {
             let values = r.tensor_any(n).expect("a listed tensor reads").1.to_vec();
             (n.to_string(), values)
         })
-        .collect();
-    let _ = std::fs::remove_file(&path);
-    tensors
+        .collect()
 }
 
 /// A fresh file name in the system's temporary folder.

@@ -79,6 +79,37 @@ fn overrides_apply_and_unknown_keys_suggest_the_nearest() {
 }
 
 #[test]
+fn config_errors_point_into_the_users_own_file_or_name_the_override() {
+    // a typo on line 5 of the user's file (with and without overrides)
+    let text = std::fs::read_to_string(PRESET).unwrap();
+    let (line, _) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| l.starts_with("lambda"))
+        .unwrap();
+    let typo = text.replacen("lambda = ", "lamda = ", 1);
+    for sets in [vec![], tiny(&[])] {
+        let msg = format!("{:#}", config::parse(&typo, &sets).unwrap_err());
+        assert!(
+            msg.contains(&format!("line {}", line + 1))
+                && msg.contains("lamda = 0.5")
+                && msg.contains("did you mean `lambda`?"),
+            "{msg}"
+        );
+    }
+    // an error only an override brings in is shown as that override, not as a line
+    let msg = format!(
+        "{:#}",
+        config::parse(&text, &["train.step=3".to_string()]).unwrap_err()
+    );
+    assert!(
+        msg.contains("--set train.step=3") && msg.contains("did you mean `steps`?"),
+        "{msg}"
+    );
+    assert!(!msg.contains("line "), "{msg}");
+}
+
+#[test]
 fn a_run_writes_config_git_logs_evals_and_checkpoints() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
@@ -341,6 +372,37 @@ fn the_binary_trains_evaluates_and_reports() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("missing data file /nonexistent/p.npz"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_symlink_loop_or_a_config_that_is_not_utf8_is_named_as_what_it_is() {
+    let tmp = tempfile::tempdir().unwrap();
+    let looped = tmp.path().join("loop.npz");
+    std::os::unix::fs::symlink(&looped, &looped).unwrap();
+    let set = format!("data={{ source = \"files\", preferences = {looped:?} }}");
+    let cfg = config::load(Path::new(PRESET), &tiny(&[&set])).unwrap();
+    let err = format!(
+        "{:#}",
+        run::train(&cfg, &opts(&tmp.path().join("r"))).unwrap_err()
+    );
+    assert!(
+        err.contains("cannot be read") && err.contains("symbolic links"),
+        "{err}"
+    );
+    // a run directory whose config.toml was overwritten with bytes that are not text
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let out = tmp.path().join("run");
+    run::train(&cfg, &opts(&out)).unwrap();
+    std::fs::write(out.join(run::CONFIG_FILE), [0xff, 0xfe, 0x00]).unwrap();
+    let resume = TrainOptions {
+        resume: true,
+        ..opts(&out)
+    };
+    let err = format!("{:#}", run::train(&cfg, &resume).unwrap_err());
+    assert!(
+        err.contains("config.toml") && err.contains("UTF-8"),
         "{err}"
     );
 }

@@ -286,40 +286,27 @@ fn bad_batches_are_errors_not_nan() {
 
 #[test]
 fn invalid_hyper_parameters_are_rejected_before_training() {
+    const SMALL: AgentInit = AgentInit {
+        obs_dim: 4,
+        act_dim: 2,
+        seed: 0,
+    };
     let bad_lambda = IplConfig {
         lambda: -0.1,
         ..IplConfig::default()
     };
-    let err = ipl_iql(
-        bad_lambda,
-        IqlConfig::default(),
-        None,
-        AgentInit {
-            obs_dim: 4,
-            act_dim: 2,
-            seed: 0,
-        },
-    )
-    .unwrap_err()
-    .to_string();
+    let err = ipl_iql(bad_lambda, IqlConfig::default(), None, SMALL)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("ipl.lambda"), "{err}");
     for tau in [0.0, 1.0, 1.5] {
         let iql = IqlConfig {
             expectile: tau,
             ..IqlConfig::default()
         };
-        let err = ipl_iql(
-            IplConfig::default(),
-            iql,
-            None,
-            AgentInit {
-                obs_dim: 4,
-                act_dim: 2,
-                seed: 0,
-            },
-        )
-        .unwrap_err()
-        .to_string();
+        let err = ipl_iql(IplConfig::default(), iql, None, SMALL)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("iql.expectile"), "{err}");
     }
     let clip_without_lambda = IplConfig {
@@ -327,49 +314,20 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
         target_clipping: true,
         ..IplConfig::default()
     };
-    assert!(ipl_iql(
-        clip_without_lambda,
-        IqlConfig::default(),
-        None,
-        AgentInit {
-            obs_dim: 4,
-            act_dim: 2,
-            seed: 0
-        }
-    )
-    .is_err());
+    assert!(ipl_iql(clip_without_lambda, IqlConfig::default(), None, SMALL).is_err());
     let no_layers = IplConfig {
         network: net(vec![]),
         ..IplConfig::default()
     };
-    assert!(ipl_iql(
-        no_layers,
-        IqlConfig::default(),
-        None,
-        AgentInit {
-            obs_dim: 4,
-            act_dim: 2,
-            seed: 0
-        }
-    )
-    .unwrap_err()
-    .to_string()
-    .contains("network.hidden"));
+    assert!(ipl_iql(no_layers, IqlConfig::default(), None, SMALL)
+        .unwrap_err()
+        .to_string()
+        .contains("network.hidden"));
     let bad_weight = IplConfig {
         policy_replay_weight: Some(1.5),
         ..IplConfig::default()
     };
-    assert!(ipl_iql(
-        bad_weight,
-        IqlConfig::default(),
-        None,
-        AgentInit {
-            obs_dim: 4,
-            act_dim: 2,
-            seed: 0
-        }
-    )
-    .is_err());
+    assert!(ipl_iql(bad_weight, IqlConfig::default(), None, SMALL).is_err());
     let unknown = serde_json::from_str::<IplConfig>(r#"{"lambda": 0.5, "lamda": 1.0}"#);
     assert!(unknown.unwrap_err().to_string().contains("lamda"));
 }

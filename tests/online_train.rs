@@ -4,6 +4,7 @@
 
 use ipl::experiment::config;
 use ipl::experiment::run::{self, TrainOptions};
+use ipl::testing::checkpoint_file;
 use std::path::{Path, PathBuf};
 
 /// A preset shrunk to seconds: 400 environment steps, rounds every 100, evaluations at steps
@@ -26,18 +27,6 @@ fn tiny(preset: &str, learner_net: &str) -> config::RunConfig {
     .map(|s| s.to_string())
     .collect();
     config::load(Path::new(preset), &sets).unwrap()
-}
-
-fn tensors(path: &Path) -> Vec<(String, Vec<u8>)> {
-    let bytes = std::fs::read(path).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let mut t: Vec<(String, Vec<u8>)> = st
-        .tensors()
-        .into_iter()
-        .map(|(n, v)| (n, v.data().to_vec()))
-        .collect();
-    t.sort();
-    t
 }
 
 fn opts(out: PathBuf) -> TrainOptions {
@@ -70,8 +59,8 @@ fn stopped_and_resumed_equals_uninterrupted(cfg: &config::RunConfig) {
     };
     assert!(run::train(cfg, &resumed).unwrap().finished);
     assert_eq!(
-        tensors(&whole.join(run::LAST_CKPT)),
-        tensors(&split.join(run::LAST_CKPT)),
+        checkpoint_file(&whole.join(run::LAST_CKPT)),
+        checkpoint_file(&split.join(run::LAST_CKPT)),
         "{}: final agent after a resume",
         cfg.label()
     );

@@ -6,7 +6,6 @@ use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
 use ipl::builtin::{evaluate_agent, BuiltinData};
-use ipl::core::nn::CheckpointReader;
 use ipl::core::{
     AgentInit, Batch, BradleyTerry, IplError, OfflineRL, PlackettLuce, PreferenceBatch,
     PreferenceModel, RankingBatch, Transitions, L2,
@@ -296,14 +295,7 @@ fn rankings_from_a_file_train_checkpoint_and_resume_through_ipl_train() {
         ..opts(split.clone())
     };
     assert!(run::train(&cfg, &resumed).unwrap().finished);
-    let tensors = |dir: &Path| {
-        let r = CheckpointReader::open(&dir.join(run::LAST_CKPT)).unwrap();
-        let names: Vec<String> = r.names().into_iter().map(str::to_string).collect();
-        names
-            .into_iter()
-            .map(|n| (r.tensor_any(&n).unwrap().1.to_vec(), n))
-            .collect::<Vec<_>>()
-    };
+    let tensors = |dir: &Path| ipl::testing::checkpoint_file(&dir.join(run::LAST_CKPT));
     assert_eq!(tensors(&whole), tensors(&split), "resume is bit-identical");
     // the ranking loss is what trained: its own accuracy metric is logged
     let metrics = std::fs::read_to_string(whole.join(run::METRICS_FILE)).unwrap();

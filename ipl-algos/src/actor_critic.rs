@@ -42,7 +42,10 @@ impl ActorCritic {
         if obs_dim == 0 || act_dim == 0 {
             return Err(IplError::config(
                 "spaces",
-                format!("obs_dim and act_dim must be positive, got {obs_dim}/{act_dim}"),
+                format!(
+                    "obs_dim and act_dim must be positive (no learner takes 0-wide \
+                     observations or actions), got {obs_dim}/{act_dim}"
+                ),
             ));
         }
         let dev = Cpu::default();

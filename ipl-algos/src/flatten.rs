@@ -1,6 +1,6 @@
 //! Turns a [`Batch`](ipl_core::Batch) into the flat, row-major transition arrays one update works on.
 
-use ipl_core::{Layout, PreferenceBatch, RankingBatch, Transitions};
+use ipl_core::{IplError, Layout, PreferenceBatch, RankingBatch, Result, StepData, Transitions};
 use ndarray::{s, Array3, Array4};
 
 /// One update's transitions in [`Layout`] order: segment 1 of every pair, segment 2 of every
@@ -29,6 +29,31 @@ impl Flat {
     /// `[s, a]` rows `[N, obs_dim + act_dim]`: the critics' input.
     pub fn obs_action(&self) -> Vec<f32> {
         concat_rows(&self.obs, self.obs_dim, &self.action, self.act_dim)
+    }
+
+    /// A shape error naming `what` unless the rows have the widths `(obs_dim, act_dim)`.
+    pub fn check_widths(&self, what: &str, obs_dim: usize, act_dim: usize) -> Result<()> {
+        if (self.obs_dim, self.act_dim) != (obs_dim, act_dim) {
+            return Err(IplError::shape(
+                what,
+                format!("obs/act widths {obs_dim}/{act_dim}"),
+                (self.obs_dim, self.act_dim),
+            ));
+        }
+        Ok(())
+    }
+
+    /// What a backend sees of these transitions, with the target-critic minimum `q_target`.
+    pub fn step_data<'a>(&'a self, q_target: &'a [f32]) -> StepData<'a> {
+        StepData {
+            obs: &self.obs,
+            action: &self.action,
+            next_obs: &self.next_obs,
+            discount: &self.discount,
+            layout: self.layout,
+            q_target,
+            q_online: None,
+        }
     }
 }
 

@@ -144,28 +144,14 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     flat: &Flat,
     objective: impl FnOnce(T2<GradTape>, &Layout) -> Result<(T0<GradTape>, Metrics)>,
 ) -> Result<Metrics> {
-    if flat.obs_dim != ac.obs_dim() || flat.act_dim != ac.act_dim() {
-        return Err(IplError::shape(
-            "batch",
-            format!("obs/act widths {}/{}", ac.obs_dim(), ac.act_dim()),
-            (flat.obs_dim, flat.act_dim),
-        ));
-    }
+    flat.check_widths("batch", ac.obs_dim(), ac.act_dim())?;
     let (n, e, layout) = (flat.layout.len(), ac.critic.ensemble(), flat.layout);
     let sa = flat.obs_action();
 
     // 1. q̂(s, a) = min_e Q̄_e(s, a): the value target and the advantage, from the targets
     //    before anything moves.
     let q_target = ac.target_min(&sa, n)?;
-    let step = StepData {
-        obs: &flat.obs,
-        action: &flat.action,
-        next_obs: &flat.next_obs,
-        discount: &flat.discount,
-        layout,
-        q_target: &q_target,
-        q_online: None,
-    };
+    let step = flat.step_data(&q_target);
 
     // 2. The backend's value step (IQL: expectile regression of V on q̂).
     let value = {
@@ -335,25 +321,11 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
     fn preference_logits(&mut self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
         pairs.validate()?;
         let flat = flatten(Some(pairs), None);
-        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
-            return Err(IplError::shape(
-                "preference pairs",
-                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
-                (flat.obs_dim, flat.act_dim),
-            ));
-        }
+        flat.check_widths("preference pairs", self.ac.obs_dim(), self.ac.act_dim())?;
         let (n, e, layout) = (flat.layout.len(), self.ac.critic.ensemble(), flat.layout);
         let sa = flat.obs_action();
         let q_target = self.ac.target_min(&sa, n)?;
-        let step = StepData {
-            obs: &flat.obs,
-            action: &flat.action,
-            next_obs: &flat.next_obs,
-            discount: &flat.discount,
-            layout,
-            q_target: &q_target,
-            q_online: None,
-        };
+        let step = flat.step_data(&q_target);
         let mut v_next = {
             let (nets, rng) = self.ac.nets_rng();
             self.backend.target_value(&step, &nets, rng)?

@@ -175,28 +175,14 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
                 return Err(IplError::config("batch", "needs replay or preference data"))
             }
         };
-        if flat.obs_dim != self.ac.obs_dim() || flat.act_dim != self.ac.act_dim() {
-            return Err(IplError::shape(
-                "batch",
-                format!("obs/act widths {}/{}", self.ac.obs_dim(), self.ac.act_dim()),
-                (flat.obs_dim, flat.act_dim),
-            ));
-        }
+        flat.check_widths("batch", self.ac.obs_dim(), self.ac.act_dim())?;
         let n = flat.layout.len();
         let sa = flat.obs_action();
         let reward = self.reward.rewards(&flat, &sa)?;
 
         // 1. Value step against the target-critic minimum.
         let q_target = self.ac.target_min(&sa, n)?;
-        let step = StepData {
-            obs: &flat.obs,
-            action: &flat.action,
-            next_obs: &flat.next_obs,
-            discount: &flat.discount,
-            layout: flat.layout,
-            q_target: &q_target,
-            q_online: None,
-        };
+        let step = flat.step_data(&q_target);
         let value = {
             let (nets, rng) = self.ac.nets_rng();
             self.backend.update_value(&step, &nets, rng)?

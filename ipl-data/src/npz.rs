@@ -7,7 +7,7 @@ use crate::preference::{check_parts, PreferenceDataset, ACTION_CLIP};
 use crate::ranking::RankingDataset;
 use crate::transitions::TransitionDataset;
 use ipl_core::{IplError, Result};
-use ndarray::{Array1, Array2, Array3, Array4, ArrayD, Ix1, Ix2, Ix3, Ix4};
+use ndarray::{Array, Array2, ArrayD, Ix1, Ix2, Ix3, Ix4};
 use ndarray_npy::{NpzReader, NpzWriter, ReadNpyError, ReadNpzError};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, Write};
@@ -141,24 +141,19 @@ fn read_float_array<R: Read + Seek>(
 
 /// Checks the rank before converting, so that a 2-D `label` or a 2-D `obs_1` is reported with
 /// the shape the field should have rather than as a generic dimensionality error.
-fn into_rank3(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<Array3<f32>> {
+fn into_rank<D: ndarray::Dimension, T>(
+    path: &Path,
+    key: &str,
+    expected: &str,
+    a: ArrayD<T>,
+) -> Result<Array<T, D>> {
     let shape = a.shape().to_vec();
-    a.into_dimensionality::<Ix3>().map_err(|_| {
+    let rank = D::NDIM.unwrap_or(shape.len());
+    a.into_dimensionality::<D>().map_err(|_| {
         format_error(
             path,
             key,
-            format!("expected a 3-D array {expected}, found shape {shape:?}"),
-        )
-    })
-}
-
-fn into_rank1(path: &Path, key: &str, a: ArrayD<f32>) -> Result<Array1<f32>> {
-    let shape = a.shape().to_vec();
-    a.into_dimensionality::<Ix1>().map_err(|_| {
-        format_error(
-            path,
-            key,
-            format!("expected a 1-D array [N], found shape {shape:?}"),
+            format!("expected a {rank}-D array {expected}, found shape {shape:?}"),
         )
     })
 }
@@ -205,15 +200,15 @@ pub fn read_preferences_npz(path: impl AsRef<Path>) -> Result<PreferenceDataset>
     }
 
     let obs_1 = read_float_array(&mut npz, path, "obs_1")?;
-    let obs_1 = into_rank3(path, "obs_1", "[N, L, obs_dim]", obs_1)?;
+    let obs_1 = into_rank::<Ix3, _>(path, "obs_1", "[N, L, obs_dim]", obs_1)?;
     let obs_2 = read_float_array(&mut npz, path, "obs_2")?;
-    let obs_2 = into_rank3(path, "obs_2", "[N, L, obs_dim]", obs_2)?;
+    let obs_2 = into_rank::<Ix3, _>(path, "obs_2", "[N, L, obs_dim]", obs_2)?;
     let action_1 = read_float_array(&mut npz, path, "action_1")?;
-    let mut action_1 = into_rank3(path, "action_1", "[N, L, act_dim]", action_1)?;
+    let mut action_1 = into_rank::<Ix3, _>(path, "action_1", "[N, L, act_dim]", action_1)?;
     let action_2 = read_float_array(&mut npz, path, "action_2")?;
-    let mut action_2 = into_rank3(path, "action_2", "[N, L, act_dim]", action_2)?;
+    let mut action_2 = into_rank::<Ix3, _>(path, "action_2", "[N, L, act_dim]", action_2)?;
     let label = read_float_array(&mut npz, path, "label")?;
-    let label = into_rank1(path, "label", label)?;
+    let label = into_rank::<Ix1, _>(path, "label", "[N]", label)?;
 
     check_parts(&obs_1, &action_1, &obs_2, &action_2, &label)
         .map_err(|v| format_error(path, v.field(), v.reason()))?;
@@ -233,27 +228,41 @@ pub fn read_preferences_npz(path: impl AsRef<Path>) -> Result<PreferenceDataset>
 /// Errors: [`IplError::Io`] when the file cannot be created or flushed; [`IplError::Format`]
 /// naming the array being written when the archive cannot be written.
 pub fn write_preferences_npz(path: impl AsRef<Path>, data: &PreferenceDataset) -> Result<()> {
-    let path = path.as_ref();
+    write_npz(path.as_ref(), |npz| {
+        for (key, array) in [
+            ("obs_1", data.obs_1()),
+            ("obs_2", data.obs_2()),
+            ("action_1", data.action_1()),
+            ("action_2", data.action_2()),
+        ] {
+            npz.add_array(key, array).map_err(|e| (key, e))?;
+        }
+        npz.add_array("label", data.label())
+            .map_err(|e| ("label", e))
+    })
+}
+
+/// The field that failed and why, while an archive is written.
+type AddFailed = (&'static str, ndarray_npy::WriteNpzError);
+
+/// Writes a compressed `.npz` whose arrays `add` puts in, then flushes it.
+///
+/// Errors: [`IplError::Io`] when the file cannot be created or flushed; [`IplError::Format`]
+/// naming the array being written when the archive cannot be written.
+fn write_npz(
+    path: &Path,
+    add: impl FnOnce(&mut NpzWriter<BufWriter<File>>) -> std::result::Result<(), AddFailed>,
+) -> Result<()> {
     let io_error = |source| IplError::Io {
         path: PathBuf::from(path),
         source,
     };
     let file = File::create(path).map_err(io_error)?;
     let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
-    let write_failed =
-        |field: &str, e: ndarray_npy::WriteNpzError| format_error(path, field, e.to_string());
-    for (key, array) in [
-        ("obs_1", data.obs_1()),
-        ("obs_2", data.obs_2()),
-        ("action_1", data.action_1()),
-        ("action_2", data.action_2()),
-    ] {
-        npz.add_array(key, array)
-            .map_err(|e| write_failed(key, e))?;
-    }
-    npz.add_array("label", data.label())
-        .map_err(|e| write_failed("label", e))?;
-    let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
+    add(&mut npz).map_err(|(field, e)| format_error(path, field, e.to_string()))?;
+    let mut writer = npz
+        .finish()
+        .map_err(|e| format_error(path, "-", e.to_string()))?;
     writer.flush().map_err(io_error)?;
     Ok(())
 }
@@ -290,15 +299,24 @@ pub fn npz_keys(path: impl AsRef<Path>) -> Result<Vec<String>> {
         .map_err(|e| format_error(path, "-", format!("cannot list the arrays: {e}")))
 }
 
-fn into_rank2(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<Array2<f32>> {
-    let shape = a.shape().to_vec();
-    a.into_dimensionality::<Ix2>().map_err(|_| {
-        format_error(
+/// Opens an `.npz` whose declared sizes fit the budget and that holds every array of `keys`
+/// (else an error listing the keys it does hold).
+fn open_with_keys(path: &Path, keys: &[&str]) -> Result<NpzReader<BufReader<File>>> {
+    check_declared_sizes(path)?;
+    let names = npz_keys(path)?;
+    if let Some(missing) = keys.iter().find(|k| !names.iter().any(|n| n == *k)) {
+        return Err(format_error(
             path,
-            key,
-            format!("expected a 2-D array {expected}, found shape {shape:?}"),
-        )
-    })
+            missing,
+            format!("missing array; expected keys {keys:?}, the file holds {names:?}"),
+        ));
+    }
+    let file = File::open(path).map_err(|source| IplError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    NpzReader::new(BufReader::new(file))
+        .map_err(|e| format_error(path, "-", format!("not a readable npz archive: {e}")))
 }
 
 /// Loads a transition dataset from an `.npz` with [`TRANSITION_KEYS`] (as written by
@@ -310,34 +328,17 @@ fn into_rank2(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<
 /// non-finite value, a discount outside `[0, 1]` or an empty dataset.
 pub fn read_transitions_npz(path: impl AsRef<Path>) -> Result<TransitionDataset> {
     let path = path.as_ref();
-    check_declared_sizes(path)?;
-    let names = npz_keys(path)?;
-    if let Some(missing) = TRANSITION_KEYS
-        .iter()
-        .find(|k| !names.iter().any(|n| n == *k))
-    {
-        return Err(format_error(
-            path,
-            missing,
-            format!("missing array; expected keys {TRANSITION_KEYS:?}, the file holds {names:?}"),
-        ));
-    }
-    let file = File::open(path).map_err(|source| IplError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut npz = NpzReader::new(BufReader::new(file))
-        .map_err(|e| format_error(path, "-", format!("not a readable npz archive: {e}")))?;
+    let mut npz = open_with_keys(path, &TRANSITION_KEYS)?;
     let obs = read_float_array(&mut npz, path, "obs")?;
-    let obs = into_rank2(path, "obs", "[N, obs_dim]", obs)?;
+    let obs = into_rank::<Ix2, _>(path, "obs", "[N, obs_dim]", obs)?;
     let action = read_float_array(&mut npz, path, "action")?;
-    let action = into_rank2(path, "action", "[N, act_dim]", action)?;
+    let action = into_rank::<Ix2, _>(path, "action", "[N, act_dim]", action)?;
     let next_obs = read_float_array(&mut npz, path, "next_obs")?;
-    let next_obs = into_rank2(path, "next_obs", "[N, obs_dim]", next_obs)?;
+    let next_obs = into_rank::<Ix2, _>(path, "next_obs", "[N, obs_dim]", next_obs)?;
     let reward = read_float_array(&mut npz, path, "reward")?;
-    let reward = into_rank1(path, "reward", reward)?;
+    let reward = into_rank::<Ix1, _>(path, "reward", "[N]", reward)?;
     let discount = read_float_array(&mut npz, path, "discount")?;
-    let discount = into_rank1(path, "discount", discount)?;
+    let discount = into_rank::<Ix1, _>(path, "discount", "[N]", discount)?;
     TransitionDataset::new(obs, action, next_obs, discount, reward).map_err(|e| in_file(path, e))
 }
 
@@ -372,47 +373,25 @@ fn in_file(path: &Path, e: IplError) -> IplError {
 ///
 /// Errors: [`IplError::Io`] / [`IplError::Format`] as [`write_preferences_npz`].
 pub fn write_transitions_npz(path: impl AsRef<Path>, data: &TransitionDataset) -> Result<()> {
-    let path = path.as_ref();
-    let io_error = |source| IplError::Io {
-        path: PathBuf::from(path),
-        source,
-    };
-    let file = File::create(path).map_err(io_error)?;
-    let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
-    let write_failed =
-        |field: &str, e: ndarray_npy::WriteNpzError| format_error(path, field, e.to_string());
-    for (key, array) in [
-        ("obs", data.obs()),
-        ("action", data.action()),
-        ("next_obs", data.next_obs()),
-    ] {
-        npz.add_array(key, array)
-            .map_err(|e| write_failed(key, e))?;
-    }
-    for (key, array) in [("reward", data.reward()), ("discount", data.discount())] {
-        npz.add_array(key, array)
-            .map_err(|e| write_failed(key, e))?;
-    }
-    let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
-    writer.flush().map_err(io_error)?;
-    Ok(())
+    write_npz(path.as_ref(), |npz| {
+        for (key, array) in [
+            ("obs", data.obs()),
+            ("action", data.action()),
+            ("next_obs", data.next_obs()),
+        ] {
+            npz.add_array(key, array).map_err(|e| (key, e))?;
+        }
+        for (key, array) in [("reward", data.reward()), ("discount", data.discount())] {
+            npz.add_array(key, array).map_err(|e| (key, e))?;
+        }
+        Ok(())
+    })
 }
 
 /// The arrays of a ranking file, in the order they are checked: `obs [N, K, L, obs_dim]`,
 /// `action [N, K, L, act_dim]` (float32 or float64) and `order [N, K]` (integers: `order[n, k]`
 /// is the segment of query `n` ranked `k`-th, best first).
 pub const RANKING_KEYS: [&str; 3] = ["obs", "action", "order"];
-
-fn into_rank4(path: &Path, key: &str, expected: &str, a: ArrayD<f32>) -> Result<Array4<f32>> {
-    let shape = a.shape().to_vec();
-    a.into_dimensionality::<Ix4>().map_err(|_| {
-        format_error(
-            path,
-            key,
-            format!("expected a 4-D array {expected}, found shape {shape:?}"),
-        )
-    })
-}
 
 /// Reads `order` as `[N, K]` indices from int64, int32 or uint8 storage (what `numpy.argsort`
 /// and hand-written files give), refusing negative entries.
@@ -445,16 +424,7 @@ fn read_order<R: Read + Seek>(npz: &mut NpzReader<R>, path: &Path) -> Result<Arr
             format!("expected segment indices ≥ 0, found {v} at flat index {index}"),
         ));
     }
-    let shape = wide.shape().to_vec();
-    wide.mapv(|v| v as usize)
-        .into_dimensionality::<Ix2>()
-        .map_err(|_| {
-            format_error(
-                path,
-                key,
-                format!("expected a 2-D array [N, K], found shape {shape:?}"),
-            )
-        })
+    into_rank::<Ix2, _>(path, key, "[N, K]", wide.mapv(|v| v as usize))
 }
 
 /// Loads a K-way ranking dataset from an `.npz` with [`RANKING_KEYS`] (as written by
@@ -467,25 +437,11 @@ fn read_order<R: Read + Seek>(npz: &mut NpzReader<R>, path: &Path) -> Result<Arr
 /// permutation, a non-finite value, or an empty dataset.
 pub fn read_rankings_npz(path: impl AsRef<Path>) -> Result<RankingDataset> {
     let path = path.as_ref();
-    check_declared_sizes(path)?;
-    let names = npz_keys(path)?;
-    if let Some(missing) = RANKING_KEYS.iter().find(|k| !names.iter().any(|n| n == *k)) {
-        return Err(format_error(
-            path,
-            missing,
-            format!("missing array; expected keys {RANKING_KEYS:?}, the file holds {names:?}"),
-        ));
-    }
-    let file = File::open(path).map_err(|source| IplError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut npz = NpzReader::new(BufReader::new(file))
-        .map_err(|e| format_error(path, "-", format!("not a readable npz archive: {e}")))?;
+    let mut npz = open_with_keys(path, &RANKING_KEYS)?;
     let obs = read_float_array(&mut npz, path, "obs")?;
-    let obs = into_rank4(path, "obs", "[N, K, L, obs_dim]", obs)?;
+    let obs = into_rank::<Ix4, _>(path, "obs", "[N, K, L, obs_dim]", obs)?;
     let action = read_float_array(&mut npz, path, "action")?;
-    let action = into_rank4(path, "action", "[N, K, L, act_dim]", action)?;
+    let action = into_rank::<Ix4, _>(path, "action", "[N, K, L, act_dim]", action)?;
     let order = read_order(&mut npz, path)?;
     if obs.shape()[0] != order.nrows() || obs.shape()[1] != order.ncols() {
         return Err(format_error(
@@ -509,22 +465,11 @@ pub fn read_rankings_npz(path: impl AsRef<Path>) -> Result<RankingDataset> {
 ///
 /// Errors: [`IplError::Io`] / [`IplError::Format`] as [`write_preferences_npz`].
 pub fn write_rankings_npz(path: impl AsRef<Path>, data: &RankingDataset) -> Result<()> {
-    let path = path.as_ref();
-    let io_error = |source| IplError::Io {
-        path: PathBuf::from(path),
-        source,
-    };
-    let file = File::create(path).map_err(io_error)?;
-    let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
-    let write_failed =
-        |field: &str, e: ndarray_npy::WriteNpzError| format_error(path, field, e.to_string());
-    for (key, array) in [("obs", data.obs()), ("action", data.action())] {
-        npz.add_array(key, array)
-            .map_err(|e| write_failed(key, e))?;
-    }
-    npz.add_array("order", &data.order().mapv(|v| v as i64))
-        .map_err(|e| write_failed("order", e))?;
-    let mut writer = npz.finish().map_err(|e| write_failed("-", e))?;
-    writer.flush().map_err(io_error)?;
-    Ok(())
+    write_npz(path.as_ref(), |npz| {
+        for (key, array) in [("obs", data.obs()), ("action", data.action())] {
+            npz.add_array(key, array).map_err(|e| (key, e))?;
+        }
+        npz.add_array("order", &data.order().mapv(|v| v as i64))
+            .map_err(|e| ("order", e))
+    })
 }

@@ -102,6 +102,11 @@ fn first_non_finite<'a>(values: impl IntoIterator<Item = &'a f32>) -> Option<(us
 
 /// Checks every invariant of [`PreferenceDataset`]; shared by [`PreferenceDataset::new`] and
 /// the npz loader.
+/// What a dataset with 0-wide observations or actions is told: no learner can use it (the
+/// learners refuse `obs_dim`/`act_dim` 0 when they are built, in the same words).
+pub(crate) const ZERO_WIDTH: &str =
+    "a width ≥ 1: obs_dim and act_dim must be positive (no learner takes 0-wide observations or actions)";
+
 pub(crate) fn check_parts(
     obs_1: &Array3<f32>,
     action_1: &Array3<f32>,
@@ -123,6 +128,15 @@ pub(crate) fn check_parts(
             expected: "[N, L, obs_dim] with L ≥ 2 (a segment needs one transition)".into(),
             got: obs_1.shape().to_vec(),
         });
+    }
+    for (field, a) in [("obs_1", obs_1), ("action_1", action_1)] {
+        if a.shape().get(2) == Some(&0) {
+            return Err(Violation::Shape {
+                field,
+                expected: ZERO_WIDTH.into(),
+                got: a.shape().to_vec(),
+            });
+        }
     }
     if obs_2.shape() != obs_1.shape() {
         return Err(Violation::Shape {

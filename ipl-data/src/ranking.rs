@@ -19,6 +19,15 @@ impl RankingDataset {
         if obs.shape()[0] == 0 {
             return Err(IplError::shape("ranking dataset", "at least one query", 0));
         }
+        for (what, a) in [("obs", &obs), ("action", &action)] {
+            if a.shape()[3] == 0 {
+                return Err(IplError::shape(
+                    format!("ranking dataset {what}"),
+                    crate::preference::ZERO_WIDTH,
+                    a.shape(),
+                ));
+            }
+        }
         RankingBatch {
             obs: obs.clone(),
             action: action.clone(),

@@ -117,6 +117,18 @@ impl TransitionDataset {
                 obs.shape(),
             ));
         }
+        for (what, width, shape) in [
+            ("obs", obs.ncols(), obs.shape()),
+            ("action", action.ncols(), action.shape()),
+        ] {
+            if width == 0 {
+                return Err(IplError::shape(
+                    format!("transition dataset {what}"),
+                    crate::preference::ZERO_WIDTH,
+                    shape,
+                ));
+            }
+        }
         // Reuse the batch checks (rows, widths, finiteness) rather than restating them.
         let t = Transitions {
             obs,

@@ -364,3 +364,43 @@ fn a_header_declaring_more_than_the_file_holds_is_refused_before_allocating() {
     let (_, msg, _) = expect_format_error(&ok);
     assert!(!msg.contains("declares shape"), "{msg}");
 }
+
+#[test]
+fn zero_wide_observations_or_actions_are_refused_as_no_learner_takes_them() {
+    // (class 7 of the hostile-files issue: the reader used to accept what training refuses)
+    let dir = tempfile::tempdir().unwrap();
+    let empty = |d: usize| Array3::<f32>::zeros((N, L, d)).into_dyn();
+    for (key, name) in [("obs", "obs_1"), ("action", "action_1")] {
+        let mut arrays = valid_arrays();
+        for (k, a) in arrays.iter_mut() {
+            if k.starts_with(key) {
+                *a = empty(0);
+            }
+        }
+        let (field, msg, _) = format_error(dir.path(), &format!("{key}0.npz"), &arrays);
+        assert_eq!(field, name);
+        assert!(
+            msg.contains("obs_dim and act_dim must be positive"),
+            "{msg}"
+        );
+    }
+    // the transition and ranking readers say the same
+    let t = ipl_data::TransitionDataset::new(
+        ndarray::Array2::zeros((3, 0)),
+        ndarray::Array2::zeros((3, 1)),
+        ndarray::Array2::zeros((3, 0)),
+        Array1::from_elem(3, 0.9),
+        Array1::zeros(3),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(t.contains("obs_dim and act_dim must be positive"), "{t}");
+    let r = ipl_data::RankingDataset::new(
+        ndarray::Array4::zeros((1, 2, 2, 1)),
+        ndarray::Array4::zeros((1, 2, 2, 0)),
+        ndarray::Array2::from_shape_vec((1, 2), vec![1, 0]).unwrap(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(r.contains("obs_dim and act_dim must be positive"), "{r}");
+}

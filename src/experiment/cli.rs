@@ -1,7 +1,7 @@
 //! The experiment subcommands' arguments and entry points (the `ipl` binary only dispatches).
 
 use super::{config, plot, report, run, sweep};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 
@@ -227,9 +227,9 @@ impl SweepArgs {
         let abs = std::path::absolute(&manifest)?;
         if self.slurm {
             let p = dir.join("sweep.sbatch");
-            std::fs::write(
+            run::write_atomic(
                 &p,
-                sweep::slurm_script(&m, &abs, &exe, self.max_parallel, &self.sbatch),
+                sweep::slurm_script(&m, &abs, &exe, self.max_parallel, &self.sbatch).as_bytes(),
             )?;
             println!(
                 "wrote {} (submit with: sbatch {})",
@@ -239,9 +239,9 @@ impl SweepArgs {
         }
         if self.k8s {
             let p = dir.join("sweep-job.yaml");
-            std::fs::write(
+            run::write_atomic(
                 &p,
-                sweep::k8s_job(&m, &abs, &exe, &self.image, self.max_parallel),
+                sweep::k8s_job(&m, &abs, &exe, &self.image, self.max_parallel).as_bytes(),
             )?;
             println!("wrote {} (kubectl apply -f {})", p.display(), p.display());
         }
@@ -256,8 +256,10 @@ impl SweepArgs {
 
 /// The sweep file's `out` (default `runs/<stem>`).
 fn sweep_out(file: &Path) -> Result<PathBuf> {
-    let text = std::fs::read_to_string(file)?;
-    let s: sweep::SweepFile = toml::from_str(&text)?;
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let s: sweep::SweepFile =
+        toml::from_str(&text).with_context(|| format!("sweep file {}", file.display()))?;
     Ok(s.out
         .unwrap_or_else(|| PathBuf::from("runs").join(file.file_stem().unwrap_or_default())))
 }

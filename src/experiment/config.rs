@@ -283,18 +283,67 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<RunConfig> {
     parse(&text, overrides).with_context(|| format!("config {}", path.display()))
 }
 
-/// [`load`] on a string.
+/// [`load`] on a string. Errors point into `text` itself (line, column and snippet) when the
+/// text alone has them; an error that only the overrides bring in names the overrides.
 pub fn parse(text: &str, overrides: &[String]) -> Result<RunConfig> {
     let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
+    if overrides.is_empty() {
+        let cfg: RunConfig = toml::from_str(text).map_err(|e| in_text(text, &e))?;
+        cfg.validate()?;
+        return Ok(cfg);
+    }
     for o in overrides {
         apply_override(&mut table, o)?;
     }
-    // Round-trip through text so that errors point at the offending line.
-    let text = toml::to_string(&table)?;
-    let cfg: RunConfig =
-        toml::from_str(&text).map_err(|e| anyhow!("{}", suggest(&e.to_string())))?;
+    let cfg: RunConfig = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| {
+            // the same error in the user's own text, where it has a position to show
+            match toml::from_str::<RunConfig>(text) {
+                Err(own) if own.message() == e.message() => in_text(text, &own),
+                _ => anyhow!(
+                    "{} (with the overrides --set {})",
+                    suggest(e.message()),
+                    overrides.join(" --set ")
+                ),
+            }
+        })?;
     cfg.validate()?;
     Ok(cfg)
+}
+
+/// An error of the user's own `text`: TOML's message with its position and the nearest valid
+/// name, and for an unknown key the line it is on (inside a learner or backend table TOML can
+/// only point at the table's header: serde reads tagged tables whole).
+fn in_text(text: &str, e: &toml::de::Error) -> anyhow::Error {
+    let msg = suggest(&e.to_string());
+    let key = e
+        .message()
+        .split("unknown field `")
+        .nth(1)
+        .and_then(|r| r.split('`').next());
+    let lines: Vec<(usize, &str)> = key
+        .map(|key| {
+            text.lines()
+                .enumerate()
+                .filter(|(_, l)| {
+                    let l = l.trim_start();
+                    l.strip_prefix(key)
+                        .is_some_and(|rest| rest.trim_start().starts_with('='))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    match (key, lines.as_slice()) {
+        (Some(key), [(n, line)]) => {
+            anyhow!(
+                "{msg}\nthe key `{key}` is on line {}: {}",
+                n + 1,
+                line.trim()
+            )
+        }
+        _ => anyhow!("{msg}"),
+    }
 }
 
 /// Sets `key.path=value` in `table`, creating tables on the way.

@@ -58,12 +58,18 @@ pub(super) fn train_online(
         let meta = checkpoint_meta(&last_path)?;
         best = meta.get("best_score").and_then(|s| s.parse().ok());
         (window_n, window) = read_window(&meta)?;
-        let steps: u64 = meta
+        let steps = meta
             .get("steps")
-            .ok_or_else(|| anyhow!("{}: missing run.steps", last_path.display()))?
-            .parse()?;
+            .ok_or_else(|| anyhow!("{}: missing run.steps", last_path.display()))?;
+        let steps: u64 = steps.parse().with_context(|| {
+            format!(
+                "{}: run.steps {steps:?} is not a count",
+                last_path.display()
+            )
+        })?;
         if steps >= t.steps {
-            return finish(dir, steps, t.steps, None, best);
+            let updates = meta.get("updates").and_then(|u| u.parse().ok());
+            return finish(dir, updates.unwrap_or_default(), true, None, best);
         }
         run.restore(&CheckpointReader::open(&last_path)?)
             .with_context(|| format!("resuming {}", last_path.display()))?;
@@ -90,11 +96,12 @@ pub(super) fn train_online(
             tb.flush()?;
             let mut m = run_meta(*scored.best, &window, window_n);
             m.push(("steps", run.steps().to_string()));
+            m.push(("updates", run.updates().to_string()));
             save_checkpoint_with(agent.as_ref(), &last_path, &m, |w| run.save(w))?;
             due = false;
             if opts.stop_after.is_some_and(|k| run.steps() >= k) {
                 return Ok(RunSummary {
-                    updates: run.steps(),
+                    updates: run.updates(),
                     finished: false,
                     last_eval,
                     best_score: *scored.best,
@@ -125,8 +132,9 @@ pub(super) fn train_online(
     // the final agent, for `ipl eval` (the loop may stand mid-episode: the run is over)
     let mut m = run_meta(best, &window, window_n);
     m.push(("steps", run.steps().to_string()));
+    m.push(("updates", run.updates().to_string()));
     save_checkpoint(agent.as_ref(), &last_path, &m)?;
-    finish(dir, run.steps(), t.steps, last_eval, best)
+    finish(dir, run.updates(), true, last_eval, best)
 }
 
 /// Evaluations of a run, with the best score and its checkpoint.

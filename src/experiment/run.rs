@@ -186,14 +186,16 @@ impl Evaluator {
 }
 
 fn need_file(p: &Path, key: &str) -> Result<()> {
-    if !p.exists() {
-        bail!(
+    match std::fs::metadata(p) {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
             "missing data file {} ({key}); download or convert it first (`ipl data convert`), \
              or point {key} at it with --set {key}=PATH",
             p.display()
-        );
+        ),
+        // a symlink loop, a permission: not "missing"
+        Err(e) => bail!("data file {} ({key}) cannot be read: {e}", p.display()),
     }
-    Ok(())
 }
 
 /// Builds the data and the sampler of `cfg` from `seed`.
@@ -342,7 +344,8 @@ pub(super) fn truncate_csv(path: &Path, end: u64) -> Result<()> {
     if !path.exists() {
         return Ok(());
     }
-    let text = std::fs::read_to_string(path)?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut kept = String::new();
     for (i, line) in text.lines().enumerate() {
         let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
@@ -429,8 +432,15 @@ pub fn train_with(
             meta.get(k)
                 .ok_or_else(|| anyhow!("{}: missing run.{k}", last_path.display()))
         };
-        start = get("updates")?.parse()?;
-        let st: SamplerState = serde_json::from_str(get("sampler")?)?;
+        let updates = get("updates")?;
+        start = updates.parse().with_context(|| {
+            format!(
+                "{}: run.updates {updates:?} is not a count",
+                last_path.display()
+            )
+        })?;
+        let st: SamplerState = serde_json::from_str(get("sampler")?)
+            .with_context(|| format!("{}: run.sampler", last_path.display()))?;
         prep.sampler.restore(&st)?;
         best = meta.get("best_score").and_then(|s| s.parse().ok());
         (window_n, window) = read_window(&meta)?;
@@ -447,7 +457,7 @@ pub fn train_with(
     truncate_csv(&dir.join(METRICS_FILE), start)?;
     truncate_csv(&dir.join(EVAL_FILE), start)?;
     if start >= t.steps {
-        return finish(dir, start, t.steps, None, best);
+        return finish(dir, start, start >= t.steps, None, best);
     }
     let mut tb = EventWriter::create(&dir.join("tb"))?;
 
@@ -546,7 +556,7 @@ pub fn train_with(
         bar.inc(1);
     }
     bar.finish();
-    finish(dir, t.steps, t.steps, last_eval, best)
+    finish(dir, t.steps, true, last_eval, best)
 }
 
 fn meta(
@@ -606,7 +616,9 @@ pub(super) fn open_run(cfg: &RunConfig, opts: &TrainOptions) -> Result<(String, 
     let dir = &opts.out;
     let resolved = cfg.to_toml()?;
     if dir.join(CONFIG_FILE).exists() {
-        let old = std::fs::read_to_string(dir.join(CONFIG_FILE))?;
+        let path = dir.join(CONFIG_FILE);
+        let old = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {} to resume", path.display()))?;
         if !opts.resume {
             bail!(
                 "{} already holds a run; pass --resume to continue it or choose another --out",
@@ -680,7 +692,7 @@ pub(super) fn log_eval(dir: &Path, tb: &mut EventWriter, e: &EvalRow, updates: u
 pub(super) fn finish(
     dir: &Path,
     updates: u64,
-    steps: u64,
+    finished: bool,
     last_eval: Option<EvalRow>,
     best: Option<f64>,
 ) -> Result<RunSummary> {
@@ -694,7 +706,7 @@ pub(super) fn finish(
     write_atomic(&dir.join(DONE_FILE), format!("{done}\n").as_bytes())?;
     Ok(RunSummary {
         updates,
-        finished: updates >= steps,
+        finished,
         last_eval,
         best_score: best,
     })
