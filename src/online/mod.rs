@@ -31,7 +31,7 @@ use ipl_core::{
     evaluate_lockstep, Batch, BoxSpace, Env, EvalStats, IplError, Metrics, OfflineRL, Result,
 };
 use ipl_data::{PreferenceDataset, Sampler, SamplerConfig, SamplerState};
-use query::{feedback_round, preference_dataset};
+use query::{feedback_round, into_dataset, preference_buffer};
 use rand::{Rng as _, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -94,8 +94,6 @@ pub struct StepReport {
     /// The metrics of each update made after the step (`updates_per_step` of them once
     /// `random_steps` are collected, else none).
     pub updates: Vec<Metrics>,
-    /// The training episode's ground-truth return, when the step ended it.
-    pub episode_return: Option<f64>,
 }
 
 /// The loop's state besides the agent, the replay buffer and the environment, as a checkpoint
@@ -106,8 +104,6 @@ struct Progress {
     step: u64,
     updates: u64,
     episode: u64,
-    episode_return: f64,
-    episode_len: usize,
     queries: Vec<Query>,
     rounds: Vec<FeedbackRound>,
     train_returns: Vec<f64>,
@@ -247,10 +243,11 @@ impl<E: Env> OnlineLoop<E> {
                 &mut self.query_rng,
                 &mut self.queries,
             )?;
-            let data = preference_dataset(&self.replay, &self.queries, cfg.segment_len)?;
-            round.metrics = agent.feedback_added(&whole_buffer(&data, cfg.discount)?)?;
+            let buffer =
+                preference_buffer(&self.replay, &self.queries, cfg.segment_len, cfg.discount)?;
+            round.metrics = agent.feedback_added(&buffer)?;
             self.rounds.push(round.clone());
-            self.sampler = Some(self.sampler_over(data)?);
+            self.sampler = Some(self.sampler_over(into_dataset(buffer)?)?);
             report.round = Some(round);
         }
 
@@ -269,7 +266,6 @@ impl<E: Env> OnlineLoop<E> {
         self.episode_len += 1;
         if st.terminated || st.truncated || self.episode_len >= self.env.max_episode_steps() {
             self.train_returns.push(self.episode_return);
-            report.episode_return = Some(self.episode_return);
             self.episode += 1;
             (self.episode_return, self.episode_len) = (0.0, 0);
         } else {
@@ -328,8 +324,6 @@ impl<E: Env> OnlineLoop<E> {
             step: self.step,
             updates: self.updates,
             episode: self.episode,
-            episode_return: self.episode_return,
-            episode_len: self.episode_len,
             queries: self.queries.clone(),
             rounds: self.rounds.clone(),
             train_returns: self.train_returns.clone(),
@@ -373,8 +367,9 @@ impl<E: Env> OnlineLoop<E> {
         let sampler = match &p.sampler {
             Some(state) => {
                 // the round's sampler, rebuilt over the same buffer with the same seed
-                let data = preference_dataset(&self.replay, &self.queries, self.cfg.segment_len)?;
-                let mut sampler = self.sampler_over(data)?;
+                let (len, discount) = (self.cfg.segment_len, self.cfg.discount);
+                let buffer = preference_buffer(&self.replay, &self.queries, len, discount)?;
+                let mut sampler = self.sampler_over(into_dataset(buffer)?)?;
                 sampler.restore(state)?;
                 Some(sampler)
             }
@@ -383,7 +378,8 @@ impl<E: Env> OnlineLoop<E> {
         self.sampler = sampler;
         [self.env_rng, self.query_rng, self.replay_rng] = rngs;
         (self.step, self.updates, self.episode) = (p.step, p.updates, p.episode);
-        (self.episode_return, self.episode_len) = (p.episode_return, p.episode_len);
+        // between episodes nothing of one is under way
+        (self.episode_return, self.episode_len) = (0.0, 0);
         self.train_returns = p.train_returns;
         self.obs = None;
         Ok(())
@@ -409,12 +405,6 @@ impl<E: Env> OnlineLoop<E> {
             last_metrics: last,
         }
     }
-}
-
-/// The whole preference buffer as one batch (what [`OfflineRL::feedback_added`] receives).
-fn whole_buffer(data: &PreferenceDataset, discount: f32) -> Result<ipl_core::PreferenceBatch> {
-    let all: Vec<usize> = (0..data.len()).collect();
-    data.segments(&all, 0, data.segment_len(), discount)
 }
 
 /// Runs online preference learning of `agent` on copies of `env` (one for training, one per

@@ -5,7 +5,7 @@
 use super::replay::ReplayBuffer;
 use ipl_algos::OnlineConfig;
 use ipl_core::nn::Rng;
-use ipl_core::{IplError, Metrics, OfflineRL, Result};
+use ipl_core::{IplError, Metrics, OfflineRL, PreferenceBatch, Result};
 use ipl_data::PreferenceDataset;
 use ipl_envs::teacher_label;
 use rand::Rng as _;
@@ -178,16 +178,24 @@ pub(super) fn feedback_round<A: OfflineRL + ?Sized>(
     })
 }
 
-/// The preference buffer: every labelled query as a [`PreferenceDataset`].
-pub(super) fn preference_dataset(
+/// The preference buffer: every labelled query as one batch of segment pairs (what
+/// [`OfflineRL::feedback_added`] receives).
+pub(super) fn preference_buffer(
     replay: &ReplayBuffer,
     queries: &[Query],
     len: usize,
-) -> Result<PreferenceDataset> {
+    discount: f32,
+) -> Result<PreferenceBatch> {
     let pairs: Vec<(usize, usize)> = queries.iter().map(|q| (q.start_1, q.start_2)).collect();
-    let (o1, a1, o2, a2) = replay.pair_arrays(&pairs, len)?;
-    let label = queries.iter().map(|q| q.label).collect();
-    PreferenceDataset::new(o1, a1, o2, a2, label)
+    let labels = queries.iter().map(|q| q.label).collect();
+    replay.pairs(&pairs, len, labels, discount)
+}
+
+/// The preference buffer as the dataset the preference sampler draws from (its arrays moved,
+/// not copied).
+pub(super) fn into_dataset(buffer: PreferenceBatch) -> Result<PreferenceDataset> {
+    let b = buffer;
+    PreferenceDataset::new(b.obs_1, b.action_1, b.obs_2, b.action_2, b.label)
 }
 
 #[cfg(test)]

@@ -177,23 +177,6 @@ impl ReplayBuffer {
         labels: Vec<f32>,
         discount: f32,
     ) -> Result<PreferenceBatch> {
-        let (o1, a1, o2, a2) = self.pair_arrays(pairs, len)?;
-        Ok(PreferenceBatch {
-            obs_1: o1,
-            action_1: a1,
-            obs_2: o2,
-            action_2: a2,
-            label: Array1::from(labels),
-            discount,
-        })
-    }
-
-    #[allow(clippy::type_complexity)]
-    pub(super) fn pair_arrays(
-        &self,
-        pairs: &[(usize, usize)],
-        len: usize,
-    ) -> Result<(Array3<f32>, Array3<f32>, Array3<f32>, Array3<f32>)> {
         let b = pairs.len();
         let (mut o1, mut a1, mut o2, mut a2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for &(s1, s2) in pairs {
@@ -208,12 +191,14 @@ impl ReplayBuffer {
             Array3::from_shape_vec((b, len, d), v)
                 .map_err(|e| IplError::shape("query segments", format!("[{b}, {len}, {d}]"), e))
         };
-        Ok((
-            arr(o1, self.obs_dim)?,
-            arr(a1, self.act_dim)?,
-            arr(o2, self.obs_dim)?,
-            arr(a2, self.act_dim)?,
-        ))
+        Ok(PreferenceBatch {
+            obs_1: arr(o1, self.obs_dim)?,
+            action_1: arr(a1, self.act_dim)?,
+            obs_2: arr(o2, self.obs_dim)?,
+            action_2: arr(a2, self.act_dim)?,
+            label: Array1::from(labels),
+            discount,
+        })
     }
 }
 
