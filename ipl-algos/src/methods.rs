@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 /// IPL with the IQL backend, Bradley-Terry preferences and the L2 regulariser.
 pub type IplIql = InversePreference<Iql, BradleyTerry, L2>;
 /// IPL with a backend and the preference model and regulariser a config names.
-pub type IplWith<V> = InversePreference<V, Plugin<dyn PreferenceSpec>, Plugin<dyn RegularizerSpec>>;
+pub type IplWith<V> = InversePreference<V, Box<dyn PreferenceSpec>, Box<dyn RegularizerSpec>>;
 /// MR: a Markovian reward network, IQL on its rewards.
 pub type MrIql = TwoPhase<Iql, MarkovianReward>;
 /// IQL on the dataset's reward.
@@ -266,8 +266,8 @@ impl LearnerConfig {
                     ipl.clone(),
                     init,
                     |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
-                    preference.clone(),
-                    regularizer,
+                    preference.clone().into_inner(),
+                    regularizer.into_inner(),
                 )?;
                 Box::new(agent)
             }

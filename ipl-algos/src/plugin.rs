@@ -30,10 +30,7 @@
 //! # Ok::<(), serde_json::Error>(())
 //! ```
 
-use ipl_core::nn::{GradTape, T0, T2};
-use ipl_core::{
-    BradleyTerry, Layout, PlackettLuce, PreferenceModel, RankingModel, Regularizer, Result, L2,
-};
+use ipl_core::{BradleyTerry, PlackettLuce, PreferenceModel, Regularizer, Result, L2};
 use serde::de::{DeserializeOwned, Error as _};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
@@ -167,27 +164,6 @@ impl<P: PreferenceSpec + 'static> From<P> for Plugin<dyn PreferenceSpec> {
 impl<R: RegularizerSpec + 'static> From<R> for Plugin<dyn RegularizerSpec> {
     fn from(r: R) -> Self {
         Self(Box::new(r))
-    }
-}
-
-impl PreferenceModel for Plugin<dyn PreferenceSpec> {
-    fn loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        labels: &[f32],
-    ) -> Result<(T0<GradTape>, Vec<f32>)> {
-        self.0.loss(rewards, layout, labels)
-    }
-
-    fn as_ranking(&self) -> Option<&dyn RankingModel> {
-        self.0.as_ranking()
-    }
-}
-
-impl Regularizer for Plugin<dyn RegularizerSpec> {
-    fn penalty(&self, rewards: T2<GradTape>, layout: &Layout) -> Result<T0<GradTape>> {
-        self.0.penalty(rewards, layout)
     }
 }
 
