@@ -6,15 +6,15 @@
 
 use super::config::{DataConfig, RunConfig};
 use super::run::{
-    checkpoint_meta, clear_outputs, finish, log_eval, log_window, open_run, read_window, run_meta,
-    save_checkpoint, save_checkpoint_with, truncate_csv, write_run_files, EvalRow, Evaluator,
+    checkpoint_meta, clear_outputs, finish, log_eval, open_run, save_checkpoint,
+    save_checkpoint_with, truncate_csv, write_run_files, EvalRow, Evaluator, MetricsWindow,
     RunSummary, TrainOptions, BEST_CKPT, EVAL_FILE, EVAL_SEED, LAST_CKPT, METRICS_FILE,
 };
 use super::tensorboard::EventWriter;
 use crate::online::OnlineLoop;
 use anyhow::{anyhow, bail, Context, Result};
 use ipl_core::nn::CheckpointReader;
-use ipl_core::{AgentInit, Env, Metrics, OfflineRL};
+use ipl_core::{AgentInit, Env, OfflineRL};
 use ipl_envs::EvalTask;
 
 /// Runs (or resumes) the online run `cfg` into `opts.out` with the agent `make` builds;
@@ -52,12 +52,12 @@ pub(super) fn train_online(
     let mut run = OnlineLoop::new(train_env, (agent.obs_dim(), agent.act_dim()), &online, seed)?;
     write_run_files(dir, &resolved)?;
 
-    let (mut best, mut window_n, mut window) = (None, 0u64, Metrics::new());
+    let (mut best, mut window) = (None, MetricsWindow::default());
     if resuming {
         agent.load(&last_path)?;
         let meta = checkpoint_meta(&last_path)?;
         best = meta.get("best_score").and_then(|s| s.parse().ok());
-        (window_n, window) = read_window(&meta)?;
+        window = MetricsWindow::read(&meta)?;
         let steps = meta
             .get("steps")
             .ok_or_else(|| anyhow!("{}: missing run.steps", last_path.display()))?;
@@ -94,9 +94,7 @@ pub(super) fn train_online(
     loop {
         if due && run.at_episode_boundary() {
             tb.flush()?;
-            let mut m = run_meta(*scored.best, &window, window_n);
-            m.push(("steps", run.steps().to_string()));
-            m.push(("updates", run.updates().to_string()));
+            let m = loop_meta(&window, *scored.best, &run);
             save_checkpoint_with(agent.as_ref(), &last_path, &m, |w| run.save(w))?;
             due = false;
             if opts.stop_after.is_some_and(|k| run.steps() >= k) {
@@ -112,15 +110,10 @@ pub(super) fn train_online(
             break;
         }
         let report = run.step(agent.as_mut())?;
-        for m in &report.updates {
-            for (k, v) in m {
-                *window.entry(k.clone()).or_default() += v;
-            }
-            window_n += 1;
-        }
+        report.updates.iter().for_each(|m| window.add(m));
         let step = run.steps();
-        if (step.is_multiple_of(t.log_every) || step == t.steps) && window_n > 0 {
-            log_window(dir, &mut tb, step, &mut window, &mut window_n)?;
+        if (step.is_multiple_of(t.log_every) || step == t.steps) && !window.is_empty() {
+            window.log(dir, &mut tb, step)?;
         }
         if step.is_multiple_of(t.eval_every) || step == t.steps {
             last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
@@ -130,11 +123,21 @@ pub(super) fn train_online(
     tb.flush()?;
     let best = *scored.best;
     // the final agent, for `ipl eval` (the loop may stand mid-episode: the run is over)
-    let mut m = run_meta(best, &window, window_n);
+    save_checkpoint(agent.as_ref(), &last_path, &loop_meta(&window, best, &run))?;
+    finish(dir, run.updates(), true, last_eval, best)
+}
+
+/// The `run.*` metadata of an online checkpoint: the metrics window, the best score, and the
+/// environment steps and updates made.
+fn loop_meta(
+    window: &MetricsWindow,
+    best: Option<f64>,
+    run: &OnlineLoop<Box<dyn Env>>,
+) -> Vec<(&'static str, String)> {
+    let mut m = window.run_meta(best);
     m.push(("steps", run.steps().to_string()));
     m.push(("updates", run.updates().to_string()));
-    save_checkpoint(agent.as_ref(), &last_path, &m)?;
-    finish(dir, run.updates(), true, last_eval, best)
+    m
 }
 
 /// Evaluations of a run, with the best score and its checkpoint.
@@ -160,7 +163,7 @@ impl Scored<'_> {
         log_eval(self.dir, tb, &e, run.updates())?;
         if self.best.is_none_or(|b| e.score_mean > b) {
             *self.best = Some(e.score_mean);
-            let meta = run_meta(*self.best, &Metrics::new(), 0);
+            let meta = MetricsWindow::default().run_meta(*self.best);
             save_checkpoint(agent.as_ref(), &self.dir.join(BEST_CKPT), &meta)?;
         }
         Ok(Some(e))

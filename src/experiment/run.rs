@@ -422,9 +422,7 @@ pub fn train_with(
 
     let mut start = 0u64;
     let mut best: Option<f64> = None;
-    // The partial metrics window, saved in checkpoints so resumed logs match too.
-    let mut window: Metrics = Metrics::new();
-    let mut window_n = 0u64;
+    let mut window = MetricsWindow::default();
     if resuming {
         agent.load(&last_path)?;
         let meta = checkpoint_meta(&last_path)?;
@@ -443,7 +441,7 @@ pub fn train_with(
             .with_context(|| format!("{}: run.sampler", last_path.display()))?;
         prep.sampler.restore(&st)?;
         best = meta.get("best_score").and_then(|s| s.parse().ok());
-        (window_n, window) = read_window(&meta)?;
+        window = MetricsWindow::read(&meta)?;
         if agent.steps() != start {
             bail!(
                 "{}: agent has {} updates, the run {start}",
@@ -513,13 +511,10 @@ pub fn train_with(
             }
             Err(e) => return Err(e.into()),
         };
-        for (k, v) in &m {
-            *window.entry(k.clone()).or_default() += v;
-        }
-        window_n += 1;
+        window.add(&m);
         let updates = i + 1;
         if updates % t.log_every == 0 || updates == t.steps {
-            log_window(dir, &mut tb, i, &mut window, &mut window_n)?;
+            window.log(dir, &mut tb, i)?;
         }
         if i % t.eval_every == 0 || updates == t.steps {
             if let Some(evaluator) = evaluator.as_mut() {
@@ -531,7 +526,7 @@ pub fn train_with(
                     save_checkpoint(
                         agent.as_ref(),
                         &best_path,
-                        &meta(updates, &prep, best, &window, window_n),
+                        &meta(updates, &prep, best, &window),
                     )?;
                 }
                 last_eval = Some(e);
@@ -540,7 +535,7 @@ pub fn train_with(
             save_checkpoint(
                 agent.as_ref(),
                 &last_path,
-                &meta(updates, &prep, best, &window, window_n),
+                &meta(updates, &prep, best, &window),
             )?;
             last_ckpt = updates;
             if opts.stop_after.is_some_and(|k| updates >= k) && updates < t.steps {
@@ -563,10 +558,9 @@ fn meta(
     updates: u64,
     prep: &Prepared,
     best: Option<f64>,
-    window: &Metrics,
-    window_n: u64,
+    window: &MetricsWindow,
 ) -> Vec<(&'static str, String)> {
-    let mut m = run_meta(best, window, window_n);
+    let mut m = window.run_meta(best);
     m.push(("updates", updates.to_string()));
     m.push((
         "sampler",
@@ -575,38 +569,74 @@ fn meta(
     m
 }
 
-/// The `run.*` metadata every run's checkpoint carries: the partial metrics window (exact, as
-/// f64 bits, so resumed logs match too) and the best score.
-pub(super) fn run_meta(
-    best: Option<f64>,
-    window: &Metrics,
-    window_n: u64,
-) -> Vec<(&'static str, String)> {
-    let bits: std::collections::BTreeMap<&String, u64> =
-        window.iter().map(|(k, v)| (k, v.to_bits())).collect();
-    let mut m = vec![(
-        "window",
-        serde_json::to_string(&(window_n, bits)).expect("serialisable"),
-    )];
-    if let Some(b) = best {
-        m.push(("best_score", b.to_string()));
-    }
-    m
+/// The metrics of the updates since the last `metrics.csv` row, summed; saved in checkpoints
+/// (exactly, as f64 bits) so that a resumed run logs the same rows.
+#[derive(Debug, Clone, Default)]
+pub(super) struct MetricsWindow {
+    sum: Metrics,
+    n: u64,
 }
 
-/// The partial metrics window of [`run_meta`] (empty when the checkpoint has none).
-pub(super) fn read_window(meta: &HashMap<String, String>) -> Result<(u64, Metrics)> {
-    let Some(w) = meta.get("window") else {
-        return Ok((0, Metrics::new()));
-    };
-    let (n, bits): (u64, std::collections::BTreeMap<String, u64>) =
-        serde_json::from_str(w).with_context(|| format!("checkpoint metadata run.window {w:?}"))?;
-    Ok((
-        n,
-        bits.into_iter()
+impl MetricsWindow {
+    /// Adds one update's metrics.
+    pub(super) fn add(&mut self, m: &Metrics) {
+        for (k, v) in m {
+            *self.sum.entry(k.clone()).or_default() += v;
+        }
+        self.n += 1;
+    }
+
+    /// Whether no update was added since the last row.
+    pub(super) fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Writes the window's means as the `metrics.csv` row of `step` (and to TensorBoard),
+    /// then empties it.
+    pub(super) fn log(&mut self, dir: &Path, tb: &mut EventWriter, step: u64) -> Result<()> {
+        let keys: Vec<&String> = self.sum.keys().collect();
+        let header = std::iter::once("step".to_string())
+            .chain(keys.iter().map(|k| k.to_string()))
+            .collect::<Vec<_>>()
+            .join(",");
+        let mut row = step.to_string();
+        for k in &keys {
+            let v = self.sum[*k] / self.n as f64;
+            row.push_str(&format!(",{v}"));
+            tb.scalar(&format!("train/{k}"), step, v as f32)?;
+        }
+        append(&dir.join(METRICS_FILE), &header, &row)?;
+        *self = Self::default();
+        Ok(())
+    }
+
+    /// The `run.*` metadata every run's checkpoint carries: this window and the best score.
+    pub(super) fn run_meta(&self, best: Option<f64>) -> Vec<(&'static str, String)> {
+        let bits: std::collections::BTreeMap<&String, u64> =
+            self.sum.iter().map(|(k, v)| (k, v.to_bits())).collect();
+        let mut m = vec![(
+            "window",
+            serde_json::to_string(&(self.n, bits)).expect("serialisable"),
+        )];
+        if let Some(b) = best {
+            m.push(("best_score", b.to_string()));
+        }
+        m
+    }
+
+    /// The window [`MetricsWindow::run_meta`] recorded (empty when the checkpoint has none).
+    pub(super) fn read(meta: &HashMap<String, String>) -> Result<Self> {
+        let Some(w) = meta.get("window") else {
+            return Ok(Self::default());
+        };
+        let (n, bits): (u64, std::collections::BTreeMap<String, u64>) = serde_json::from_str(w)
+            .with_context(|| format!("checkpoint metadata run.window {w:?}"))?;
+        let sum = bits
+            .into_iter()
             .map(|(k, b)| (k, f64::from_bits(b)))
-            .collect(),
-    ))
+            .collect();
+        Ok(Self { sum, n })
+    }
 }
 
 /// Checks `opts.out` against `cfg`: a directory of another run is refused, and one of the
@@ -650,32 +680,6 @@ pub(super) fn clear_outputs(dir: &Path) {
     for f in [METRICS_FILE, EVAL_FILE, DONE_FILE, LAST_CKPT, BEST_CKPT] {
         let _ = std::fs::remove_file(dir.join(f));
     }
-}
-
-/// Writes the mean of the metrics window as the `metrics.csv` row of `step` (and to
-/// TensorBoard), then empties the window.
-pub(super) fn log_window(
-    dir: &Path,
-    tb: &mut EventWriter,
-    step: u64,
-    window: &mut Metrics,
-    window_n: &mut u64,
-) -> Result<()> {
-    let keys: Vec<&String> = window.keys().collect();
-    let header = std::iter::once("step".to_string())
-        .chain(keys.iter().map(|k| k.to_string()))
-        .collect::<Vec<_>>()
-        .join(",");
-    let mut row = step.to_string();
-    for k in &keys {
-        let v = window[*k] / *window_n as f64;
-        row.push_str(&format!(",{v}"));
-        tb.scalar(&format!("train/{k}"), step, v as f32)?;
-    }
-    append(&dir.join(METRICS_FILE), &header, &row)?;
-    window.clear();
-    *window_n = 0;
-    Ok(())
 }
 
 /// Appends an evaluation to `eval.csv` (and TensorBoard).
