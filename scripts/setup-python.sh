@@ -74,6 +74,8 @@ make_venv() {
 make_venv "$sim/venv" \
     'import mujoco, metaworld, robosuite, gymnasium, h5py, numpy; assert mujoco.__version__ == "3.3.0", mujoco.__version__; gymnasium.make("Hopper-v5")' \
     "${main_reqs[@]}"
+# CMake ≥ 3.26 for the `hdf5` feature's bundled HDF5 build (Debian 12 ships 3.25).
+make_venv "$sim/tools" 'import cmake' "cmake==4.5.1"
 make_venv "$sim/venv-mj317" \
     'import mujoco, gymnasium; assert mujoco.__version__ == "3.17.0", mujoco.__version__; gymnasium.make("Hopper-v5")' \
     "${mj317_reqs[@]}"
@@ -97,5 +99,6 @@ export IPL_PYTHON="$sim/venv/bin/python"
 export PYO3_PYTHON="$base_py"
 export MUJOCO_DYNAMIC_LINK_DIR="$sim/mujoco-3.17.0"
 export LD_LIBRARY_PATH="$sim/mujoco-3.17.0:$py_libdir\${LD_LIBRARY_PATH:+:\$LD_LIBRARY_PATH}"
+export PATH="$sim/tools/bin:\$PATH"
 EOF
 echo "== wrote $sim/env.sh (PYO3_PYTHON=$base_py, libpython: $py_libdir/$py_ldlib)"

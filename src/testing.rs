@@ -11,9 +11,12 @@
 //! - non-finite batches are errors and do not count as updates;
 //! - `preference_logits` scores pairs `[E, B]` without training, a deterministic scorer gives
 //!   the swapped pair the negated logit, training on labels that prefer segment 2 raises the
-//!   logits, and an oracle refuses (it has no preference model).
+//!   logits and on the flipped labels lowers them, and an oracle refuses (it has no preference
+//!   model).
 //!
 //! Each check panics with the method's label and what differed, as a test should.
+
+pub mod fuzz;
 
 use crate::algos::{LearnerConfig, MethodConfig};
 use crate::core::nn::CheckpointReader;
@@ -323,27 +326,31 @@ fn preference_logits_score_pairs_without_training(method: &MethodConfig) {
             assert!((l + m).abs() < 1e-4, "{label}: logit {l} vs swapped {m}");
         }
     }
-    // training on labels that all prefer segment 2 raises the pairs' logits (the sign the
-    // learner scores with is the one it trains with)
+    // training on labels that all prefer segment 2 raises the pairs' logits, and on the
+    // flipped labels lowers them (the sign the learner scores with is the one it trains with,
+    // and the label convention is label 1 = segment 2 preferred)
     let method = with_lr(method, 1e-3);
-    let mut agent = build(&method, 13);
-    let mut batch = random_batch(&mut rng, 8, 6, 32);
-    let ones = batch.preference.as_mut().expect("pairs");
-    ones.label.fill(1.0);
-    let seen = ones.clone();
-    let mean_logit = |a: &mut Box<dyn OfflineRL + Send>| {
-        let (_, l) = a.preference_logits(&seen).expect("logits");
-        l.iter().sum::<f32>() / l.len() as f32
-    };
-    let before = mean_logit(&mut agent);
-    for _ in 0..10 {
-        agent.update(&batch).expect("update");
+    let batch = random_batch(&mut rng, 8, 6, 32);
+    for (value, raises) in [(1.0, true), (0.0, false)] {
+        let mut agent = build(&method, 13);
+        let mut batch = batch.clone();
+        let labelled = batch.preference.as_mut().expect("pairs");
+        labelled.label.fill(value);
+        let seen = labelled.clone();
+        let mean_logit = |a: &mut Box<dyn OfflineRL + Send>| {
+            let (_, l) = a.preference_logits(&seen).expect("logits");
+            l.iter().sum::<f32>() / l.len() as f32
+        };
+        let before = mean_logit(&mut agent);
+        for _ in 0..10 {
+            agent.update(&batch).expect("update");
+        }
+        let after = mean_logit(&mut agent);
+        assert!(
+            (after > before) == raises,
+            "{label}: training on labels {value} moved the logits from {before} to {after}"
+        );
     }
-    let after = mean_logit(&mut agent);
-    assert!(
-        after > before,
-        "{label}: training on `segment 2 preferred` moved the logits from {before} to {after}"
-    );
     let narrow = PreferenceBatch {
         obs_1: pairs.obs_1.slice(ndarray::s![.., .., ..OBS - 1]).to_owned(),
         obs_2: pairs.obs_2.slice(ndarray::s![.., .., ..OBS - 1]).to_owned(),

@@ -74,7 +74,7 @@ fn no_hdf5(path: &Path) -> IplError {
         path: path.to_path_buf(),
         field: "-".into(),
         reason: "an HDF5 file, but this build has no HDF5 support; rebuild with the `hdf5` \
-                 feature (`cargo build --features hdf5`, needs libhdf5-dev)"
+                 feature (`cargo build --features hdf5`, needs CMake ≥ 3.26)"
             .into(),
     }
 }

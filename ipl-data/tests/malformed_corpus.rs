@@ -227,6 +227,78 @@ fn corpus(dir: &Path) -> Vec<Case> {
         load: Box::new(d4rl_episodes),
     });
 
+    // Declared sizes the file does not hold: HDF5 keeps the shape of chunks never written, so a
+    // few-kilobyte file can declare billions of rows. Refused before anything is allocated.
+    let declared = |name: &str, rows: usize, deflate: bool| -> PathBuf {
+        let path = dir.join(format!("{name}.hdf5"));
+        let mut p = valid_parts();
+        p.obs = None;
+        write_parts(&path, &p);
+        let f = hdf5::File::open_rw(&path).unwrap();
+        let mut b = f.new_dataset::<f32>();
+        b = b.chunk([1024, 3]);
+        if deflate {
+            b = b.deflate(4);
+        }
+        b.shape([rows, 3]).create("observations").unwrap();
+        path
+    };
+    cases.push(Case {
+        name: "declares_billions_of_rows",
+        file: declared("declares_billions_of_rows", 3_000_000_000, false),
+        field: "observations",
+        reason_has: &[
+            "[3000000000, 3]",
+            "36000000000 bytes once read",
+            "read limit",
+        ],
+        load: Box::new(d4rl_episodes),
+    });
+    cases.push(Case {
+        name: "declares_unstored_rows",
+        file: declared("declares_unstored_rows", 100_000_000, false),
+        field: "observations",
+        reason_has: &["1200000000 bytes", "0 bytes stored", "must all be stored"],
+        load: Box::new(d4rl_episodes),
+    });
+    cases.push(Case {
+        name: "declares_unstored_compressed_rows",
+        file: declared("declares_unstored_compressed_rows", 10_000_000, true),
+        field: "observations",
+        reason_has: &["120000000 bytes", "0 bytes stored", "1032-fold"],
+        load: Box::new(d4rl_episodes),
+    });
+
+    // Flags stored as an enum that is not h5py's bool: refused before HDF5 converts it.
+    let tri = dir.join("enum_flags.hdf5");
+    let mut p = valid_parts();
+    p.timeouts = None;
+    write_parts(&tri, &p);
+    {
+        #[derive(hdf5::H5Type, Clone, Copy)]
+        #[repr(u8)]
+        enum Tri {
+            No = 0,
+            Yes = 1,
+            Maybe = 2,
+        }
+        let mut flags = vec![Tri::No; N];
+        flags[N - 1] = Tri::Yes;
+        flags[0] = Tri::Maybe;
+        let f = hdf5::File::open_rw(&tri).unwrap();
+        f.new_dataset_builder()
+            .with_data(&flags)
+            .create("timeouts")
+            .unwrap();
+    }
+    cases.push(Case {
+        name: "enum_flags",
+        file: tri,
+        field: "timeouts",
+        reason_has: &["an enum of 3 members", "expected a flag"],
+        load: Box::new(d4rl_episodes),
+    });
+
     // A truncated HDF5 file: the first 60% of a valid one (with next_observations so it is big).
     let full = dir.join("full.hdf5");
     let mut p = valid_parts();
@@ -323,6 +395,21 @@ fn corpus(dir: &Path) -> Vec<Case> {
         file: robo("robomimic_missing_key", &|_| {}),
         field: "data/demo_0/obs/b",
         reason_has: &["missing dataset", "[\"a\"]", "obs_keys"],
+        load: Box::new(robo_load),
+    });
+    cases.push(Case {
+        name: "robomimic_declares_billions",
+        file: robo("robomimic_declares_billions", &|d| {
+            d.group("obs")
+                .unwrap()
+                .new_dataset::<f64>()
+                .chunk([4096])
+                .shape([4_000_000_000usize])
+                .create("b")
+                .unwrap();
+        }),
+        field: "data/demo_0/obs/b",
+        reason_has: &["[4000000000]", "read limit"],
         load: Box::new(robo_load),
     });
     cases.push(Case {
@@ -444,6 +531,29 @@ fn corpus(dir: &Path) -> Vec<Case> {
     cases
 }
 
+/// Copies the HDF5 and npz cases into the fuzz corpora (`fuzz/corpus/<target>/seed-<case>`,
+/// run with `IPL_FUZZ_SEEDS=fuzz/corpus`; fuzz/README.md), each to the target of its reader.
+fn write_fuzz_seeds(corpus: &Path, cases: &[Case]) {
+    for c in cases {
+        // A Minari case is its dataset folder; the target reads the data file.
+        let file = if c.file.is_dir() {
+            c.file.join("main_data.hdf5")
+        } else {
+            c.file.clone()
+        };
+        let target = match c.name.split('_').next() {
+            Some("robomimic") => "robomimic",
+            Some("minari") => "minari",
+            Some("npz") => "npz",
+            _ if file.extension().is_some_and(|e| e == "hdf5") => "d4rl",
+            _ => continue,
+        };
+        let dir = corpus.join(target);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(&file, dir.join(format!("seed-{}", c.name))).unwrap();
+    }
+}
+
 #[test]
 fn every_malformed_file_gives_its_specific_error_and_none_panics() {
     let dir = tempfile::tempdir().unwrap();
@@ -495,6 +605,9 @@ fn every_malformed_file_gives_its_specific_error_and_none_panics() {
             other => failures.push(format!("{}: not a Format error: {other:?}", c.name)),
         }
         println!("{:<28} {msg}", c.name);
+    }
+    if let Some(seeds) = std::env::var_os("IPL_FUZZ_SEEDS") {
+        write_fuzz_seeds(Path::new(&seeds), &cases);
     }
     assert!(
         failures.is_empty(),

@@ -405,8 +405,10 @@ pub fn suggest(msg: &str) -> String {
         return msg.to_string();
     };
     let got = &rest[start..start + len];
-    let line_end = rest.find('\n').unwrap_or(rest.len());
-    let candidates: Vec<&str> = rest[start + len + 1..line_end]
+    // The candidates follow the name on its line (the name itself may hold a newline).
+    let after = start + len + 1;
+    let line_end = rest[after..].find('\n').map_or(rest.len(), |e| after + e);
+    let candidates: Vec<&str> = rest[after..line_end]
         .split('`')
         .skip(1)
         .step_by(2)

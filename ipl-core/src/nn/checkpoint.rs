@@ -145,8 +145,42 @@ impl CheckpointWriter {
             .collect::<Result<_>>()?;
         let bytes = safetensors::serialize(views, Some(metadata))
             .map_err(|e| ckpt_err(path, e.to_string()))?;
+        let bytes = with_sorted_header(bytes).map_err(|e| ckpt_err(path, e))?;
         crate::fs::write_atomic(path, &bytes)
     }
+}
+
+/// `file` with its JSON header's keys in sorted order. safetensors writes the metadata from a
+/// `HashMap`, in an order that changes from process to process. Sorted, the same state gives
+/// the same bytes, so a resumed run's checkpoint equals the uninterrupted run's. The header
+/// keeps its length (the same entries, compact, padded as before), so the data offsets hold.
+fn with_sorted_header(mut file: Vec<u8>) -> std::result::Result<Vec<u8>, String> {
+    const N: usize = std::mem::size_of::<u64>();
+    let len = file
+        .get(..N)
+        .and_then(|b| <[u8; N]>::try_from(b).ok())
+        .map(u64::from_le_bytes)
+        .and_then(|n| usize::try_from(n).ok())
+        .filter(|&n| N + n <= file.len())
+        .ok_or("safetensors wrote no readable header")?;
+    let header = &file[N..N + len];
+    let mut entries: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    if let Some(meta) = entries.get_mut("__metadata__") {
+        let sorted: BTreeMap<String, String> =
+            serde_json::from_value(meta.take()).map_err(|e| e.to_string())?;
+        *meta = serde_json::to_value(sorted).map_err(|e| e.to_string())?;
+    }
+    let mut sorted = serde_json::to_vec(&entries).map_err(|e| e.to_string())?;
+    if sorted.len() > len {
+        return Err(format!(
+            "the sorted header ({} bytes) outgrew the written one",
+            sorted.len()
+        ));
+    }
+    sorted.resize(len, b' ');
+    file[N..N + len].copy_from_slice(&sorted);
+    Ok(file)
 }
 
 fn ckpt_err(path: &Path, reason: impl Into<String>) -> IplError {
@@ -319,7 +353,8 @@ impl CheckpointReader {
             parts.next().ok_or_else(bad)?,
             parts.next().ok_or_else(bad)?,
         );
-        if seed_hex.len() != 64 {
+        // ASCII first: the hex pairs are sliced by byte offsets.
+        if seed_hex.len() != 64 || !seed_hex.is_ascii() {
             return Err(bad());
         }
         let mut seed = [0u8; 32];

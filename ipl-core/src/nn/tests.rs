@@ -627,3 +627,33 @@ fn buffer_pool_stays_bounded_when_batch_sizes_keep_changing_and_is_reused_when_t
         assert_eq!(step(1000), after_first);
     }
 }
+
+#[test]
+fn the_same_checkpoint_state_gives_the_same_bytes() {
+    // safetensors writes metadata from a HashMap, whose order differs between maps: without the
+    // sorted header, two writes of the same state differ (a resumed run's checkpoint would not
+    // equal the uninterrupted run's byte for byte).
+    let dir = std::env::temp_dir().join(format!("ipl-ckpt-bytes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str| {
+        let mut w = CheckpointWriter::new();
+        w.tensor("b", &[2], &[1.0, 2.0]);
+        w.tensor("a", &[1], &[3.0]);
+        for k in 0..32 {
+            w.meta(format!("run.key{k}"), k);
+        }
+        let path = dir.join(name);
+        w.write(&path).unwrap();
+        std::fs::read(path).unwrap()
+    };
+    let first = write("1.safetensors");
+    for i in 2..6 {
+        assert!(
+            first == write(&format!("{i}.safetensors")),
+            "write {i} differs"
+        );
+    }
+    let r = CheckpointReader::open(&dir.join("1.safetensors")).unwrap();
+    assert_eq!(r.tensor("b", &[2]).unwrap(), [1.0, 2.0]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

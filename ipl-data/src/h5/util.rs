@@ -2,11 +2,17 @@
 //! file, the dataset path inside it, the row and what was expected.
 
 use hdf5::types::TypeDescriptor;
+use hdf5::H5Type;
 use hdf5::{Dataset, File, Group, LocationType};
 use ipl_core::{IplError, Result};
 use ndarray::{s, Array1, Array2};
 use std::ops::Range;
 use std::path::Path;
+
+use crate::npz::MAX_ARRAY_BYTES;
+
+/// The most a deflate stream expands (its format's limit, about 1032:1).
+const MAX_DEFLATE_RATIO: u64 = 1032;
 
 /// Rows read per HDF5 call when a dataset is streamed through a bounded buffer.
 pub(crate) const CHUNK_ROWS: usize = 1 << 16;
@@ -141,33 +147,93 @@ pub(crate) fn check_numeric(ds: &Dataset, path: &Path, field: &str) -> Result<()
 }
 
 /// A dataset's shape as `[rows, cols]`: rank 2 as is; rank 1 as `[n, 1]` when `allow_1d`.
+/// The shape is checked against the bytes the file holds ([`check_declared_size`]).
 pub(crate) fn matrix_shape(
     ds: &Dataset,
     path: &Path,
     field: &str,
     allow_1d: bool,
 ) -> Result<(usize, usize)> {
-    match ds.shape().as_slice() {
-        [n, k] => Ok((*n, *k)),
-        [n] if allow_1d => Ok((*n, 1)),
-        other => Err(format_err(
-            path,
-            field,
-            format!("shape {other:?}; expected a 2-D array [N, dim]"),
-        )),
-    }
+    let shape = match ds.shape().as_slice() {
+        [n, k] => (*n, *k),
+        [n] if allow_1d => (*n, 1),
+        other => {
+            return Err(format_err(
+                path,
+                field,
+                format!("shape {other:?}; expected a 2-D array [N, dim]"),
+            ))
+        }
+    };
+    check_declared_size(ds, path, field)?;
+    Ok(shape)
 }
 
-/// A dataset's length as a vector: `[n]` or `[n, 1]`.
+/// A dataset's length as a vector: `[n]` or `[n, 1]`, checked against the bytes the file holds.
 pub(crate) fn vector_len(ds: &Dataset, path: &Path, field: &str) -> Result<usize> {
-    match ds.shape().as_slice() {
-        [n] | [n, 1] => Ok(*n),
-        other => Err(format_err(
+    let n = match ds.shape().as_slice() {
+        [n] | [n, 1] => *n,
+        other => {
+            return Err(format_err(
+                path,
+                field,
+                format!("shape {other:?}; expected a 1-D array [N]"),
+            ))
+        }
+    };
+    check_declared_size(ds, path, field)?;
+    Ok(n)
+}
+
+/// Checks a dataset's declared size before anything is allocated for it: a few-kilobyte file
+/// may declare billions of rows (HDF5 stores the shape, not the data, of chunks never
+/// written), and reading it would abort the process on the allocation. Refused: more than
+/// [`MAX_ARRAY_BYTES`] once read as f32; more bytes than the dataset has stored or the file
+/// holds (for compressed data, 1032 times that: deflate's largest expansion). Reads then go in
+/// blocks of [`CHUNK_ROWS`] rows.
+fn check_declared_size(ds: &Dataset, path: &Path, field: &str) -> Result<()> {
+    let shape = ds.shape();
+    let elements = shape
+        .iter()
+        .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
+        .unwrap_or(u64::MAX);
+    let item = ds.dtype().map(|t| t.size() as u64).unwrap_or(0);
+    let declared = elements.saturating_mul(item);
+    let in_memory = elements.saturating_mul(4).max(declared);
+    if in_memory > MAX_ARRAY_BYTES {
+        return Err(format_err(
             path,
             field,
-            format!("shape {other:?}; expected a 1-D array [N]"),
-        )),
+            format!(
+                "declares shape {shape:?} ({in_memory} bytes once read), over the read limit \
+                 of {MAX_ARRAY_BYTES} bytes"
+            ),
+        ));
     }
+    let stored = ds.storage_size();
+    let file_len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    // Compressed data states no uncompressed size; deflate (the compressor h5py, D4RL and
+    // robomimic use) expands at most 1032-fold, so more than that was never written (HDF5
+    // would fill it in).
+    let (most, why) = if ds.filters().is_empty() {
+        (stored.min(file_len), "uncompressed data must all be stored")
+    } else {
+        (
+            stored.min(file_len).saturating_mul(MAX_DEFLATE_RATIO),
+            "compressed data expands at most 1032-fold",
+        )
+    };
+    if declared > most {
+        return Err(format_err(
+            path,
+            field,
+            format!(
+                "declares shape {shape:?} of {item}-byte elements ({declared} bytes), but the \
+                 dataset has {stored} bytes stored in a file of {file_len} bytes ({why})"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Checks a row count against the one the layout requires.
@@ -189,7 +255,6 @@ pub(crate) fn expect_rows(
     }
 }
 
-/// Errors on the first non-finite value, naming its row (offset by `first_row`) and column.
 /// True when every value is finite; a branch-free pass the compiler vectorises (the slow
 /// search for the offending row runs only when this fails).
 fn all_finite(values: &[f32]) -> bool {
@@ -198,52 +263,33 @@ fn all_finite(values: &[f32]) -> bool {
         .all(|c| c.iter().fold(true, |ok, v| ok & v.is_finite()))
 }
 
-pub(crate) fn check_finite_rows(
+/// Errors on the first non-finite value of `values` (row-major, `width` per row), naming its
+/// row (offset by `first_row`) and, for matrices, its column.
+fn check_finite(
     path: &Path,
     field: &str,
-    a: &Array2<f32>,
+    values: &[f32],
+    width: Option<usize>,
     first_row: usize,
 ) -> Result<()> {
-    if a.as_slice_memory_order().is_some_and(all_finite) {
+    if all_finite(values) {
         return Ok(());
     }
-    for (r, row) in a.outer_iter().enumerate() {
-        if let Some(c) = row.iter().position(|v| !v.is_finite()) {
-            return Err(format_err(
-                path,
-                field,
-                format!(
-                    "non-finite value {} at row {}, column {c}; expected finite numbers",
-                    row[c],
-                    first_row + r
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
-pub(crate) fn check_finite_vec(
-    path: &Path,
-    field: &str,
-    a: &Array1<f32>,
-    first_row: usize,
-) -> Result<()> {
-    if a.as_slice_memory_order().is_some_and(all_finite) {
+    let Some(i) = values.iter().position(|v| !v.is_finite()) else {
         return Ok(());
-    }
-    match a.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(format_err(
-            path,
-            field,
-            format!(
-                "non-finite value {} at row {}; expected finite numbers",
-                a[i],
-                first_row + i
-            ),
-        )),
-    }
+    };
+    let at = match width {
+        Some(k) => format!("row {}, column {}", first_row + i / k, i % k),
+        None => format!("row {}", first_row + i),
+    };
+    Err(format_err(
+        path,
+        field,
+        format!(
+            "non-finite value {} at {at}; expected finite numbers",
+            values[i]
+        ),
+    ))
 }
 
 fn read_failed(path: &Path, field: &str, e: hdf5::Error) -> IplError {
@@ -252,6 +298,37 @@ fn read_failed(path: &Path, field: &str, e: hdf5::Error) -> IplError {
         field,
         format!("cannot read the data (file truncated or corrupt?): {e}"),
     )
+}
+
+/// Reads rows `rows` of a 1-D or 2-D dataset, in blocks of [`CHUNK_ROWS`] rows, as one
+/// row-major vector of `T` (HDF5 converts the stored type). `check` sees each block and its
+/// first row before the next is read, so a bad value stops the read where it is. The caller
+/// has checked the shape (and with it the declared size), so the capacity is bounded.
+fn read_blocks<T: H5Type + Clone>(
+    ds: &Dataset,
+    path: &Path,
+    field: &str,
+    rows: Range<usize>,
+    width: usize,
+    mut check: impl FnMut(&[T], usize) -> Result<()>,
+) -> Result<Vec<T>> {
+    let mut out = Vec::with_capacity(rows.len() * width);
+    let mut start = rows.start;
+    while start < rows.end {
+        let stop = (start + CHUNK_ROWS).min(rows.end);
+        let block = if ds.ndim() == 1 {
+            ds.read_slice_1d::<T, _>(s![start..stop])
+                .map(|a| a.into_raw_vec_and_offset().0)
+        } else {
+            ds.read_slice_2d::<T, _>(s![start..stop, ..])
+                .map(|a| a.into_raw_vec_and_offset().0)
+        }
+        .map_err(|e| read_failed(path, field, e))?;
+        check(&block, start)?;
+        out.extend_from_slice(&block);
+        start = stop;
+    }
+    Ok(out)
 }
 
 /// Reads rows `rows` of a numeric `[N, k]` (or, with `allow_1d`, `[N]`) dataset as f32 and
@@ -265,20 +342,11 @@ pub(crate) fn read_rows(
 ) -> Result<Array2<f32>> {
     check_numeric(ds, path, field)?;
     let (_, k) = matrix_shape(ds, path, field, allow_1d)?;
-    let first = rows.start;
-    let a = if ds.ndim() == 1 {
-        let v: Array1<f32> = ds
-            .read_slice_1d(s![rows])
-            .map_err(|e| read_failed(path, field, e))?;
-        v.insert_axis(ndarray::Axis(1))
-    } else if rows.is_empty() {
-        Array2::zeros((0, k))
-    } else {
-        ds.read_slice_2d(s![rows, ..])
-            .map_err(|e| read_failed(path, field, e))?
-    };
-    check_finite_rows(path, field, &a, first)?;
-    Ok(a)
+    let n = rows.len();
+    let v = read_blocks(ds, path, field, rows, k, |b: &[f32], first| {
+        check_finite(path, field, b, Some(k), first)
+    })?;
+    Array2::from_shape_vec((n, k), v).map_err(|e| format_err(path, field, e.to_string()))
 }
 
 /// Reads a whole numeric `[N, k]` dataset as f32 (finite-checked).
@@ -301,26 +369,21 @@ pub(crate) fn read_vector_rows(
 ) -> Result<Array1<f32>> {
     check_numeric(ds, path, field)?;
     vector_len(ds, path, field)?;
-    let first = rows.start;
-    let v: Array1<f32> = if ds.ndim() == 1 {
-        ds.read_slice_1d(s![rows])
-            .map_err(|e| read_failed(path, field, e))?
-    } else {
-        let m: Array2<f32> = ds
-            .read_slice_2d(s![rows, ..])
-            .map_err(|e| read_failed(path, field, e))?;
-        let len = m.len();
-        m.into_shape_with_order(len)
-            .map_err(|e| format_err(path, field, e.to_string()))?
-    };
-    check_finite_vec(path, field, &v, first)?;
-    Ok(v)
+    let v = read_blocks(ds, path, field, rows, 1, |b: &[f32], first| {
+        check_finite(path, field, b, None, first)
+    })?;
+    Ok(Array1::from(v))
 }
 
 /// Reads a whole numeric vector dataset as f32 (finite-checked).
 pub(crate) fn read_vector(ds: &Dataset, path: &Path, field: &str) -> Result<Array1<f32>> {
     let n = vector_len(ds, path, field)?;
     read_vector_rows(ds, path, field, 0..n)
+}
+
+/// The check of a block that needs none.
+fn any_values<T>(_: &[T], _: usize) -> Result<()> {
+    Ok(())
 }
 
 /// Reads a flag vector stored as bool (h5py's enum), integers or floats; every value must be
@@ -334,42 +397,47 @@ pub(crate) fn read_flags(ds: &Dataset, path: &Path, field: &str) -> Result<Vec<b
             format!("value {v} at row {i}; expected a flag (0/1 or false/true)"),
         )
     };
+    let flags = |values: Vec<f64>| -> Result<Vec<bool>> {
+        values
+            .into_iter()
+            .enumerate()
+            .map(|(i, x)| {
+                if x == 0.0 {
+                    Ok(false)
+                } else if x == 1.0 {
+                    Ok(true)
+                } else {
+                    Err(bad(i, x.to_string()))
+                }
+            })
+            .collect()
+    };
     match descriptor(ds, path, field)? {
+        // h5py stores bool as an enum of FALSE and TRUE; any other enum is refused before
+        // HDF5 builds a conversion for it (slow for an enum of many members).
+        TypeDescriptor::Enum(e) if e.members.len() != 2 => Err(format_err(
+            path,
+            field,
+            format!(
+                "an enum of {} members; expected a flag (h5py's bool: FALSE/TRUE)",
+                e.members.len()
+            ),
+        )),
         TypeDescriptor::Boolean | TypeDescriptor::Enum(_) => {
-            let v: Vec<bool> = ds.read_raw().map_err(|e| {
+            read_blocks::<bool>(ds, path, field, 0..n, 1, any_values).map_err(|_| {
                 format_err(
                     path,
                     field,
-                    format!("cannot read as booleans (an enum other than FALSE/TRUE?): {e}"),
+                    "cannot read as booleans (an enum other than FALSE/TRUE?)",
                 )
-            })?;
-            Ok(v)
+            })
         }
         TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
-            let v: Vec<i64> = ds.read_raw().map_err(|e| read_failed(path, field, e))?;
-            v.into_iter()
-                .enumerate()
-                .map(|(i, x)| match x {
-                    0 => Ok(false),
-                    1 => Ok(true),
-                    _ => Err(bad(i, x.to_string())),
-                })
-                .collect()
+            let v = read_blocks::<i64>(ds, path, field, 0..n, 1, any_values)?;
+            flags(v.into_iter().map(|x| x as f64).collect())
         }
         TypeDescriptor::Float(_) => {
-            let v: Vec<f64> = ds.read_raw().map_err(|e| read_failed(path, field, e))?;
-            v.into_iter()
-                .enumerate()
-                .map(|(i, x)| {
-                    if x == 0.0 {
-                        Ok(false)
-                    } else if x == 1.0 {
-                        Ok(true)
-                    } else {
-                        Err(bad(i, x.to_string()))
-                    }
-                })
-                .collect()
+            flags(read_blocks::<f64>(ds, path, field, 0..n, 1, any_values)?)
         }
         other => Err(format_err(
             path,
@@ -377,17 +445,6 @@ pub(crate) fn read_flags(ds: &Dataset, path: &Path, field: &str) -> Result<Vec<b
             format!("elements are {other:?}; expected bool, integer or float flags"),
         )),
     }
-    .and_then(|v: Vec<bool>| {
-        if v.len() == n {
-            Ok(v)
-        } else {
-            Err(format_err(
-                path,
-                field,
-                format!("read {} values; expected {n}", v.len()),
-            ))
-        }
-    })
 }
 
 /// Creates a dataset holding `data` (f32 matrix) in `group`.
