@@ -400,8 +400,9 @@ pub fn summarize_d4rl(path: impl AsRef<Path>) -> Result<D4rlSummary> {
             returns.iter().copied().fold(f64::NEG_INFINITY, f64::max),
         )
     });
-    let qlearning_rows = (0..f.rows.saturating_sub(1))
-        .filter(|&i| !timeouts[i])
+    let qlearning_rows = timeouts[..f.rows.saturating_sub(1)]
+        .iter()
+        .filter(|&&t| !t)
         .count();
     let other_members = util::members(&f.file, path, "")?
         .into_iter()

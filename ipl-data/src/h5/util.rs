@@ -423,16 +423,13 @@ pub(crate) fn read_flags(ds: &Dataset, path: &Path, field: &str) -> Result<Vec<b
                 e.members.len()
             ),
         )),
-        TypeDescriptor::Boolean | TypeDescriptor::Enum(_) => {
-            read_blocks::<bool>(ds, path, field, 0..n, 1, any_values).map_err(|_| {
-                format_err(
-                    path,
-                    field,
-                    "cannot read as booleans (an enum other than FALSE/TRUE?)",
-                )
-            })
-        }
-        TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
+        // Enums (h5py's bool among them) are read as their integer values, never into Rust
+        // `bool`: HDF5 writes all-ones bytes for a value with no matching member, which as a
+        // `bool` would be undefined behaviour (a fuzzer found it).
+        TypeDescriptor::Boolean
+        | TypeDescriptor::Enum(_)
+        | TypeDescriptor::Integer(_)
+        | TypeDescriptor::Unsigned(_) => {
             let v = read_blocks::<i64>(ds, path, field, 0..n, 1, any_values)?;
             flags(v.into_iter().map(|x| x as f64).collect())
         }
