@@ -132,6 +132,26 @@ fn descriptor(ds: &Dataset, path: &Path, field: &str) -> Result<TypeDescriptor> 
         .map_err(|e| format_err(path, field, format!("unreadable element type: {e}")))
 }
 
+/// A type's kind in words, for messages. Never the type's Debug form: enum member and
+/// compound field names come from the file and need not be valid UTF-8 (formatting one
+/// panicked on a fuzzed file).
+fn kind_of(t: &TypeDescriptor) -> String {
+    match t {
+        TypeDescriptor::Integer(_) => "integers".into(),
+        TypeDescriptor::Unsigned(_) => "unsigned integers".into(),
+        TypeDescriptor::Float(_) => "floats".into(),
+        TypeDescriptor::Boolean => "booleans".into(),
+        TypeDescriptor::Enum(e) => format!("an enum of {} members", e.members.len()),
+        TypeDescriptor::Compound(c) => format!("compounds of {} fields", c.fields.len()),
+        TypeDescriptor::FixedArray(..) | TypeDescriptor::VarLenArray(_) => "arrays".into(),
+        TypeDescriptor::FixedAscii(_)
+        | TypeDescriptor::FixedUnicode(_)
+        | TypeDescriptor::VarLenAscii
+        | TypeDescriptor::VarLenUnicode => "strings".into(),
+        _ => "another type".into(),
+    }
+}
+
 /// Checks that the dataset holds numbers (float or integer) that can be read as f32.
 pub(crate) fn check_numeric(ds: &Dataset, path: &Path, field: &str) -> Result<()> {
     match descriptor(ds, path, field)? {
@@ -141,7 +161,10 @@ pub(crate) fn check_numeric(ds: &Dataset, path: &Path, field: &str) -> Result<()
         other => Err(format_err(
             path,
             field,
-            format!("elements are {other:?}; expected float32/float64 (or integer) numbers"),
+            format!(
+                "elements are {}; expected float32/float64 (or integer) numbers",
+                kind_of(&other)
+            ),
         )),
     }
 }
@@ -439,7 +462,10 @@ pub(crate) fn read_flags(ds: &Dataset, path: &Path, field: &str) -> Result<Vec<b
         other => Err(format_err(
             path,
             field,
-            format!("elements are {other:?}; expected bool, integer or float flags"),
+            format!(
+                "elements are {}; expected bool, integer or float flags",
+                kind_of(&other)
+            ),
         )),
     }
 }
