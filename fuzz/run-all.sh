@@ -18,7 +18,7 @@ for t in "${targets[@]}"; do
     before="$(ls "artifacts/$t" | wc -l)"
     # Fork mode: a finding is written to artifacts/ and the run goes on for its whole time.
     cargo fuzz run --sanitizer none "$t" "$work/$t" "corpus/$t" -- \
-        -max_total_time="$secs" -rss_limit_mb=4096 -malloc_limit_mb=4096 -timeout=10 \
+        -max_total_time="$secs" -rss_limit_mb=4096 -malloc_limit_mb=4096 -timeout=30 \
         -fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1 >"$work/$t.log" 2>&1
     # The last progress line of the fork-mode parent: "#<executions>: cov: … exec/s: <rate> …".
     last="$(grep -E '^#[0-9]+: .*exec/s' "$work/$t.log" | tail -1)"

@@ -4,6 +4,7 @@
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig};
 use ipl::algos::flatten::flatten;
 use ipl::algos::methods::{ipl_iql, mr_iql, IplIql};
+use ipl::core::nn::dfdx::shapes::HasShape;
 use ipl::core::nn::Mlp;
 use ipl::core::{AgentInit, Batch, IplError, OfflineRL, StepData, ValueUpdate};
 use ipl::testing::random_batch_shaped;
@@ -134,6 +135,66 @@ fn preference_loss_at_initialisation_on_ties_is_ln2() {
     assert!(
         m["chi2_loss"].abs() < 1e-12,
         "zero critics and V give zero implicit rewards"
+    );
+}
+
+/// Makes every member compute `Q(x) = 0.1·Σ_i x_i` on non-negative inputs: first-layer
+/// weights 0.1, later layers 1/fan-in, biases 0 (ReLU is the identity on what it sees).
+fn sum_network(m: &mut Mlp) {
+    let mut params = m.params_mut();
+    for (k, p) in params.iter_mut().enumerate() {
+        let (_, fan_in, _) = *p.shape();
+        let value = match (k % 2, k / 2) {
+            (1, _) => 0.0,
+            (_, 0) => 0.1,
+            _ => 1.0 / fan_in as f32,
+        };
+        let n = p.as_vec().len();
+        p.copy_from(&vec![value; n]);
+    }
+}
+
+#[test]
+fn preference_loss_at_initialisation_on_asymmetric_labels_is_the_hand_computed_one() {
+    // With V = 0 the implicit reward is Q(s, a) = 0.1·(Σ s + Σ a), so the logit of pair i is
+    // R₂ − R₁ over each segment's S − 1 transitions, and the loss BCE(R₂ − R₁, y) with y =
+    // P(segment 2 preferred). The labels are not ties: a flipped sign gives another number.
+    let (obs, act, pairs, seg) = (5, 2, 8, 10);
+    let mut agent = ipl_with(vec![6, 4], obs, act, 1);
+    let (ac, iql) = agent.parts_mut();
+    sum_network(&mut ac.critic);
+    zero_output_layer(iql.value_mut());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut b = batch(&mut rng, obs, act, pairs, seg, 0, None);
+    let labels: [f32; 8] = [1.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 1.0];
+    let p = b.preference.as_mut().unwrap();
+    for a in [&mut p.obs_1, &mut p.action_1, &mut p.obs_2, &mut p.action_2] {
+        a.mapv_inplace(f32::abs);
+    }
+    p.label.assign(&ndarray::arr1(&labels));
+    let segment_return = |o: &ndarray::Array3<f32>, a: &ndarray::Array3<f32>, i: usize| -> f64 {
+        let s = ndarray::s![i, ..seg - 1, ..];
+        0.1 * (o.slice(s).sum() as f64 + a.slice(s).sum() as f64)
+    };
+    let bce =
+        |logit: f64, y: f64| y * (1.0 + (-logit).exp()).ln() + (1.0 - y) * (1.0 + logit.exp()).ln();
+    let (mut want, mut flipped) = (0.0, 0.0);
+    for (i, &y) in labels.iter().enumerate() {
+        let y = f64::from(y);
+        let logit =
+            segment_return(&p.obs_2, &p.action_2, i) - segment_return(&p.obs_1, &p.action_1, i);
+        want += bce(logit, y) / pairs as f64;
+        flipped += bce(-logit, y) / pairs as f64;
+    }
+    let m = agent.update(&b).unwrap();
+    assert!(
+        (m["q_loss"] - want).abs() < 1e-4 * want,
+        "q_loss {} vs {want}",
+        m["q_loss"]
+    );
+    assert!(
+        (flipped - want).abs() > 0.1,
+        "the fixture tells the signs apart: {flipped} vs {want}"
     );
 }
 

@@ -1,3 +1,6 @@
 #![no_main]
-//! Fuzz target `minari`: see `ipl::testing::fuzz::minari`.
-libfuzzer_sys::fuzz_target!(|data: &[u8]| ipl::testing::fuzz::minari(data));
+//! Fuzz target `minari`: see `ipl::testing::fuzz::minari`, under the memory limit of `ipl data`.
+libfuzzer_sys::fuzz_target!(
+    init: ipl::testing::fuzz::limit_memory(),
+    |data: &[u8]| ipl::testing::fuzz::minari(data)
+);

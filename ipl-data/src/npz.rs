@@ -10,8 +10,8 @@ use ipl_core::{IplError, Result};
 use ndarray::{Array, Array2, ArrayD, Ix1, Ix2, Ix3, Ix4};
 use ndarray_npy::{NpzReader, NpzWriter, ReadNpyError, ReadNpzError};
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Read, Seek, Write};
-use std::path::{Path, PathBuf};
+use std::io::{BufReader, Cursor, Read, Seek};
+use std::path::Path;
 
 /// The arrays a feedback file must hold, in the order they are checked.
 pub const PREFERENCE_KEYS: [&str; 5] = ["obs_1", "obs_2", "action_1", "action_2", "label"];
@@ -245,26 +245,23 @@ pub fn write_preferences_npz(path: impl AsRef<Path>, data: &PreferenceDataset) -
 /// The field that failed and why, while an archive is written.
 type AddFailed = (&'static str, ndarray_npy::WriteNpzError);
 
-/// Writes a compressed `.npz` whose arrays `add` puts in, then flushes it.
+/// Writes a compressed `.npz` whose arrays `add` puts in. The archive is built in memory and
+/// then written atomically ([`ipl_core::fs::write_atomic`]): a failure (a full disk) leaves no
+/// partial file and no temporary one, and an existing `path` keeps its content.
 ///
-/// Errors: [`IplError::Io`] when the file cannot be created or flushed; [`IplError::Format`]
-/// naming the array being written when the archive cannot be written.
+/// Errors: [`IplError::Io`] naming `path` when it cannot be written; [`IplError::Format`]
+/// naming the array being written when the archive cannot be built.
 fn write_npz(
     path: &Path,
-    add: impl FnOnce(&mut NpzWriter<BufWriter<File>>) -> std::result::Result<(), AddFailed>,
+    add: impl FnOnce(&mut NpzWriter<Cursor<Vec<u8>>>) -> std::result::Result<(), AddFailed>,
 ) -> Result<()> {
-    let io_error = |source| IplError::Io {
-        path: PathBuf::from(path),
-        source,
-    };
-    let file = File::create(path).map_err(io_error)?;
-    let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
+    let mut npz = NpzWriter::new_compressed(Cursor::new(Vec::new()));
     add(&mut npz).map_err(|(field, e)| format_error(path, field, e.to_string()))?;
-    let mut writer = npz
+    let bytes = npz
         .finish()
-        .map_err(|e| format_error(path, "-", e.to_string()))?;
-    writer.flush().map_err(io_error)?;
-    Ok(())
+        .map_err(|e| format_error(path, "-", e.to_string()))?
+        .into_inner();
+    ipl_core::fs::write_atomic(path, &bytes)
 }
 
 /// The arrays of a transition file (the project's own portable format for D_o), in the order

@@ -1,7 +1,8 @@
 //! The `ipl` command line (feature `cli`): data tools (`ipl data inspect|convert`) and the
 //! experiment subcommands of [`super::cli`]. Kept thin on purpose: it parses arguments and
 //! prints; detection, checks and conversions live in `ipl_data::formats`, experiments in
-//! [`crate::experiment`]. HDF5 formats (D4RL, robomimic, Minari) need the `hdf5` feature.
+//! [`crate::experiment`]. HDF5 formats (D4RL, robomimic, Minari) need the `hdf5` feature;
+//! with it, `ipl data` reads in a memory-limited child process ([`super::isolate`]).
 
 use super::cli::{EvalArgs, PlotArgs, ReportArgs, SweepArgs, TrainArgs};
 use clap::{Args, Parser, Subcommand};
@@ -19,6 +20,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Inspect and convert data files.
+    ///
+    /// With HDF5 support each runs in a child process whose memory is limited to
+    /// IPL_DATA_MEMORY_MB MiB (default 16384), so a corrupt HDF5 file cannot exhaust the machine.
     #[command(subcommand)]
     Data(DataCommand),
     /// Train one run from a config into a run directory (logs, evaluation, checkpoints).
@@ -120,11 +124,80 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 /// on failure. A crate that registers its own backends (`#[typetag::serde]` on
 /// [`ipl_algos::BackendSpec`]) gets the same program with them by calling this from its `main`.
 pub fn main() -> ExitCode {
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+    let cli = Cli::parse();
+    #[cfg(all(unix, feature = "hdf5"))]
+    if let Command::Data(data) = &cli.command {
+        match data_in_child(data) {
+            Ok(Some(code)) => return ExitCode::from(u8::try_from(code).unwrap_or(1)),
+            Ok(None) => {}
+            Err(e) => return failure(e.into()),
         }
+    }
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => failure(e),
+    }
+}
+
+fn failure(e: anyhow::Error) -> ExitCode {
+    eprintln!("error: {}", chain_message(&e));
+    ExitCode::FAILURE
+}
+
+/// The error and its causes joined by ": ", leaving out a cause that its parent's message
+/// already ends with (the library's I/O errors quote their source).
+fn chain_message(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    let mut last = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !last.ends_with(&text) {
+            if !message.is_empty() {
+                message.push_str(": ");
+            }
+            message.push_str(&text);
+        }
+        last = text;
+    }
+    message
+}
+
+/// `ipl data` with HDF5 support runs in a memory-limited child ([`super::isolate`]): in the
+/// parent this returns the child's exit code; in the child it applies the limit and returns
+/// `None`, and the command runs here.
+#[cfg(all(unix, feature = "hdf5"))]
+fn data_in_child(data: &DataCommand) -> Result<Option<i32>, super::isolate::IsolateError> {
+    use super::isolate::*;
+    if std::env::var_os(CHILD_ENV).is_some() {
+        limit_address_space(limit_from_env(CHILD_ENV, DEFAULT_MEMORY_LIMIT_MB)?)?;
+        return Ok(None);
+    }
+    let limit = limit_from_env(MEMORY_LIMIT_ENV, DEFAULT_MEMORY_LIMIT_MB)?;
+    let file = match data {
+        DataCommand::Inspect { file, .. } => file,
+        DataCommand::Convert { input, .. } => input,
+    };
+    let args: Vec<_> = std::env::args_os().skip(1).collect();
+    run_in_child(&args, file, limit).map(Some)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chain_message;
+
+    #[test]
+    fn a_cause_its_parent_already_quotes_is_printed_once() {
+        let io = std::io::Error::other("No space left on device");
+        let quoted = ipl_core::IplError::Io {
+            path: "out.npz".into(),
+            source: io,
+        };
+        let e = anyhow::Error::new(quoted).context("converting");
+        assert_eq!(
+            chain_message(&e),
+            "converting: out.npz: No space left on device"
+        );
+        let plain = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(chain_message(&plain), "outer: inner");
     }
 }

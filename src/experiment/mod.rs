@@ -7,6 +7,8 @@ pub mod cli;
 #[cfg(feature = "cli")]
 pub mod command;
 pub mod config;
+#[cfg(all(unix, feature = "hdf5"))]
+pub mod isolate;
 mod online;
 #[cfg(feature = "cli")]
 pub mod plot;

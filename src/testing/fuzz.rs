@@ -30,6 +30,20 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("minari", minari),
 ];
 
+/// The address-space limit of the HDF5 targets, in MiB.
+#[cfg(all(unix, feature = "hdf5"))]
+pub const HDF5_MEMORY_LIMIT_MB: u64 = 384;
+
+/// Run once before an HDF5 target's first input: the process gets the memory limit that
+/// `ipl data` gives its reader process (`experiment::isolate`), so the targets test what the
+/// program does. Without it, a file on which HDF5 allocates without bound (fuzz/README.md)
+/// stops every run.
+#[cfg(all(unix, feature = "hdf5"))]
+pub fn limit_memory() {
+    crate::experiment::isolate::limit_address_space(HDF5_MEMORY_LIMIT_MB)
+        .expect("the fuzzing process can limit its own address space");
+}
+
 /// Writes `bytes` to a file of this process with extension `ext`, runs `read` on its path and
 /// removes it (the readers take paths; the file lives in the temporary directory).
 fn as_file(bytes: &[u8], ext: &str, read: impl FnOnce(&Path)) {

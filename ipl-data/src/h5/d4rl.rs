@@ -556,12 +556,35 @@ impl D4rlArrays {
 
     /// Writes the arrays in the D4RL layout: float32 `observations`, `actions`, `rewards`
     /// (and `next_observations` when held), bool `terminals`, `timeouts` — readable by h5py
-    /// and by [`Self::read`]. An existing file is replaced.
+    /// and by [`Self::read`]. An existing file is replaced, atomically.
     ///
-    /// Errors: [`IplError::Format`] naming the dataset that could not be written.
+    /// Errors: [`IplError::Format`] naming the dataset that could not be written;
+    /// [`IplError::Io`] when the finished file cannot be synced or renamed into place.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        let file = util::create(path)?;
+        // Into `path.tmp`, then renamed over `path`: a failure (a full disk) leaves neither a
+        // partial file nor the temporary one, and an existing `path` keeps its content.
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".tmp");
+        let tmp = PathBuf::from(tmp);
+        let written = self.write_into(&tmp, path).and_then(|()| {
+            let synced = std::fs::File::open(&tmp).and_then(|f| f.sync_all());
+            synced
+                .and_then(|()| std::fs::rename(&tmp, path))
+                .map_err(|source| IplError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })
+        });
+        if written.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        written
+    }
+
+    /// Writes the datasets into a new file `file`; messages name `path`, the file it becomes.
+    fn write_into(&self, file: &Path, path: &Path) -> Result<()> {
+        let file = util::create(file)?;
         util::write_matrix(&file, path, "observations", &self.observations)?;
         util::write_matrix(&file, path, "actions", &self.actions)?;
         util::write_vector(&file, path, "rewards", &self.rewards)?;

@@ -20,7 +20,8 @@ pub(crate) const CHUNK_ROWS: usize = 1 << 16;
 pub(crate) fn format_err(path: &Path, field: &str, reason: impl Into<String>) -> IplError {
     IplError::Format {
         path: path.to_path_buf(),
-        field: field.to_string(),
+        // The empty group path is the file's root group.
+        field: if field.is_empty() { "/" } else { field }.to_string(),
         reason: reason.into(),
     }
 }
