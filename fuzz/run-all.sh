@@ -34,7 +34,15 @@ for t in "${targets[@]}"; do
     find "corpus/$t" -type f ! -name 'seed-*' ! -name 'found-*' -delete
     seeds="$(sha1sum corpus/"$t"/seed-* corpus/"$t"/found-* 2>/dev/null | cut -d' ' -f1)"
     for f in "$work/$t.min"/*; do
-        grep -qx "$(basename "$f")" <<<"$seeds" || cp "$f" "corpus/$t/"
+        grep -qx "$(basename "$f")" <<<"$seeds" && continue
+        # tests/fuzz_corpus.rs replays the corpus in the test process, without the HDF5
+        # targets' memory limit: an input that needs more than 256 MB (one on which HDF5
+        # allocates without bound until the limit stops it) stays out.
+        if cargo fuzz run --sanitizer none "$t" "$f" -- -rss_limit_mb=256 >/dev/null 2>&1; then
+            cp "$f" "corpus/$t/"
+        else
+            echo "$t: left out of the corpus (over 256 MB or failing): $(basename "$f")" >&2
+        fi
     done
     printf '%-11s %10s %8s %8s %9s\n' "$t" "${runs:-?}" "${rate:-?}" "$found" "$(ls "corpus/$t" | wc -l)"
 done
