@@ -20,10 +20,12 @@ for t in "${targets[@]}"; do
     cargo fuzz run --sanitizer none "$t" "$work/$t" "corpus/$t" -- \
         -max_total_time="$secs" -rss_limit_mb=4096 -malloc_limit_mb=4096 -timeout=30 \
         -fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1 >"$work/$t.log" 2>&1
-    # The last progress line of the fork-mode parent: "#<executions>: cov: … exec/s: <rate> …".
-    last="$(grep -E '^#[0-9]+: .*exec/s' "$work/$t.log" | tail -1)"
+    # The last progress line of the fork-mode parent: "#<executions>: cov: … time: <s>s …".
+    # Its own exec/s is the last job's rate, so the rate is executions over seconds.
+    last="$(grep -E '^#[0-9]+: .*time: [0-9]+s' "$work/$t.log" | tail -1)"
     runs="$(sed -E 's/^#([0-9]+):.*/\1/' <<<"$last")"
-    rate="$(sed -E 's/.*exec\/s: ([0-9]+).*/\1/' <<<"$last")"
+    took="$(sed -E 's/.* time: ([0-9]+)s.*/\1/' <<<"$last")"
+    rate=$(( ${runs:-0} / (${took:-0} > 0 ? ${took:-1} : 1) ))
     found=$(( $(ls "artifacts/$t" | wc -l) - before ))
     # A small set covering what seeds, kept entries and this run's inputs cover; the seeds and
     # the findings (found-*) stay under their names, the rest is replaced (entries are named by

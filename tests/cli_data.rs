@@ -5,8 +5,21 @@
 
 use ipl::data::{D4rlArrays, Episode};
 use ndarray::{Array1, Array2};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard};
+
+/// Held while this process has an HDF5 file open and while it starts a child. HDF5 opens
+/// files without close-on-exec and locks them: a child started by one test while another
+/// test writes its file would inherit that lock and make the other test's child fail to open
+/// the file ("unable to lock file").
+static HDF5_AND_CHILDREN: Mutex<()> = Mutex::new(());
+
+fn exclusive() -> MutexGuard<'static, ()> {
+    HDF5_AND_CHILDREN
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 /// A 4.4 kB file the `d4rl` fuzzer found: its root group's local heap has a free list that
 /// loops, and HDF5 2.2 allocates a node per step until memory runs out (fuzz/README.md).
@@ -20,7 +33,29 @@ fn ipl_data(args: &[&str], file: &Path, limit_mb: Option<&str>) -> Output {
         Some(mb) => c.env(ipl::experiment::isolate::MEMORY_LIMIT_ENV, mb),
         None => c.env_remove(ipl::experiment::isolate::MEMORY_LIMIT_ENV),
     };
+    let _exclusive = exclusive();
     c.output().expect("the ipl binary starts")
+}
+
+/// A D4RL file `dir/d.hdf5` of one terminal episode of `steps` steps (11-wide observations,
+/// 3-wide actions, values that compress poorly).
+fn d4rl_file(dir: &Path, steps: usize) -> PathBuf {
+    let episode = Episode {
+        obs: Array2::from_shape_fn((steps + 1, 11), |(i, j)| {
+            ((i * 31 + j * 7) % 101) as f32 / 7.0
+        }),
+        action: Array2::from_shape_fn((steps, 3), |(i, j)| ((i * 13 + j) % 17) as f32 / 17.0),
+        reward: Array1::from_shape_fn(steps, |i| (i % 23) as f32),
+        terminal: true,
+        success: false,
+    };
+    let path = dir.join("d.hdf5");
+    let _exclusive = exclusive();
+    D4rlArrays::from_episodes(&[episode])
+        .unwrap()
+        .write(&path)
+        .unwrap();
+    path
 }
 
 #[test]
@@ -40,18 +75,7 @@ fn a_file_that_makes_hdf5_allocate_without_bound_stops_at_the_limit_with_a_named
 #[test]
 fn a_valid_file_is_inspected_and_converted_through_the_child() {
     let tmp = tempfile::tempdir().unwrap();
-    let episode = Episode {
-        obs: Array2::from_shape_fn((6, 3), |(i, j)| (i + j) as f32 * 0.1),
-        action: Array2::from_elem((5, 2), 0.25),
-        reward: Array1::from_elem(5, 1.0),
-        terminal: true,
-        success: false,
-    };
-    let h5 = tmp.path().join("d.hdf5");
-    D4rlArrays::from_episodes(&[episode])
-        .unwrap()
-        .write(&h5)
-        .unwrap();
+    let h5 = d4rl_file(tmp.path(), 5);
     let out = ipl_data(&["inspect"], &h5, None);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -66,12 +90,11 @@ fn a_valid_file_is_inspected_and_converted_through_the_child() {
 
     let npz = tmp.path().join("t.npz");
     let mut c = Command::new(env!("CARGO_BIN_EXE_ipl"));
-    let out = c
-        .args(["data", "convert"])
-        .arg(&h5)
-        .arg(&npz)
-        .output()
-        .unwrap();
+    c.args(["data", "convert"]).arg(&h5).arg(&npz);
+    let out = {
+        let _exclusive = exclusive();
+        c.output().unwrap()
+    };
     assert!(
         out.status.success(),
         "{}",
@@ -97,19 +120,7 @@ fn a_limit_that_is_not_a_number_of_mib_is_refused_before_any_work() {
 fn a_conversion_that_cannot_be_written_leaves_the_old_output_and_no_temporary_file() {
     use std::os::unix::process::CommandExt;
     let tmp = tempfile::tempdir().unwrap();
-    let n = 2000;
-    let episode = Episode {
-        obs: Array2::from_shape_fn((n + 1, 11), |(i, j)| ((i * 31 + j * 7) % 101) as f32 / 7.0),
-        action: Array2::from_shape_fn((n, 3), |(i, j)| ((i * 13 + j) % 17) as f32 / 17.0),
-        reward: Array1::from_shape_fn(n, |i| (i % 23) as f32),
-        terminal: false,
-        success: false,
-    };
-    let h5 = tmp.path().join("d.hdf5");
-    D4rlArrays::from_episodes(&[episode])
-        .unwrap()
-        .write(&h5)
-        .unwrap();
+    let h5 = d4rl_file(tmp.path(), 2000);
     for name in ["out.npz", "out.hdf5"] {
         let output = tmp.path().join(name);
         std::fs::write(&output, b"old").unwrap();
@@ -130,7 +141,10 @@ fn a_conversion_that_cannot_be_written_leaves_the_old_output_and_no_temporary_fi
                 }
             });
         }
-        let out = c.output().unwrap();
+        let out = {
+            let _exclusive = exclusive();
+            c.output().unwrap()
+        };
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{name}: {err}");
         assert_eq!(err.lines().count(), 1, "{name}: one error line: {err}");
