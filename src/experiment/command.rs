@@ -22,7 +22,7 @@ enum Command {
     /// Inspect and convert data files.
     ///
     /// With HDF5 support each runs in a child process whose memory is limited to
-    /// IPL_DATA_MEMORY_MB MiB (default 16384), so a corrupt HDF5 file cannot exhaust the machine.
+    /// IPL_DATA_MEMORY_MB MiB (default 4096), so a corrupt HDF5 file cannot exhaust the machine.
     #[command(subcommand)]
     Data(DataCommand),
     /// Train one run from a config into a run directory (logs, evaluation, checkpoints).

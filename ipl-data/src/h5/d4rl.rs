@@ -562,24 +562,9 @@ impl D4rlArrays {
     /// [`IplError::Io`] when the finished file cannot be synced or renamed into place.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        // Into `path.tmp`, then renamed over `path`: a failure (a full disk) leaves neither a
-        // partial file nor the temporary one, and an existing `path` keeps its content.
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".tmp");
-        let tmp = PathBuf::from(tmp);
-        let written = self.write_into(&tmp, path).and_then(|()| {
-            let synced = std::fs::File::open(&tmp).and_then(|f| f.sync_all());
-            synced
-                .and_then(|()| std::fs::rename(&tmp, path))
-                .map_err(|source| IplError::Io {
-                    path: path.to_path_buf(),
-                    source,
-                })
-        });
-        if written.is_err() {
-            let _ = std::fs::remove_file(&tmp);
-        }
-        written
+        // A failure (a full disk) leaves neither a partial file nor the temporary one, and an
+        // existing `path` keeps its content.
+        ipl_core::fs::write_atomic_with(path, |tmp| self.write_into(tmp, path))
     }
 
     /// Writes the datasets into a new file `file`; messages name `path`, the file it becomes.
