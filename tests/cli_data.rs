@@ -7,23 +7,11 @@ use ipl::data::{D4rlArrays, Episode};
 use ndarray::{Array1, Array2};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::{Mutex, MutexGuard};
 
-/// Held while this process has an HDF5 file open and while it starts a child. HDF5 opens
-/// files without close-on-exec and locks them: a child started by one test while another
-/// test writes its file would inherit that lock and make the other test's child fail to open
-/// the file ("unable to lock file").
-static HDF5_AND_CHILDREN: Mutex<()> = Mutex::new(());
-
-fn exclusive() -> MutexGuard<'static, ()> {
-    HDF5_AND_CHILDREN
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-}
-
-/// A 4.4 kB file the `d4rl` fuzzer found: its root group's local heap has a free list that
-/// loops, and HDF5 2.2 allocates a node per step until memory runs out (fuzz/README.md).
-const FREE_LIST_CYCLE: &str = "tests/fixtures/hdf5/local-heap-free-list-cycle.hdf5";
+/// ipl-data's test helpers: a Python with h5py, and the lock that keeps a child from
+/// inheriting HDF5's lock on another test's open file.
+#[path = "../ipl-data/tests/common/mod.rs"]
+mod data_common;
 
 fn ipl_data(args: &[&str], file: &Path, limit_mb: Option<&str>) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_ipl"));
@@ -33,7 +21,6 @@ fn ipl_data(args: &[&str], file: &Path, limit_mb: Option<&str>) -> Output {
         Some(mb) => c.env(ipl::experiment::isolate::MEMORY_LIMIT_ENV, mb),
         None => c.env_remove(ipl::experiment::isolate::MEMORY_LIMIT_ENV),
     };
-    let _exclusive = exclusive();
     c.output().expect("the ipl binary starts")
 }
 
@@ -50,7 +37,6 @@ fn d4rl_file(dir: &Path, steps: usize) -> PathBuf {
         success: false,
     };
     let path = dir.join("d.hdf5");
-    let _exclusive = exclusive();
     D4rlArrays::from_episodes(&[episode])
         .unwrap()
         .write(&path)
@@ -58,13 +44,60 @@ fn d4rl_file(dir: &Path, steps: usize) -> PathBuf {
     path
 }
 
+/// The kind of file the `d4rl` fuzzer found (fuzz/README.md), made from a valid one that
+/// h5py writes (its default layout: superblock version 0, the root group a symbol table with a
+/// local heap): the heap's first free block names itself as the next free block, with size 0.
+/// HDF5 2.2 then allocates a list node per step, without bound, while it opens the group.
+/// `None` (after saying why) without a Python with h5py.
+fn free_list_cycle(dir: &Path) -> Option<PathBuf> {
+    let python = data_common::python("free_list_cycle")?;
+    let path = dir.join("free-list-cycle.hdf5");
+    let script = "import h5py, numpy as np, sys\n\
+        with h5py.File(sys.argv[1], 'w') as f:\n\
+        \x20   f['observations'] = np.zeros((6, 3), 'f4')\n\
+        \x20   f['actions'] = np.zeros((6, 2), 'f4')\n\
+        \x20   f['rewards'] = np.zeros(6, 'f4')\n\
+        \x20   f['terminals'] = np.zeros(6, bool)\n\
+        \x20   f['timeouts'] = np.zeros(6, bool)\n";
+    let o = Command::new(python)
+        .args(["-c", script])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut bytes = std::fs::read(&path).unwrap();
+    assert_eq!(
+        (bytes[8], bytes[13], bytes[14]),
+        (0, 8, 8),
+        "superblock v0, 8-byte fields"
+    );
+    let word = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    let heap = bytes
+        .windows(4)
+        .position(|w| w == b"HEAP")
+        .expect("the root group is a symbol table with a local heap");
+    assert_eq!(bytes[heap + 4], 0, "local heap version 0");
+    // "HEAP", version, 3 reserved bytes, data size, free-list head offset, data address.
+    let head = word(&bytes, heap + 16);
+    assert_ne!(head, 1, "the heap has a free block (1 is the empty list)");
+    let block = usize::try_from(word(&bytes, heap + 24) + head).unwrap();
+    bytes[block..block + 8].copy_from_slice(&head.to_le_bytes());
+    bytes[block + 8..block + 16].fill(0);
+    std::fs::write(&path, bytes).unwrap();
+    Some(path)
+}
+
 #[test]
 fn a_file_that_makes_hdf5_allocate_without_bound_stops_at_the_limit_with_a_named_error() {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join(FREE_LIST_CYCLE);
+    let _children = data_common::spawning();
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(file) = free_list_cycle(tmp.path()) else {
+        return;
+    };
     let out = ipl_data(&["inspect"], &file, Some("512"));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(err.contains("local-heap-free-list-cycle.hdf5"), "{err}");
+    assert!(err.contains("free-list-cycle.hdf5"), "{err}");
     assert!(
         err.contains("memory limit") && err.contains("of 512 MiB"),
         "{err}"
@@ -74,6 +107,7 @@ fn a_file_that_makes_hdf5_allocate_without_bound_stops_at_the_limit_with_a_named
 
 #[test]
 fn a_valid_file_is_inspected_and_converted_through_the_child() {
+    let _children = data_common::spawning();
     let tmp = tempfile::tempdir().unwrap();
     let h5 = d4rl_file(tmp.path(), 5);
     let out = ipl_data(&["inspect"], &h5, None);
@@ -91,10 +125,7 @@ fn a_valid_file_is_inspected_and_converted_through_the_child() {
     let npz = tmp.path().join("t.npz");
     let mut c = Command::new(env!("CARGO_BIN_EXE_ipl"));
     c.args(["data", "convert"]).arg(&h5).arg(&npz);
-    let out = {
-        let _exclusive = exclusive();
-        c.output().unwrap()
-    };
+    let out = c.output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -105,6 +136,7 @@ fn a_valid_file_is_inspected_and_converted_through_the_child() {
 
 #[test]
 fn a_limit_that_is_not_a_number_of_mib_is_refused_before_any_work() {
+    let _children = data_common::spawning();
     let out = ipl_data(&["inspect"], Path::new("missing.hdf5"), Some("4GB"));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
@@ -118,6 +150,7 @@ fn a_limit_that_is_not_a_number_of_mib_is_refused_before_any_work() {
 /// one error naming the output, no partial or temporary file, and the old output kept.
 #[test]
 fn a_conversion_that_cannot_be_written_leaves_the_old_output_and_no_temporary_file() {
+    let _children = data_common::spawning();
     use std::os::unix::process::CommandExt;
     let tmp = tempfile::tempdir().unwrap();
     let h5 = d4rl_file(tmp.path(), 2000);
@@ -141,10 +174,7 @@ fn a_conversion_that_cannot_be_written_leaves_the_old_output_and_no_temporary_fi
                 }
             });
         }
-        let out = {
-            let _exclusive = exclusive();
-            c.output().unwrap()
-        };
+        let out = c.output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{name}: {err}");
         assert_eq!(err.lines().count(), 1, "{name}: one error line: {err}");
