@@ -9,6 +9,10 @@
 //!   and sampled), an identical next update and identical tensors;
 //! - actions and updates hold their shapes for 1 and 256 rows; ragged observations are errors;
 //! - non-finite batches are errors and do not count as updates;
+//! - each network's step follows the gradient of the loss the update reports for it (critic,
+//!   value, actor, reward network): the gradient the optimiser took, read from Adam's first
+//!   moment after one step, against central differences of the reported loss along a random
+//!   direction in each tensor ([`steps_follow_the_gradient_of_their_reported_losses`]);
 //! - `preference_logits` scores pairs `[E, B]` without training, a deterministic scorer gives
 //!   the swapped pair the negated logit, training on labels that prefer segment 2 raises the
 //!   logits and on the flipped labels lowers them, and an oracle refuses (it has no preference
@@ -19,7 +23,7 @@
 pub mod fuzz;
 
 use crate::algos::{LearnerConfig, MethodConfig};
-use crate::core::nn::CheckpointReader;
+use crate::core::nn::{CheckpointReader, CheckpointWriter};
 use crate::core::{AgentInit, Batch, IplError, OfflineRL, PreferenceBatch, Transitions};
 use ndarray::{Array1, Array2, Array3};
 use rand::{Rng, SeedableRng};
@@ -46,6 +50,7 @@ pub fn conformance_without_descent(method: &MethodConfig) {
     shapes_hold_for_1_and_256_rows(method);
     non_finite_batches_are_errors_and_do_not_count(method);
     preference_logits_score_pairs_without_training(method);
+    steps_follow_the_gradient_of_their_reported_losses(method);
 }
 
 /// A random batch: `pairs` segment pairs of `seg` steps with labels 0, ½, 1 in turn, and
@@ -362,6 +367,165 @@ fn preference_logits_score_pairs_without_training(method: &MethodConfig) {
             Err(IplError::Shape { .. })
         ),
         "{label}: pairs of another observation width are a shape error"
+    );
+}
+
+/// The loss a module's step descends, as the update reports it: the metrics whose sum it is.
+fn reported_loss(module: &str) -> Option<&'static [&'static str]> {
+    match module {
+        // IPL: the preference loss plus λ·ψ(r); TD learners report no `chi2_loss`
+        "critic" => Some(&["q_loss", "chi2_loss"]),
+        "actor" => Some(&["actor_loss"]),
+        "reward" => Some(&["reward_loss"]),
+        m if m.ends_with(".value") => Some(&["value_loss"]),
+        _ => None,
+    }
+}
+
+/// The parameter tensors an optimiser `optim.{module}` steps, in its order.
+fn module_params(names: &[&str], module: &str) -> Vec<String> {
+    let numbered = |prefix: &str| -> Vec<String> {
+        (0..)
+            .map(|i| format!("{prefix}.{i}"))
+            .take_while(|n| names.contains(&n.as_str()))
+            .collect()
+    };
+    if module == "actor" {
+        let mut p = numbered("actor.mean");
+        p.push("actor.log_std".into());
+        p
+    } else {
+        numbered(module)
+    }
+}
+
+/// One update's step of every network is a step along the gradient of the loss the update
+/// reports for that network, at the parameters before the step: the learner's own code paths
+/// (which values are constants, which targets, which signs and scales) checked against central
+/// differences, not a re-implementation.
+///
+/// The agent first takes two updates, so no bias is exactly zero (a row whose hidden units are
+/// all off would put the next layer exactly on its ReLU's kink). Adam's step leaves
+/// `m1' = β₁·m1 + (1 − β₁)·g` with the gradient `g` it used; for each tensor `T` of each network
+/// and a sparse random direction `u`, `Σ g·u` must equal `(L(T + h·u) − L(T − h·u)) / 2h`,
+/// where `L` is the reported loss of one update of the same agent from the same state (the same
+/// random streams) with `T` moved. A ReLU of some row within `h` of its kink bends a difference
+/// quotient at one `h` and not at a smaller one; a wrong gradient differs at every `h`, so the
+/// check passes when one of three `h` agrees.
+pub fn steps_follow_the_gradient_of_their_reported_losses(method: &MethodConfig) {
+    const BETA1: f64 = 0.9;
+    const STEPS: [f32; 3] = [1e-3, 3e-4, 1e-4];
+    let label = method.label();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+    let mut agent = build(method, 21);
+    for _ in 0..2 {
+        agent
+            .update(&random_batch(&mut rng, 4, 6, 32))
+            .unwrap_or_else(|e| panic!("{label}: update: {e}"));
+    }
+    let batch = random_batch(&mut rng, 4, 6, 32);
+    let start = scratch_path();
+    agent.save(&start).expect("save");
+    let base = CheckpointReader::open(&start).expect("the checkpoint reads");
+    let update_from = |ckpt: &std::path::Path| {
+        let mut agent = build(method, 77);
+        agent.load(ckpt).expect("load");
+        let metrics = agent
+            .update(&batch)
+            .unwrap_or_else(|e| panic!("{label}: update: {e}"));
+        (agent, metrics)
+    };
+    let (stepped, metrics) = update_from(&start);
+    let after = checkpoint_tensors(stepped.as_ref());
+    let names = base.names();
+    let modules: Vec<&str> = names
+        .iter()
+        .filter_map(|n| n.strip_prefix("optim.")?.strip_suffix(".m1.0"))
+        .collect();
+    let moved = scratch_path();
+    let mut checked = 0;
+    for module in modules {
+        let Some(parts) = reported_loss(module) else {
+            continue;
+        };
+        let loss = |m: &crate::core::Metrics| parts.iter().filter_map(|k| m.get(*k)).sum::<f64>();
+        // XQL's value loss is rescaled by a batch constant e^{-max(z_max, -1)} that its step
+        // holds outside the gradient (the XQL authors' form), so the reported loss is not the
+        // function the step descends; its gradient is held to numpy in tests/loss_fixtures.rs.
+        let rescaled = module.ends_with(".value") && method.backend.typetag_name() == "xql";
+        if rescaled || !parts.iter().any(|k| metrics.contains_key(*k)) {
+            continue;
+        }
+        for (i, name) in module_params(&names, module).iter().enumerate() {
+            let (shape, values) = base.tensor_any(name).expect("the tensor reads");
+            // ±1 on three entries: a dense direction moves every hidden unit of every row, and
+            // some of them always cross their kink within ±h.
+            let mut u = vec![0.0_f32; values.len()];
+            for _ in 0..3 {
+                u[rng.gen_range(0..values.len())] = if rng.gen::<bool>() { 1.0 } else { -1.0 };
+            }
+            let m1 =
+                |ckpt: &BTreeMap<String, Vec<f32>>| ckpt[&format!("optim.{module}.m1.{i}")].clone();
+            let before = base
+                .tensor_any(&format!("optim.{module}.m1.{i}"))
+                .expect("the moment reads")
+                .1;
+            let analytic: f64 = m1(&after)
+                .iter()
+                .zip(before)
+                .zip(&u)
+                .map(|((new, old), u)| {
+                    (f64::from(*new) - BETA1 * f64::from(*old)) / (1.0 - BETA1) * f64::from(*u)
+                })
+                .sum();
+            let metrics_at = |step: f32| {
+                let mut w = CheckpointWriter::from_checkpoint(&base);
+                let v: Vec<f32> = values.iter().zip(&u).map(|(x, u)| x + step * u).collect();
+                w.tensor(name.clone(), shape, &v);
+                w.write(&moved).expect("write");
+                update_from(&moved).1
+            };
+            let mut quotients = Vec::new();
+            for h in STEPS {
+                let (plus, minus) = (metrics_at(h), metrics_at(-h));
+                // A backend whose targets or advantages sample the policy (AWAC, SAC) makes
+                // the actor's loss weights depend on the actor too; they are constants of the
+                // actor's step, so differences through the whole update are no check of it.
+                // Such a policy read moves what the critic and value steps report. Both actor
+                // objectives have their own gradient tests (ipl-core's nn tests: the weighted
+                // likelihood and the reparameterised loss against central differences).
+                let others = |m: &crate::core::Metrics| {
+                    ["q_loss", "chi2_loss", "value_loss", "reward"].map(|k| m.get(k).copied())
+                };
+                if module == "actor" && others(&plus) != others(&metrics) {
+                    quotients.clear();
+                    break;
+                }
+                let fd = (loss(&plus) - loss(&minus)) / (2.0 * f64::from(h));
+                quotients.push(fd);
+                if (fd - analytic).abs() <= 1e-3 + 1e-2 * analytic.abs().max(fd.abs()) {
+                    break;
+                }
+            }
+            if quotients.is_empty() {
+                continue;
+            }
+            assert!(
+                quotients.len() < STEPS.len()
+                    || quotients.iter().any(|fd| {
+                        (fd - analytic).abs() <= 1e-3 + 1e-2 * analytic.abs().max(fd.abs())
+                    }),
+                "{label}: {module}'s step on {name}: gradient along a sparse random direction \
+                 {analytic}, against central differences of {parts:?} {quotients:?} (h = {STEPS:?})"
+            );
+            checked += 1;
+        }
+    }
+    let _ = std::fs::remove_file(&start);
+    let _ = std::fs::remove_file(&moved);
+    assert!(
+        checked > 0,
+        "{label}: no network's step could be checked against its reported loss"
     );
 }
 
