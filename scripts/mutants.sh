@@ -42,7 +42,7 @@ files=(
   ipl-algos/src/awac.rs ipl-algos/src/sac.rs ipl-algos/src/reward.rs ipl-algos/src/actor_critic.rs
 )
 
-count() { [[ -f $1 ]] && grep -c . "$1" || echo 0; }
+count() { if [[ -f $1 ]]; then grep -c . "$1" || true; else echo 0; fi; }
 
 table() {
   echo "| file | caught | missed | unviable | timeout | caught share of viable |"
@@ -75,7 +75,7 @@ for f in "${files[@]}"; do
   mkdir -p "mutants/$f"
   echo "== $(date +%T) $f (tests: -p ${packages//,/ -p } $targets)"
   # shellcheck disable=SC2086 # the target selection is a word list on purpose
-  cargo mutants --in-place --baseline skip --timeout 300 --build-timeout 900 \
+  cargo mutants --workspace --in-place --baseline skip --timeout 300 --build-timeout 900 \
     --file "$f" --test-package "$packages" --output "mutants/$f" -- $targets || true
 done
 table
