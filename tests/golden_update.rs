@@ -1,19 +1,22 @@
-//! One whole IPL-IQL update through the learner's own code paths, against the same update
-//! computed independently in numpy (`tests/fixtures/make_update_fixture.py` →
-//! `ipl_iql_update.json`): the reported losses (preference loss, λ·ψ, value and actor losses,
-//! implicit reward), the gradients each optimiser took (Adam's first moment), the parameters of
-//! every network after its step and the Polyak targets.
+//! One whole update of IPL-IQL, IPL-XQL and MR-IQL through the learners' own code paths,
+//! against the same updates computed independently in numpy
+//! (`tests/fixtures/make_update_fixture.py` → `update_fixtures.json`): the reported losses
+//! (preference loss, λ·ψ, value, actor and reward losses, implicit or learned reward), the
+//! gradients each optimiser took (Adam's first moment), the parameters of every network after
+//! its step and the Polyak targets.
 
-use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
-use ipl::algos::methods::ipl_iql;
+use ipl::algos::config::{
+    IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig, XqlConfig,
+};
+use ipl::algos::{LearnerConfig, MethodConfig};
 use ipl::core::nn::{CheckpointReader, CheckpointWriter};
-use ipl::core::{AgentInit, Batch, OfflineRL, PreferenceBatch, Transitions};
+use ipl::core::{AgentInit, Batch, BradleyTerry, OfflineRL, PreferenceBatch, Transitions};
 use ipl::testing::checkpoint_tensors;
 use ndarray::{Array1, Array2, Array3};
 use serde_json::Value;
 
 fn fixture() -> Value {
-    serde_json::from_str(include_str!("fixtures/ipl_iql_update.json")).expect("fixture parses")
+    serde_json::from_str(include_str!("fixtures/update_fixtures.json")).expect("fixture parses")
 }
 
 fn num(v: &Value) -> f64 {
@@ -63,26 +66,22 @@ fn batch(b: &Value) -> Batch {
     }
 }
 
-/// The learner the fixture's config describes, with the fixture's parameters loaded.
-fn learner(f: &Value) -> impl OfflineRL {
+/// The method `case` of the fixture (`ipl_iql`, `ipl_xql` or `mr_iql`) as its config
+/// describes it, with the case's parameters loaded.
+fn learner(f: &Value, case: &str) -> Box<dyn OfflineRL + Send> {
     let c = &f["config"];
+    let hidden: Vec<usize> = c["hidden"]
+        .as_array()
+        .expect("widths")
+        .iter()
+        .map(|w| w.as_u64().expect("a width") as usize)
+        .collect();
     let network = NetworkConfig {
-        hidden: c["hidden"]
-            .as_array()
-            .expect("widths")
-            .iter()
-            .map(|w| w.as_u64().expect("a width") as usize)
-            .collect(),
+        hidden: hidden.clone(),
         critic_ensemble: c["critic_ensemble"].as_u64().expect("E") as usize,
         lr: num(&c["lr"]),
         tau: num(&c["tau"]),
         actor_dropout: 0.0,
-    };
-    let ipl = IplConfig {
-        network,
-        lambda: num(&c["lambda"]) as f32,
-        target_clipping: c["target_clipping"].as_bool().expect("a flag"),
-        policy_replay_weight: Some(num(&c["policy_replay_weight"]) as f32),
     };
     let iql = IqlConfig {
         expectile: num(&c["expectile"]) as f32,
@@ -90,19 +89,60 @@ fn learner(f: &Value) -> impl OfflineRL {
         clip_score: num(&c["clip_score"]) as f32,
         value_replay_weight: Some(num(&c["value_replay_weight"]) as f32),
     };
+    let xql = XqlConfig {
+        alpha: num(&c["xql_alpha"]) as f32,
+        max_z: num(&c["xql_max_z"]) as f32,
+        clip_score: num(&c["clip_score"]) as f32,
+        value_replay_weight: Some(num(&c["value_replay_weight"]) as f32),
+    };
+    let ipl = LearnerConfig::Ipl {
+        ipl: IplConfig {
+            network: network.clone(),
+            lambda: num(&c["lambda"]) as f32,
+            target_clipping: c["target_clipping"].as_bool().expect("a flag"),
+            policy_replay_weight: Some(num(&c["policy_replay_weight"]) as f32),
+        },
+        chi2_replay_weight: Some(num(&c["chi2_replay_weight"]) as f32),
+        preference: BradleyTerry.into(),
+        regularizer: None,
+    };
+    let method = match case {
+        "ipl_iql" => MethodConfig {
+            learner: ipl,
+            backend: iql.into(),
+        },
+        "ipl_xql" => MethodConfig {
+            learner: ipl,
+            backend: xql.into(),
+        },
+        "mr_iql" => MethodConfig {
+            learner: LearnerConfig::Mr {
+                td: TdConfig {
+                    network,
+                    ..TdConfig::default()
+                },
+                reward: RewardModelConfig {
+                    hidden,
+                    lr: num(&c["lr"]),
+                    ..RewardModelConfig::default()
+                },
+            },
+            backend: iql.into(),
+        },
+        other => panic!("no case {other}"),
+    };
     let init = AgentInit {
         obs_dim: c["obs_dim"].as_u64().expect("obs") as usize,
         act_dim: c["act_dim"].as_u64().expect("act") as usize,
         seed: 0,
     };
-    let mut agent = ipl_iql(ipl, iql, Some(num(&c["chi2_replay_weight"]) as f32), init)
-        .expect("the fixture's config is valid");
+    let mut agent = method.build(init).expect("the fixture's config is valid");
     let dir = tempfile::tempdir().expect("a temporary folder");
     let path = dir.path().join("before.safetensors");
     agent.save(&path).expect("save");
     let own = CheckpointReader::open(&path).expect("reads");
     let mut w = CheckpointWriter::from_checkpoint(&own);
-    for (name, t) in f["before"].as_object().expect("tensors") {
+    for (name, t) in f[case]["before"].as_object().expect("tensors") {
         let shape: Vec<usize> = t["shape"]
             .as_array()
             .expect("shape")
@@ -120,31 +160,28 @@ fn learner(f: &Value) -> impl OfflineRL {
     agent
 }
 
-#[test]
-fn one_ipl_iql_update_matches_numpy_in_losses_gradients_and_parameters() {
+/// One update of `case` from the fixture's parameters and batch against numpy.
+fn matches_numpy(case: &str) {
     let f = fixture();
-    assert!(
-        f["clipped_next_values"].as_u64().expect("a count") > 0,
-        "the fixture exercises target clipping"
-    );
-    let mut agent = learner(&f);
+    let mut agent = learner(&f, case);
     let metrics = agent.update(&batch(&f["batch"])).expect("update");
-    for (name, want) in f["metrics"].as_object().expect("metrics") {
+    let want = f[case]["metrics"].as_object().expect("metrics");
+    for (name, want) in want {
         let (got, want) = (metrics[name.as_str()], num(want));
         assert!(
             (got - want).abs() <= 1e-5 * (1.0 + want.abs()),
-            "{name}: learner {got}, numpy {want}"
+            "{case} {name}: learner {got}, numpy {want}"
         );
     }
-    let after = checkpoint_tensors(&agent);
-    for (name, want) in f["after"].as_object().expect("tensors") {
+    let after = checkpoint_tensors(agent.as_ref());
+    for (name, want) in f[case]["after"].as_object().expect("tensors") {
         let want = flat(if want.is_object() {
             &want["values"]
         } else {
             want
         });
         let got = &after[name];
-        assert_eq!(got.len(), want.len(), "{name}: length");
+        assert_eq!(got.len(), want.len(), "{case} {name}: length");
         for (k, (g, w)) in got.iter().zip(&want).enumerate() {
             // m1 = 0.1·g: gradients to f32 accuracy; parameters to well under one Adam step
             // (lr = 1e-2 moves each by ≈ ±1e-2 when its gradient is not ≈ 0)
@@ -153,7 +190,32 @@ fn one_ipl_iql_update_matches_numpy_in_losses_gradients_and_parameters() {
             } else {
                 2e-5
             };
-            assert!((g - w).abs() <= tol, "{name}[{k}]: learner {g}, numpy {w}");
+            assert!(
+                (g - w).abs() <= tol,
+                "{case} {name}[{k}]: learner {g}, numpy {w}"
+            );
         }
     }
+}
+
+#[test]
+fn one_ipl_iql_update_matches_numpy_in_losses_gradients_and_parameters() {
+    let f = fixture();
+    let case = &f["ipl_iql"];
+    assert!(
+        case["clipped_next_values"].as_u64() > Some(0)
+            && case["clipped_policy_weights"].as_u64() > Some(0),
+        "the fixture clips next values and policy weights, so both clips are on the path"
+    );
+    matches_numpy("ipl_iql");
+}
+
+#[test]
+fn one_ipl_xql_update_matches_numpy_in_losses_gradients_and_parameters() {
+    matches_numpy("ipl_xql");
+}
+
+#[test]
+fn one_mr_iql_update_matches_numpy_in_losses_gradients_and_parameters() {
+    matches_numpy("mr_iql");
 }
