@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Mutation testing of the numerical core with cargo-mutants (not part of .ci/run: each mutant
-# rebuilds the crates above the mutated one, about two minutes here, so the whole list takes
-# many hours on two cores; run it file by file, across sessions if need be).
+# rebuilds the crates above the mutated one, 20 s to build and up to 40 s to test here, and
+# the list holds about 1 000 mutants; run it file by file, across sessions if need be).
 #
 #   cargo install cargo-mutants --locked
 #   scripts/mutants.sh                       # every listed file
@@ -9,8 +9,11 @@
 #   scripts/mutants.sh --table               # the caught / missed / unviable table so far
 #
 # Each file is mutated with only the test targets that cover it (the scope table below), in
-# place: the script edits the sources while it runs, so run it in a checkout of its own, e.g.
-#   git worktree add ../ipl-mutants HEAD && cd ../ipl-mutants && CARGO_TARGET_DIR=<main target> scripts/mutants.sh
+# place: the script edits the sources while it runs, so build nothing else in that checkout
+# meanwhile, or run it in a checkout of its own with its own target directory (cargo names a
+# workspace crate's artifacts by its path relative to the workspace, so two checkouts sharing
+# one target directory overwrite each other's builds):
+#   git worktree add ../ipl-mutants HEAD && cd ../ipl-mutants && scripts/mutants.sh
 # Results go to mutants/<file>/mutants.out (caught.txt, missed.txt, unviable.txt, timeout.txt).
 # Mutants that are equivalent to the original (no test can tell them apart) are excluded by
 # the regexes in .cargo/mutants.toml, each with the reason next to it.

@@ -88,4 +88,11 @@ mod tests {
         let no_replay = Layout { replay: 0, ..l }.mean_weights(Some(0.5));
         assert!(no_replay.iter().all(|v| (*v - 0.125).abs() < 1e-7));
     }
+
+    #[test]
+    fn a_layout_is_empty_only_without_any_transition() {
+        assert!(Layout::pairs(0, 3, 0).is_empty());
+        assert!(!Layout::pairs(0, 3, 1).is_empty());
+        assert!(!Layout::pairs(1, 1, 0).is_empty());
+    }
 }

@@ -159,4 +159,39 @@ mod tests {
         assert_eq!(label_accuracy(&[1.0], &[0.5]), None);
         assert_eq!(label_accuracy(&[], &[]), None);
     }
+
+    #[test]
+    fn bradley_terry_refuses_each_mismatch_on_its_own() {
+        use super::{BradleyTerry, PreferenceModel};
+        use crate::layout::Layout;
+        use crate::nn::{t2, Cpu, GradTape};
+        let dev = Cpu::default();
+        let rewards = |n: usize| {
+            t2(&dev, vec![0.0; 2 * n], 2, n)
+                .unwrap()
+                .retaped::<GradTape>()
+        };
+        let pairs = Layout::pairs(2, 3, 0); // 2 pairs of 3 steps: 12 columns, 2 labels
+        assert!(BradleyTerry.loss(rewards(12), &pairs, &[1.0, 0.0]).is_ok());
+        assert!(
+            BradleyTerry.loss(rewards(11), &pairs, &[1.0, 0.0]).is_err(),
+            "columns"
+        );
+        assert!(
+            BradleyTerry.loss(rewards(12), &pairs, &[1.0]).is_err(),
+            "labels"
+        );
+        // three segments of two steps: the same 12 columns, only K differs
+        let triples = Layout {
+            segments: 3,
+            steps: 2,
+            ..pairs
+        };
+        assert!(
+            BradleyTerry
+                .loss(rewards(12), &triples, &[1.0, 0.0])
+                .is_err(),
+            "segments"
+        );
+    }
 }
