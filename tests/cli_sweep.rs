@@ -37,7 +37,12 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
             );
         }
         let cfg = config::load(f, &["eval.env=\"none\"".to_string()]).unwrap();
-        if matches!(cfg.data, config::DataConfig::Files { .. }) {
+        // A checkout that has generated or converted a preset's data (docs/RESULTS.md) would
+        // train it here instead: only a preset whose file is missing can be checked for it.
+        if let config::DataConfig::Files { preferences, .. } = &cfg.data {
+            if preferences.exists() {
+                continue;
+            }
             let tmp = tempfile::tempdir().unwrap();
             let err = run::train(
                 &cfg,
@@ -58,7 +63,7 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
     // 3 built-in + 16 D4RL + 14 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
     // 2 built-in + 4 MetaWorld online ones.
     assert_eq!(presets, 99);
-    assert_eq!(sweeps, 6);
+    assert_eq!(sweeps, 7);
     let lambda = expand(Path::new("configs/sweeps/lambda_robomimic.toml"), None).unwrap();
     assert_eq!(lambda.runs.len(), 2 * 3 * 4);
     assert_eq!(
@@ -71,6 +76,9 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
         .len(),
         10 * 4 * 5
     );
+    // The MetaWorld cells docs/RESULTS.md reports: 2 tasks × 2 methods × 2 budgets × 3 seeds.
+    let short = Path::new("configs/sweeps/metaworld_data_scaling_short.toml");
+    assert_eq!(expand(short, None).unwrap().runs.len(), 2 * 2 * 2 * 3);
     // The parameter-efficiency table: 5 tasks × 4 models × 4 query budgets × 5 seeds.
     let pe = expand(Path::new("configs/sweeps/parameter_efficiency.toml"), None).unwrap();
     assert_eq!(pe.runs.len(), 5 * 4 * 4 * 5);

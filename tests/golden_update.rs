@@ -30,6 +30,10 @@ fn flat(v: &Value) -> Vec<f32> {
     }
 }
 
+fn usizes(v: &Value) -> Vec<usize> {
+    flat(v).into_iter().map(|x| x as usize).collect()
+}
+
 fn array3(v: &Value) -> Array3<f32> {
     let rows = v.as_array().expect("array");
     let (a, b) = (rows.len(), rows[0].as_array().expect("array").len());
@@ -70,12 +74,7 @@ fn batch(b: &Value) -> Batch {
 /// describes it, with the case's parameters loaded.
 fn learner(f: &Value, case: &str) -> Box<dyn OfflineRL + Send> {
     let c = &f["config"];
-    let hidden: Vec<usize> = c["hidden"]
-        .as_array()
-        .expect("widths")
-        .iter()
-        .map(|w| w.as_u64().expect("a width") as usize)
-        .collect();
+    let hidden = usizes(&c["hidden"]);
     let network = NetworkConfig {
         hidden: hidden.clone(),
         critic_ensemble: c["critic_ensemble"].as_u64().expect("E") as usize,
@@ -143,12 +142,7 @@ fn learner(f: &Value, case: &str) -> Box<dyn OfflineRL + Send> {
     let own = CheckpointReader::open(&path).expect("reads");
     let mut w = CheckpointWriter::from_checkpoint(&own);
     for (name, t) in f[case]["before"].as_object().expect("tensors") {
-        let shape: Vec<usize> = t["shape"]
-            .as_array()
-            .expect("shape")
-            .iter()
-            .map(|d| d.as_u64().expect("a dimension") as usize)
-            .collect();
+        let shape = usizes(&t["shape"]);
         let (own_shape, _) = own
             .tensor_any(name)
             .unwrap_or_else(|e| panic!("{name}: {e}"));
