@@ -464,13 +464,9 @@ pub fn steps_follow_the_gradient_of_their_reported_losses(method: &MethodConfig)
             for _ in 0..3 {
                 u[rng.gen_range(0..values.len())] = if rng.gen::<bool>() { 1.0 } else { -1.0 };
             }
-            let m1 =
-                |ckpt: &BTreeMap<String, Vec<f32>>| ckpt[&format!("optim.{module}.m1.{i}")].clone();
-            let before = base
-                .tensor_any(&format!("optim.{module}.m1.{i}"))
-                .expect("the moment reads")
-                .1;
-            let analytic: f64 = m1(&after)
+            let moment = format!("optim.{module}.m1.{i}");
+            let before = base.tensor_any(&moment).expect("the moment reads").1;
+            let analytic: f64 = after[&moment]
                 .iter()
                 .zip(before)
                 .zip(&u)
@@ -485,7 +481,9 @@ pub fn steps_follow_the_gradient_of_their_reported_losses(method: &MethodConfig)
                 w.write(&moved).expect("write");
                 update_from(&moved).1
             };
-            let mut quotients = Vec::new();
+            let agrees =
+                |fd: f64| (fd - analytic).abs() <= 1e-3 + 1e-2 * analytic.abs().max(fd.abs());
+            let (mut quotients, mut reads_actor) = (Vec::new(), false);
             for h in STEPS {
                 let (plus, minus) = (metrics_at(h), metrics_at(-h));
                 // A backend whose targets or advantages sample the policy (AWAC, SAC) makes
@@ -498,23 +496,20 @@ pub fn steps_follow_the_gradient_of_their_reported_losses(method: &MethodConfig)
                     ["q_loss", "chi2_loss", "value_loss", "reward"].map(|k| m.get(k).copied())
                 };
                 if module == "actor" && others(&plus) != others(&metrics) {
-                    quotients.clear();
+                    reads_actor = true;
                     break;
                 }
                 let fd = (loss(&plus) - loss(&minus)) / (2.0 * f64::from(h));
                 quotients.push(fd);
-                if (fd - analytic).abs() <= 1e-3 + 1e-2 * analytic.abs().max(fd.abs()) {
+                if agrees(fd) {
                     break;
                 }
             }
-            if quotients.is_empty() {
+            if reads_actor {
                 continue;
             }
             assert!(
-                quotients.len() < STEPS.len()
-                    || quotients.iter().any(|fd| {
-                        (fd - analytic).abs() <= 1e-3 + 1e-2 * analytic.abs().max(fd.abs())
-                    }),
+                quotients.last().copied().is_some_and(agrees),
                 "{label}: {module}'s step on {name}: gradient along a sparse random direction \
                  {analytic}, against central differences of {parts:?} {quotients:?} (h = {STEPS:?})"
             );
