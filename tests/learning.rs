@@ -29,7 +29,7 @@ fn flipped(p: &PreferenceDataset) -> PreferenceDataset {
 #[test]
 fn ipl_learns_point_reach_from_preferences() {
     let recipe = BuiltinData::default();
-    let mut data = recipe.generate(0).unwrap();
+    let data = recipe.generate(0).unwrap();
     let cfg = SamplerConfig {
         pref_batch: 16,
         replay_batch: 256,
@@ -61,9 +61,17 @@ fn ipl_learns_point_reach_from_preferences() {
         train(&mut agent, &mut s, STEPS, |_, _| {}).unwrap();
         evaluate_agent(&mut agent, &recipe.env, EPISODES, 500).unwrap()
     };
-    let ipl = learn(&data);
-    data.preferences = flipped(&data.preferences);
-    let inverted = learn(&data);
+    // The two learners are independent: train them side by side on the test's two threads.
+    let mut inverted_data = data.clone();
+    inverted_data.preferences = flipped(&data.preferences);
+    let (ipl, inverted) = std::thread::scope(|scope| {
+        let inverted = scope.spawn(|| learn(&inverted_data));
+        let ipl = learn(&data);
+        (
+            ipl,
+            inverted.join().expect("the flipped-label learner panicked"),
+        )
+    });
     let mut env = PointReach::new(recipe.env.clone()).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let space = BoxSpace::symmetric_unit(2);
