@@ -284,6 +284,13 @@ mod tests {
     }
 
     #[test]
+    fn the_backend_is_named_as_checkpoints_record_it() {
+        // an IPL-AWAC checkpoint's `algorithm` metadata is "ipl-" + this name
+        let awac = Awac::new(AwacConfig::default()).unwrap();
+        assert_eq!(awac.name(), "awac");
+    }
+
+    #[test]
     fn awac_has_no_value_network() {
         let f = fixture();
         let mut awac = Awac::new(AwacConfig::default()).unwrap();
