@@ -31,7 +31,11 @@ fn flat(v: &Value) -> Vec<f32> {
 }
 
 fn usizes(v: &Value) -> Vec<usize> {
-    flat(v).into_iter().map(|x| x as usize).collect()
+    v.as_array()
+        .expect("an array of sizes")
+        .iter()
+        .map(|d| d.as_u64().expect("a size") as usize)
+        .collect()
 }
 
 fn array3(v: &Value) -> Array3<f32> {
