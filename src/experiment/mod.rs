@@ -9,6 +9,7 @@ pub mod command;
 pub mod config;
 #[cfg(all(unix, feature = "hdf5"))]
 pub mod isolate;
+mod metrics_csv;
 mod online;
 #[cfg(feature = "cli")]
 pub mod plot;

@@ -594,18 +594,15 @@ impl MetricsWindow {
     /// Writes the window's means as the `metrics.csv` row of `step` (and to TensorBoard),
     /// then empties it.
     pub(super) fn log(&mut self, dir: &Path, tb: &mut EventWriter, step: u64) -> Result<()> {
-        let keys: Vec<&String> = self.sum.keys().collect();
-        let header = std::iter::once("step".to_string())
-            .chain(keys.iter().map(|k| k.to_string()))
-            .collect::<Vec<_>>()
-            .join(",");
-        let mut row = step.to_string();
-        for k in &keys {
-            let v = self.sum[*k] / self.n as f64;
-            row.push_str(&format!(",{v}"));
-            tb.scalar(&format!("train/{k}"), step, v as f32)?;
+        let means: Metrics = self
+            .sum
+            .iter()
+            .map(|(k, v)| (k.clone(), v / self.n as f64))
+            .collect();
+        for (k, v) in &means {
+            tb.scalar(&format!("train/{k}"), step, *v as f32)?;
         }
-        append(&dir.join(METRICS_FILE), &header, &row)?;
+        super::metrics_csv::append_metrics(&dir.join(METRICS_FILE), step, &means)?;
         *self = Self::default();
         Ok(())
     }

@@ -1,0 +1,109 @@
+//! `metrics.csv`: one row per `log_every` window, one column per metric name.
+//!
+//! Not every update reports every metric (MR's reward network stops training once it is
+//! fitted, so its `reward_loss` disappears from later windows). Each row is therefore written
+//! in the column order of the file's header, with an empty field where the window has no
+//! value; a metric the header lacks widens the header, and the earlier rows get empty fields.
+
+use super::run::write_atomic;
+use anyhow::{Context, Result};
+use ipl_core::Metrics;
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+/// Appends the row of `step` with `means` to the metrics CSV at `path` (created with its
+/// header if it does not exist).
+pub(super) fn append_metrics(path: &Path, step: u64, means: &Metrics) -> Result<()> {
+    let mut columns = read_header(path)?;
+    let missing: Vec<&String> = means.keys().filter(|k| !columns.contains(k)).collect();
+    if !missing.is_empty() {
+        columns.extend(missing.into_iter().cloned());
+        widen(path, &columns)?;
+    }
+    let mut row = step.to_string();
+    for c in &columns {
+        row.push(',');
+        if let Some(v) = means.get(c) {
+            row.push_str(&v.to_string());
+        }
+    }
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    writeln!(f, "{row}").with_context(|| format!("appending to {}", path.display()))?;
+    Ok(())
+}
+
+/// The metric columns of the file's header (after `step`); empty if the file does not exist.
+fn read_header(path: &Path) -> Result<Vec<String>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut first = String::new();
+    std::io::BufReader::new(f)
+        .read_line(&mut first)
+        .with_context(|| format!("reading the header of {}", path.display()))?;
+    let mut names = first.trim_end().split(',');
+    match names.next() {
+        Some("step") => Ok(names.map(str::to_string).collect()),
+        _ => anyhow::bail!(
+            "{}: the header must start with \"step\", found {:?}",
+            path.display(),
+            first.trim_end()
+        ),
+    }
+}
+
+/// Rewrites the file (atomically) with the header `step,<columns>`, padding its rows with
+/// empty fields for the new columns.
+fn widen(path: &Path, columns: &[String]) -> Result<()> {
+    let header = std::iter::once("step")
+        .chain(columns.iter().map(String::as_str))
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut text = header + "\n";
+    if path.exists() {
+        let old =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        for line in old.lines().skip(1) {
+            text.push_str(line);
+            let fields = line.split(',').count();
+            text.push_str(&",".repeat((columns.len() + 1).saturating_sub(fields)));
+            text.push('\n');
+        }
+    }
+    write_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn means(pairs: &[(&str, f64)]) -> Metrics {
+        pairs.iter().map(|(k, v)| (k.to_string(), *v)).collect()
+    }
+
+    #[test]
+    fn rows_keep_the_header_columns_when_a_metric_is_absent_or_new() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        append_metrics(&path, 9, &means(&[("b", 2.0), ("a", 1.0)])).unwrap();
+        append_metrics(&path, 19, &means(&[("b", 3.0)])).unwrap();
+        append_metrics(&path, 29, &means(&[("a", 4.0), ("c", 5.5)])).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text, "step,a,b,c\n9,1,2,\n19,,3,\n29,4,,5.5\n");
+    }
+
+    #[test]
+    fn a_file_without_a_step_header_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        std::fs::write(&path, "loss\n1\n").unwrap();
+        let err = append_metrics(&path, 9, &means(&[("a", 1.0)])).unwrap_err();
+        assert!(format!("{err:#}").contains("metrics.csv"), "{err:#}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "loss\n1\n");
+    }
+}
