@@ -282,3 +282,61 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         self.reward.pair_logits(pairs)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The actor's cosine schedule against values worked out by hand, and the config the
+    //! learner reports (its `actor_cosine_steps` is what the schedule reads).
+    use super::*;
+    use crate::config::{IqlConfig, NetworkConfig};
+    use crate::methods::oracle_iql;
+
+    fn oracle(actor_cosine_steps: Option<u64>) -> (TdConfig, crate::methods::OracleIql) {
+        let cfg = TdConfig {
+            network: NetworkConfig {
+                hidden: vec![8, 8],
+                lr: 1e-3,
+                ..NetworkConfig::default()
+            },
+            actor_cosine_steps,
+            ..TdConfig::default()
+        };
+        let init = AgentInit {
+            obs_dim: 3,
+            act_dim: 2,
+            seed: 1,
+        };
+        let learner = oracle_iql(cfg.clone(), IqlConfig::default(), init).unwrap();
+        (cfg, learner)
+    }
+
+    #[test]
+    fn the_actor_learning_rate_follows_a_cosine_to_zero_over_its_steps_then_stays_there() {
+        let (cfg, mut learner) = oracle(Some(4));
+        assert_eq!(learner.config(), &cfg);
+        // 0.5 · 1e-3 · (1 + cos(π·k/4)) for k = 0…4: cos = 1, 1/√2, 0, −1/√2, −1; then held at 0.
+        let expected = [
+            1e-3,
+            0.5e-3 * (1.0 + std::f64::consts::FRAC_1_SQRT_2),
+            0.5e-3,
+            0.5e-3 * (1.0 - std::f64::consts::FRAC_1_SQRT_2),
+            0.0,
+            0.0,
+        ];
+        for (k, want) in expected.into_iter().enumerate() {
+            learner.ac.steps = k as u64;
+            let lr = learner.actor_lr();
+            assert!((lr - want).abs() < 1e-15, "step {k}: {lr} against {want}");
+        }
+    }
+
+    #[test]
+    fn without_a_schedule_the_actor_learning_rate_is_the_configured_one() {
+        let (cfg, mut learner) = oracle(None);
+        assert_eq!(learner.config(), &cfg);
+        for k in [0, 1, 1_000_000] {
+            learner.ac.steps = k;
+            assert_eq!(learner.actor_lr(), 1e-3);
+        }
+    }
+}
