@@ -514,3 +514,58 @@ fn an_agent_built_in_code_gets_the_run_directory_machinery() {
     let err = ipl::experiment::train_with(&cfg, &opts(&tmp.path().join("w")), wrong).unwrap_err();
     assert!(format!("{err:#}").contains("widths"), "{err:#}");
 }
+
+#[test]
+fn seeds_trained_together_are_bit_identical_to_their_single_seed_runs() {
+    use ipl::experiment::seeds::train_seeds;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let together = dir.path().join("together");
+    let summaries = train_seeds(&cfg, &[3, 5], 2, &opts(&together)).unwrap();
+    assert!(summaries.iter().all(|s| s.finished && s.updates == 60));
+    let read = |p: PathBuf| std::fs::read_to_string(p).unwrap();
+    for seed in [3, 5] {
+        let mut single = cfg.clone();
+        single.train.seed = seed;
+        let alone = dir.path().join(format!("alone{seed}"));
+        run::train(&single, &opts(&alone)).unwrap();
+        let t = together.join(format!("seed{seed}"));
+        assert_eq!(
+            tensors(&t.join(run::LAST_CKPT)),
+            tensors(&alone.join(run::LAST_CKPT)),
+            "seed {seed}"
+        );
+        for f in [run::CONFIG_FILE, run::EVAL_FILE, run::METRICS_FILE] {
+            assert_eq!(read(t.join(f)), read(alone.join(f)), "seed {seed}: {f}");
+        }
+    }
+    assert_ne!(
+        tensors(&together.join("seed3").join(run::LAST_CKPT)),
+        tensors(&together.join("seed5").join(run::LAST_CKPT)),
+        "each thread trains its own seed"
+    );
+
+    // One seed failing leaves the others' runs whole and is named in the error.
+    let partial = dir.path().join("partial");
+    std::fs::create_dir_all(partial.join("seed5")).unwrap();
+    std::fs::copy(
+        together.join("seed5").join(run::CONFIG_FILE),
+        partial.join("seed5").join(run::CONFIG_FILE),
+    )
+    .unwrap();
+    let err = format!(
+        "{:#}",
+        train_seeds(&cfg, &[3, 5], 2, &opts(&partial)).unwrap_err()
+    );
+    assert!(
+        err.contains("1 of 2 seeds failed") && err.contains("seed 5:"),
+        "{err}"
+    );
+    assert!(err.contains("already holds a run"), "{err}");
+    assert!(partial.join("seed3").join(run::DONE_FILE).exists());
+    let twice = format!(
+        "{:#}",
+        train_seeds(&cfg, &[4, 4], 2, &opts(&partial)).unwrap_err()
+    );
+    assert!(twice.contains("seed 4 is given twice"), "{twice}");
+}

@@ -5,14 +5,21 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 
-/// `ipl train CONFIG [--seed N] [--set key=value]… [--out DIR] [--resume]`.
+/// `ipl train CONFIG [--seed N | --seeds 1,2,3 [--jobs J]] [--set key=value]… [--out DIR] [--resume]`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     /// The run config (TOML).
     pub config: PathBuf,
     /// Seed (overrides train.seed).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "seeds")]
     pub seed: Option<u64>,
+    /// Several seeds in this process, one run directory each (`<out>/seed<N>`, `--out`
+    /// defaulting to `runs/<config stem>`), each bit-identical to its own `--seed N` run.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
+    /// With `--seeds`: how many seeds train at once, one thread each (default: the cores).
+    #[arg(long, requires = "seeds")]
+    pub jobs: Option<usize>,
     /// Override a field: `--set method.learner.ipl.lambda=0.3` (value parsed as TOML).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -43,31 +50,48 @@ impl TrainArgs {
     /// Runs it.
     pub fn run(self) -> Result<()> {
         let cfg = self.resolve()?;
-        let out = self.out.clone().unwrap_or_else(|| {
+        let stem_dir = || {
             let stem = self
                 .config
                 .file_stem()
                 .map_or("run".into(), |s| s.to_string_lossy().into_owned());
-            PathBuf::from("runs")
-                .join(stem)
-                .join(format!("seed{}", cfg.train.seed))
-        });
-        let s = run::train(
-            &cfg,
-            &run::TrainOptions {
-                out: out.clone(),
-                resume: self.resume,
-                stop_after: self.stop_after,
-                progress: !self.quiet,
-            },
-        )?;
-        let ev = s.last_eval.map_or(String::new(), |e| {
-            format!(", last eval return {:.3}", e.return_mean)
-        });
-        let state = if s.finished { "finished" } else { "stopped" };
-        println!("{}: {state} after {} updates{ev}", out.display(), s.updates);
+            PathBuf::from("runs").join(stem)
+        };
+        let opts = |out: PathBuf| run::TrainOptions {
+            out,
+            resume: self.resume,
+            stop_after: self.stop_after,
+            progress: !self.quiet,
+        };
+        if !self.seeds.is_empty() {
+            let parent = self.out.clone().unwrap_or_else(stem_dir);
+            let jobs = self.jobs.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            let summaries =
+                super::seeds::train_seeds(&cfg, &self.seeds, jobs, &opts(parent.clone()))?;
+            for (seed, s) in self.seeds.iter().zip(&summaries) {
+                print_summary(&parent.join(format!("seed{seed}")), s);
+            }
+            return Ok(());
+        }
+        let out = self
+            .out
+            .clone()
+            .unwrap_or_else(|| stem_dir().join(format!("seed{}", cfg.train.seed)));
+        let s = run::train(&cfg, &opts(out.clone()))?;
+        print_summary(&out, &s);
         Ok(())
     }
+}
+
+/// The line `ipl train` prints for a run.
+fn print_summary(out: &Path, s: &run::RunSummary) {
+    let ev = s.last_eval.map_or(String::new(), |e| {
+        format!(", last eval return {:.3}", e.return_mean)
+    });
+    let state = if s.finished { "finished" } else { "stopped" };
+    println!("{}: {state} after {} updates{ev}", out.display(), s.updates);
 }
 
 /// `ipl eval RUN_DIR [--checkpoint best|last] [--episodes N]`.

@@ -15,6 +15,7 @@ mod online;
 pub mod plot;
 pub mod report;
 pub mod run;
+pub mod seeds;
 pub mod sweep;
 pub mod tensorboard;
 
