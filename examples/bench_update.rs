@@ -4,8 +4,12 @@
 //!
 //! ```text
 //! cargo run --release --example bench_update -- hopper-labels 20      # one JSON line
+//! cargo run --release --example bench_update -- hopper-labels 20 --agents 5
 //! cargo run --release --example bench_update -- hopper-labels --dump DIR
 //! ```
+//! `--agents K` times K agents (seeds 1…K) at once in this process, one thread each, and
+//! reports their summed rate: what `ipl train --seeds` gets, for `benches/seeds.py` to set
+//! against K processes.
 //! `--dump` writes `DIR/init.safetensors` (the agent before its first update),
 //! `DIR/batch.safetensors` (that update's batch), `DIR/metrics.json` (its losses) and
 //! `DIR/after.safetensors` (the agent after it).
@@ -22,11 +26,16 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.as_slice() {
         [name, flag, dir] if flag == "--dump" => dump(name, Path::new(dir)),
-        [name, seconds] => time(name, seconds.parse().context("seconds: a number")?),
+        [name, seconds] => time(name, seconds.parse().context("seconds: a number")?, 1),
+        [name, seconds, flag, k] if flag == "--agents" => time(
+            name,
+            seconds.parse().context("seconds: a number")?,
+            k.parse().context("--agents: a positive whole number")?,
+        ),
         _ => {
             let names: Vec<_> = WORKLOADS.iter().map(|w| w.name).collect();
             bail!(
-                "usage: bench_update <workload> <seconds> | <workload> --dump <dir>; \
+                "usage: bench_update <workload> <seconds> [--agents K] | <workload> --dump <dir>; \
                  workloads: {}",
                 names.join(", ")
             )
@@ -34,26 +43,52 @@ fn main() -> Result<()> {
     }
 }
 
-fn time(name: &str, seconds: f64) -> Result<()> {
+fn time(name: &str, seconds: f64, agents: usize) -> Result<()> {
+    if agents == 0 {
+        bail!("--agents: at least 1");
+    }
     let w = workload(name)?;
-    let mut agent = w.agent(1)?;
-    let batches = w.batches(2, 16)?;
-    let flops = flops_of_update(agent.as_mut(), &batches[0])?;
-    for b in &batches {
-        agent.update(b)?; // warm-up: allocator caches, page faults
-    }
-    let (start, mut n) = (Instant::now(), 0usize);
-    while n == 0 || start.elapsed().as_secs_f64() < seconds {
-        agent.update(&batches[n % batches.len()])?;
-        n += 1;
-    }
-    let s = start.elapsed().as_secs_f64();
+    // Counted before the threads start: the kernel's FLOP counter is shared by all of them.
+    let flops = flops_of_update(w.agent(1)?.as_mut(), &w.batches(2, 1)?[0])?;
+    let start = std::sync::Barrier::new(agents);
+    // (updates, seconds) of each agent
+    let runs: Vec<(usize, f64)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..agents as u64)
+            .map(|i| {
+                let start = &start;
+                scope.spawn(move || -> Result<(usize, f64)> {
+                    let mut agent = w.agent(1 + i)?;
+                    let batches = w.batches(2 + i, 16)?;
+                    for b in &batches {
+                        agent.update(b)?; // warm-up: allocator caches, page faults
+                    }
+                    start.wait();
+                    let (t0, mut n) = (Instant::now(), 0usize);
+                    while n == 0 || t0.elapsed().as_secs_f64() < seconds {
+                        agent.update(&batches[n % batches.len()])?;
+                        n += 1;
+                    }
+                    Ok((n, t0.elapsed().as_secs_f64()))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .map_err(|_| anyhow::anyhow!("an agent's thread panicked"))?
+            })
+            .collect::<Result<_>>()
+    })?;
+    let rate: f64 = runs.iter().map(|(n, s)| *n as f64 / s).sum();
+    let n: usize = runs.iter().map(|r| r.0).sum();
+    let s = runs.iter().map(|r| r.1).fold(0.0, f64::max);
     println!(
-        "{{\"side\":\"ipl\",\"workload\":\"{name}\",\"updates\":{n},\"seconds\":{s:.3},\
-         \"updates_per_s\":{:.3},\"gflop_per_update\":{:.4},\"gflops\":{:.2}}}",
-        n as f64 / s,
+        "{{\"side\":\"ipl\",\"workload\":\"{name}\",\"agents\":{agents},\"updates\":{n},\
+         \"seconds\":{s:.3},\"updates_per_s\":{rate:.3},\"gflop_per_update\":{:.4},\
+         \"gflops\":{:.2}}}",
         flops as f64 / 1e9,
-        flops as f64 * n as f64 / s / 1e9
+        flops as f64 * rate / 1e9
     );
     Ok(())
 }
