@@ -7,6 +7,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use ipl::bench::{flops_of_update, sgemm_gflops, LayerProducts, WORKLOADS};
+use ipl::core::nn::dfdx::prelude::*;
+use ipl::core::nn::{matmul_flops, t3, Cpu, GradTape, Mlp, OutputActivation, Rng, T3};
 use ipl::core::{evaluate, AgentInit};
 use ipl::data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
 use ipl::envs::EvalTask;
@@ -80,6 +82,50 @@ fn sampling(c: &mut Criterion) {
     });
 }
 
+/// What stacking K seeds along the ensemble dimension could save: the critics' forward and
+/// backward at hopper + replay's shape (1264 rows, 14 → 256 → 256 → 1, 2 members per seed)
+/// for K = 5 seeds, as five calls of 2 members against one call of 10. The kernel makes one
+/// product per member either way, so the difference is the work around it per call.
+fn stacking(c: &mut Criterion) {
+    let dev = Cpu::default();
+    let mut rng = <Rng as rand::SeedableRng>::seed_from_u64(1);
+    let (rows, dims, seeds, members) = (1264, [14, 256, 256, 1], 5, 2);
+    let net = |e: usize, rng: &mut Rng| {
+        Mlp::new(&dev, e, &dims, OutputActivation::Identity, rng).expect("network")
+    };
+    let input = |e: usize| {
+        let v = (0..e * rows * dims[0])
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        t3(&dev, v, (e, rows, dims[0])).expect("input")
+    };
+    let step = |net: &Mlp, x: &T3| {
+        let y = net
+            .forward(x.clone().retaped::<GradTape>())
+            .expect("forward");
+        black_box(y.sum().backward());
+    };
+    let separate: Vec<(Mlp, T3)> = (0..seeds)
+        .map(|_| (net(members, &mut rng), input(members)))
+        .collect();
+    let stacked = (net(seeds * members, &mut rng), input(seeds * members));
+    let before = matmul_flops();
+    step(&stacked.0, &stacked.1);
+    let flops = matmul_flops() - before;
+    let mut group = c.benchmark_group("stacking/critics-5-seeds");
+    group.throughput(Throughput::Elements(flops));
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(8));
+    group.bench_function("5 calls of 2 members", |b| {
+        b.iter(|| separate.iter().for_each(|(n, x)| step(n, x)))
+    });
+    group.bench_function("1 call of 10 members", |b| {
+        b.iter(|| step(&stacked.0, &stacked.1))
+    });
+    group.finish();
+}
+
 /// One deterministic evaluation episode: the built-in task, and native Hopper with `mujoco`.
 fn evaluation(c: &mut Criterion) {
     let mut names = vec!["builtin"];
@@ -109,5 +155,5 @@ fn evaluation(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, updates, sampling, evaluation);
+criterion_group!(benches, updates, stacking, sampling, evaluation);
 criterion_main!(benches);
