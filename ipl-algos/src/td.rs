@@ -330,6 +330,75 @@ mod tests {
         }
     }
 
+    /// The TD step's target `y = r + γ(1 − d)·V(s')` and loss `mean_{e,i} (Q_e(s_i, a_i) − y_i)²`
+    /// recomputed from the networks: Q before the update (the actor's step, which comes first,
+    /// leaves the critics alone), V after it (the value step comes first and the critic step
+    /// reads the updated V; IQL's V_targ(s') is V(s')).
+    #[test]
+    fn the_td_loss_regresses_every_critic_on_reward_plus_discounted_next_value() {
+        use ipl_core::Transitions;
+        use ndarray::{array, Array2};
+        let (_, mut learner) = oracle(None);
+        let n = 5;
+        let rows = |cols: usize, phase: f32| {
+            Array2::from_shape_fn((n, cols), |(i, k)| {
+                ((i * cols + k) as f32 * 0.7 + phase).sin()
+            })
+        };
+        let (obs, action, next_obs) = (rows(3, 0.0), rows(2, 1.0), rows(3, 2.0));
+        let discount = array![0.99f32, 0.0, 0.9, 0.99, 0.5];
+        let reward = array![1.0f32, -2.0, 0.5, 3.0, 0.0];
+        let sa: Vec<f32> = (0..n)
+            .flat_map(|i| {
+                obs.row(i)
+                    .to_vec()
+                    .into_iter()
+                    .chain(action.row(i).to_vec())
+            })
+            .collect();
+        let dev = learner.ac.dev.clone();
+        let critic = &learner.ac.critic;
+        let q = critic
+            .forward(critic.shared_input(&dev, &sa, n).unwrap())
+            .unwrap()
+            .as_vec();
+        let batch = Batch {
+            replay: Some(Transitions {
+                obs,
+                action,
+                next_obs: next_obs.clone(),
+                discount: discount.clone(),
+                reward: Some(reward.clone()),
+            }),
+            ..Batch::default()
+        };
+        let m = learner.update(&batch).unwrap();
+        let value = learner.backend.value();
+        let flat_next: Vec<f32> = next_obs.iter().copied().collect();
+        let v_next = value
+            .forward(value.shared_input(&dev, &flat_next, n).unwrap())
+            .unwrap()
+            .as_vec();
+        let e = q.len() / n;
+        assert_eq!(e, 2, "both critics");
+        let loss = (0..e * n)
+            .map(|k| {
+                let i = k % n;
+                let y = f64::from(reward[i]) + f64::from(discount[i]) * f64::from(v_next[i]);
+                (f64::from(q[k]) - y).powi(2)
+            })
+            .sum::<f64>()
+            / (e * n) as f64;
+        let q_mean = q.iter().map(|v| f64::from(*v)).sum::<f64>() / (e * n) as f64;
+        for (name, want) in [("q_loss", loss), ("q", q_mean)] {
+            let got = m[name];
+            assert!(
+                (got - want).abs() <= 1e-5 * want.abs().max(1e-3),
+                "{name}: {got} against {want}"
+            );
+        }
+    }
+
     #[test]
     fn without_a_schedule_the_actor_learning_rate_is_the_configured_one() {
         let (cfg, mut learner) = oracle(None);
