@@ -549,4 +549,11 @@ fn non_finite_batches_are_errors_and_do_not_count(method: &MethodConfig) {
     );
     assert!(agent.act(&[f32::NAN; OBS], true).is_err(), "{label}");
     assert_eq!(agent.steps(), 0, "{label}: failed updates counted");
+    // and each update that succeeds counts once (schedules and target periods read the count)
+    for n in 1..=3 {
+        agent
+            .update(&random_batch(&mut rng, 2, 4, 8))
+            .unwrap_or_else(|e| panic!("{label}: {e}"));
+        assert_eq!(agent.steps(), n, "{label}: steps after {n} updates");
+    }
 }

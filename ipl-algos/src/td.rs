@@ -390,7 +390,8 @@ mod tests {
             .sum::<f64>()
             / (e * n) as f64;
         let q_mean = q.iter().map(|v| f64::from(*v)).sum::<f64>() / (e * n) as f64;
-        for (name, want) in [("q_loss", loss), ("q", q_mean)] {
+        let r_mean = reward.iter().map(|v| f64::from(*v)).sum::<f64>() / n as f64;
+        for (name, want) in [("q_loss", loss), ("q", q_mean), ("reward", r_mean)] {
             let got = m[name];
             assert!(
                 (got - want).abs() <= 1e-5 * want.abs().max(1e-3),
