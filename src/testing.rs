@@ -260,6 +260,12 @@ fn save_load_round_trip_gives_identical_actions_and_next_update(method: &MethodC
 fn shapes_hold_for_1_and_256_rows(method: &MethodConfig) {
     let label = method.label();
     let mut agent = build(method, 5);
+    // the widths it reports are the ones it was built with (evaluation sizes its rows by them)
+    assert_eq!(
+        (agent.obs_dim(), agent.act_dim()),
+        (OBS, ACT),
+        "{label}: obs/act widths"
+    );
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
     for n in [1usize, 256] {
         let obs: Vec<f32> = (0..n * OBS).map(|_| rng.gen_range(-1.0..1.0)).collect();
