@@ -31,11 +31,11 @@ declare -A scope=(
   [ipl-core/src/nn/actor.rs]="ipl-core,ipl|--lib --test loss_fixtures --test golden_update --test ipl_learner"
   [ipl-core/src/nn/adam.rs]="ipl-core,ipl|--lib --test golden_update --test ipl_learner"
   [ipl-algos/src/ipl.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance --test rankings --test dpo_special_case"
-  [ipl-algos/src/td.rs]="ipl-algos,ipl|--lib --test ipl_learner --test conformance"
+  [ipl-algos/src/td.rs]="ipl-algos,ipl|--lib --test ipl_learner --test conformance --test online_sac"
   [ipl-algos/src/value_net.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance"
   [ipl-algos/src/awac.rs]="ipl-algos,ipl|--lib --test conformance"
   [ipl-algos/src/sac.rs]="ipl-algos,ipl|--lib --test conformance --test online_sac"
-  [ipl-algos/src/reward.rs]="ipl-algos,ipl|--lib --test ipl_learner --test conformance"
+  [ipl-algos/src/reward.rs]="ipl-algos,ipl|--lib --test ipl_learner --test conformance --test online_sac"
   [ipl-algos/src/actor_critic.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance"
 )
 files=(
