@@ -11,7 +11,6 @@ use super::config::RunConfig;
 use super::run::{train, RunSummary, TrainOptions};
 use anyhow::{anyhow, bail, Result};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 /// Trains `cfg` once per seed of `seeds` into `opts.out/seed<N>` on at most `jobs` threads
 /// (progress bars only when one run trains at a time). Every seed runs even when another fails;
@@ -37,33 +36,41 @@ pub fn train_seeds(
     }
     let jobs = jobs.clamp(1, seeds.len());
     let next = AtomicUsize::new(0);
-    let results: Vec<Mutex<Option<Result<RunSummary>>>> =
-        seeds.iter().map(|_| Mutex::new(None)).collect();
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&seed) = seeds.get(i) else { break };
-                let mut seed_cfg = cfg.clone();
-                seed_cfg.train.seed = seed;
-                let seed_opts = TrainOptions {
-                    out: opts.out.join(format!("seed{seed}")),
-                    progress: opts.progress && jobs == 1,
-                    ..opts.clone()
-                };
-                let r = train(&seed_cfg, &seed_opts);
-                *results[i].lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
-            });
-        }
+    // Each worker takes the next seed until none is left and returns (seed index, result).
+    let mut results: Vec<(usize, Result<RunSummary>)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..jobs)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&seed) = seeds.get(i) else {
+                            break done;
+                        };
+                        let mut seed_cfg = cfg.clone();
+                        seed_cfg.train.seed = seed;
+                        let seed_opts = TrainOptions {
+                            out: opts.out.join(format!("seed{seed}")),
+                            progress: opts.progress && jobs == 1,
+                            ..opts.clone()
+                        };
+                        done.push((i, train(&seed_cfg, &seed_opts)));
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
     });
+    results.sort_by_key(|(i, _)| *i);
     let mut summaries = Vec::with_capacity(seeds.len());
     let mut failed = Vec::new();
-    for (seed, r) in seeds.iter().zip(results) {
-        match r.into_inner().unwrap_or_else(|p| p.into_inner()) {
-            // A panic in a worker re-panics at the end of the scope, so every slot is filled.
-            Some(Ok(s)) => summaries.push(s),
-            Some(Err(e)) => failed.push(format!("seed {seed}: {e:#}")),
-            None => unreachable!("every worker ran until the seeds ran out"),
+    for (i, r) in results {
+        match r {
+            Ok(s) => summaries.push(s),
+            Err(e) => failed.push(format!("seed {}: {e:#}", seeds[i])),
         }
     }
     if failed.is_empty() {
