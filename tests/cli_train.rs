@@ -568,4 +568,9 @@ fn seeds_trained_together_are_bit_identical_to_their_single_seed_runs() {
         train_seeds(&cfg, &[4, 4], 2, &opts(&partial)).unwrap_err()
     );
     assert!(twice.contains("seed 4 is given twice"), "{twice}");
+    let none = format!(
+        "{:#}",
+        train_seeds(&cfg, &[4], 0, &opts(&partial)).unwrap_err()
+    );
+    assert!(none.contains("--jobs: at least 1"), "{none}");
 }

@@ -34,7 +34,10 @@ pub fn train_seeds(
             opts.out.display()
         );
     }
-    let jobs = jobs.clamp(1, seeds.len());
+    if jobs == 0 {
+        bail!("--jobs: at least 1 seed must train at a time, got 0");
+    }
+    let jobs = jobs.min(seeds.len());
     let next = AtomicUsize::new(0);
     // Each worker takes the next seed until none is left and returns (seed index, result).
     let mut results: Vec<(usize, Result<RunSummary>)> = std::thread::scope(|scope| {
