@@ -159,10 +159,11 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
         backend.update_value(&step, &nets, rng)?
     };
 
-    // 3. V_targ(s') from the just-updated backend, optionally clipped to ±1/(λ(1−γ)).
-    let mut v_next = {
+    // 3. V_targ(s') from the just-updated backend, optionally clipped to ±1/(λ(1−γ)); with it,
+    //    from the same pass where the backend has one, the updated V(s) the actor reads in 5.
+    let (mut v_next, v_now) = {
         let (nets, rng) = ac.nets_rng();
-        backend.target_value(&step, &nets, rng)?
+        backend.target_and_current_value(&step, &nets, rng)?
     };
     if cfg.target_clipping {
         clip_next_value(&mut v_next, &flat.discount, cfg.lambda);
@@ -202,7 +203,7 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
                     q_online: Some(&q_online),
                     ..step
                 };
-                backend.advantage(&step, &nets, None, rng)?
+                backend.advantage(&step, &nets, v_now.as_deref(), rng)?
             };
             let w = backend.policy_weights(&adv);
             let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();

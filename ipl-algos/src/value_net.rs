@@ -118,14 +118,28 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
         self.values(step.next_obs, step.len())
     }
 
+    /// One forward of `V` on the distinct rows of `s` and `s'` ([`distinct_rows`]).
+    fn target_and_current_value(
+        &mut self,
+        step: &StepData<'_>,
+        _nets: &Nets<'_>,
+        _rng: &mut Rng,
+    ) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
+        let n = step.len();
+        let (rows, count, next_row) = distinct_rows(step.obs, step.next_obs, n);
+        let v = self.values(&rows, count)?;
+        let v_next = next_row.iter().map(|&i| v[i]).collect();
+        Ok((v_next, Some(v[..n].to_vec())))
+    }
+
     fn advantage(
         &mut self,
         step: &StepData<'_>,
         _nets: &Nets<'_>,
-        v_before: Option<&[f32]>,
+        v_given: Option<&[f32]>,
         _rng: &mut Rng,
     ) -> Result<Vec<f32>> {
-        let v = match v_before {
+        let v = match v_given {
             Some(v) => v.to_vec(),
             None => self.values(step.obs, step.len())?,
         };
@@ -145,6 +159,28 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
         r.mlp(&format!("{prefix}.value"), &mut self.value)?;
         r.adam(&format!("optim.{prefix}.value"), &mut self.opt)
     }
+}
+
+/// The observation rows one pass of `V` needs for both `V(s)` and `V(s')` of `n` transitions:
+/// every `s`, then each `s'` that is not bit for bit the next transition's `s` (inside a
+/// segment `s'_t = s_{t+1}`, so only each segment's last `s'` and the replay transitions' are
+/// extra); their number; and for each transition the row that holds its `s'`.
+fn distinct_rows(obs: &[f32], next_obs: &[f32], n: usize) -> (Vec<f32>, usize, Vec<usize>) {
+    let d = obs.len().checked_div(n).unwrap_or(0);
+    let (mut rows, mut count) = (obs.to_vec(), n);
+    let mut next_row = Vec::with_capacity(n);
+    for t in 0..n {
+        let next = &next_obs[t * d..(t + 1) * d];
+        let same = |s: &[f32]| s.iter().zip(next).all(|(a, b)| a.to_bits() == b.to_bits());
+        if obs.get((t + 1) * d..(t + 2) * d).is_some_and(same) {
+            next_row.push(t + 1);
+        } else {
+            next_row.push(count);
+            rows.extend_from_slice(next);
+            count += 1;
+        }
+    }
+    (rows, count, next_row)
 }
 
 /// IQL's expectile loss `|τ − 1[q̂ − V < 0]|·(q̂ − V)²`, weights `min(exp(β·A), clip)`.
@@ -223,5 +259,106 @@ impl Xql {
     ) -> Result<Self> {
         cfg.validate()?;
         Self::new(Gumbel(cfg), obs_dim, hidden, lr, rng)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The shared pass of `V(s)` and `V(s')`: which rows it evaluates, and that it gives what
+    //! two separate passes give.
+    use super::*;
+    use crate::config::IqlConfig;
+    use ipl_core::nn::{GaussianActor, OutputActivation};
+    use ipl_core::Layout;
+    use rand::SeedableRng;
+
+    #[test]
+    fn the_shared_rows_are_every_s_and_each_next_state_that_does_not_follow() {
+        // one segment s0 → s1 → s2 (two transitions), then a replay transition s5 → s6 and one
+        // whose s' equals the next s only as a float (−0 against +0), which must not be shared
+        let obs = [0.0, 1.0, 5.0, -0.0];
+        let next = [1.0, 2.0, 6.0, 0.0];
+        let (rows, count, next_row) = distinct_rows(&obs, &next, 4);
+        assert_eq!(rows, [0.0, 1.0, 5.0, -0.0, 2.0, 6.0, 0.0]);
+        assert_eq!(count, 7);
+        assert_eq!(next_row, [1, 4, 5, 6]);
+        assert_eq!(rows[3].to_bits(), (-0.0f32).to_bits());
+        // two-wide rows: a match must cover the whole row
+        let obs = [1.0, 2.0, 3.0, 4.0];
+        let next = [3.0, 9.0, 7.0, 8.0];
+        let (rows, count, next_row) = distinct_rows(&obs, &next, 2);
+        assert_eq!((rows.len(), count, next_row), (8, 4, vec![2, 3]));
+        assert_eq!(distinct_rows(&[], &[], 0), (vec![], 0, vec![]));
+    }
+
+    #[test]
+    fn one_shared_pass_gives_the_values_of_two_separate_ones() {
+        const OBS: usize = 3;
+        let dev = Cpu::default();
+        let mut rng = Rng::seed_from_u64(11);
+        let mut iql = Iql::iql(IqlConfig::default(), OBS, &[16, 16], 1e-3, &mut rng).unwrap();
+        let critic = Mlp::new(
+            &dev,
+            2,
+            &[OBS + 1, 8, 1],
+            OutputActivation::Identity,
+            &mut rng,
+        );
+        let critic = critic.unwrap();
+        let actor = GaussianActor::new(&dev, OBS, &[8], 1, &mut rng).unwrap();
+        let nets = Nets {
+            dev: &dev,
+            critic: &critic,
+            target_critic: &critic,
+            actor: &actor,
+        };
+        // two segments of 4 observations (3 transitions each), then 2 replay transitions
+        let state = |i: usize| -> Vec<f32> {
+            (0..OBS)
+                .map(|j| ((i * 5 + j * 3) % 7) as f32 * 0.3 - 1.0)
+                .collect()
+        };
+        let (mut obs, mut next_obs) = (Vec::new(), Vec::new());
+        for (s, s_next) in [
+            (0, 1),
+            (1, 2),
+            (2, 3),
+            (10, 11),
+            (11, 12),
+            (12, 13),
+            (20, 21),
+            (30, 31),
+        ] {
+            obs.extend(state(s));
+            next_obs.extend(state(s_next));
+        }
+        let n = 8;
+        let step = StepData {
+            obs: &obs,
+            action: &[0.0; 8],
+            next_obs: &next_obs,
+            discount: &[0.99; 8],
+            layout: Layout::pairs(0, 0, n),
+            q_target: &[0.5; 8],
+            q_online: None,
+        };
+        let (v_next, v_now) = iql
+            .target_and_current_value(&step, &nets, &mut rng)
+            .unwrap();
+        let want_next = iql.target_value(&step, &nets, &mut rng).unwrap();
+        let want_now = iql.values(&obs, n).unwrap();
+        let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
+        assert!(close(&v_next, &want_next), "{v_next:?} vs {want_next:?}");
+        let v_now = v_now.unwrap();
+        assert!(close(&v_now, &want_now), "{v_now:?} vs {want_now:?}");
+        assert_eq!((v_next.len(), v_now.len()), (n, n));
+        // the advantage takes the shared V(s) as it would its own
+        let given = iql.advantage(&step, &nets, Some(&v_now), &mut rng).unwrap();
+        let own = iql.advantage(&step, &nets, None, &mut rng).unwrap();
+        assert!(close(&given, &own));
+        assert!(want_now
+            .iter()
+            .zip(&want_next)
+            .any(|(a, b)| (a - b).abs() > 1e-3));
     }
 }

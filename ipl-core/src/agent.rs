@@ -386,13 +386,29 @@ pub trait ValueUpdate {
         nets: &Nets<'_>,
         rng: &mut Rng,
     ) -> Result<Vec<f32>>;
-    /// Advantages `A(s, a)` for policy extraction; `v_before` is the pre-update `V(s)` when the
-    /// learner wants that one, else the backend uses its current estimate.
+    /// [`ValueUpdate::target_value`] and, when the backend gets it from the same pass, its
+    /// current `V(s)` at the transitions' observations: the estimate [`ValueUpdate::advantage`]
+    /// would compute next, which a learner that leaves the backend unchanged in between hands
+    /// back to it. A backend with one value network overrides this to evaluate it once on the
+    /// distinct rows (inside a segment `s'` of one step is `s` of the next). The default calls
+    /// `target_value` and returns no `V(s)`.
+    fn target_and_current_value(
+        &mut self,
+        step: &StepData<'_>,
+        nets: &Nets<'_>,
+        rng: &mut Rng,
+    ) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
+        Ok((self.target_value(step, nets, rng)?, None))
+    }
+    /// Advantages `A(s, a)` for policy extraction. `v` is a `V(s)` the learner already has
+    /// (reward-supervised IQL: the pre-update one from the value step; inverse preference
+    /// learning: the current one from [`ValueUpdate::target_and_current_value`]); with `None`
+    /// the backend uses its current estimate.
     fn advantage(
         &mut self,
         step: &StepData<'_>,
         nets: &Nets<'_>,
-        v_before: Option<&[f32]>,
+        v: Option<&[f32]>,
         rng: &mut Rng,
     ) -> Result<Vec<f32>>;
     /// Per-transition weights of the weighted log-likelihood that extracts the policy.

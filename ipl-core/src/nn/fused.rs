@@ -10,6 +10,7 @@ use super::gemm::{sgemm, MatRef};
 use super::mlp::{HiddenActivation, OutputActivation};
 use super::scratch::Scratch;
 use super::tensor::{backend_err, Cpu, T3};
+use super::wide::wide_fn;
 use crate::error::Result;
 use dfdx::prelude::*;
 
@@ -45,28 +46,26 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     let mut acts = vec![host(&x)?];
     for l in 0..layers {
         let (k, n) = (plan.dims[l], plan.dims[l + 1]);
+        let (act, mask) = match l + 1 < layers {
+            true => (
+                Activation::Hidden(plan.hidden),
+                plan.dropout.as_ref().map(|d| d[l].as_slice()),
+            ),
+            false => (Activation::Output(plan.output), None),
+        };
         let mut z = Scratch::overwritten(e * rows * n);
         for m in 0..e {
+            let w = MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
             let bias = &biases[l][m * n..(m + 1) * n];
-            for r in 0..rows {
-                z[(m * rows + r) * n..][..n].copy_from_slice(bias);
-            }
-        }
-        for m in 0..e {
+            let (lo, hi) = (m * rows, (m + 1) * rows);
+            let block = &mut z[lo * n..hi * n];
             sgemm(
-                &mut z[m * rows * n..(m + 1) * rows * n],
-                MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k),
-                MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n),
-                true,
+                block,
+                MatRef::new(&acts[l][lo * k..hi * k], rows, k),
+                w,
+                false,
             )?;
-        }
-        if l + 1 < layers {
-            activate(&mut z, plan.hidden);
-            if let Some(masks) = &plan.dropout {
-                z.iter_mut().zip(&masks[l]).for_each(|(v, m)| *v *= m);
-            }
-        } else if plan.output == OutputActivation::Tanh {
-            z.iter_mut().for_each(|v| *v = v.tanh());
+            add_bias_and_activate(block, bias, act, mask.map(|d| &d[lo * n..hi * n]));
         }
         acts.push(z);
     }
@@ -107,7 +106,11 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                         true,
                     )?;
                 }
-                bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, e, n);
+                // the output layer's bias gradient; each hidden layer's comes with the
+                // derivative pass that makes its g, below
+                if l + 1 == layers {
+                    bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, e, n);
+                }
                 // ∂(layer input) = g·Wᵀ: straight into x's gradient at the first layer, else
                 // into a buffer that becomes the next layer's g after the activation's derivative
                 if l == 0 {
@@ -122,16 +125,25 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                     }
                 } else {
                     let mut below = Scratch::overwritten(e * rows * k);
-                    for m in 0..e {
-                        kernel(
-                            &mut below[m * rows * k..(m + 1) * rows * k],
-                            g_m(m),
-                            w_m(m).t(),
-                            false,
-                        )?;
-                    }
                     let mask = plan.dropout.as_ref().map(|d| d[l - 1].as_slice());
-                    derivative_in_place(&mut below, &acts[l], plan.hidden, mask);
+                    let gb = grads.get_or_alloc_mut(&ghosts[2 * l - 1])?;
+                    let mut sums = vec![0.0f64; k];
+                    for m in 0..e {
+                        sums.fill(0.0);
+                        let (lo, hi) = (m * rows, (m + 1) * rows);
+                        let block = &mut below[lo * k..hi * k];
+                        kernel(block, g_m(m), w_m(m).t(), false)?;
+                        derivative_and_bias_sums(
+                            block,
+                            &acts[l][lo * k..hi * k],
+                            mask.map(|d| &d[lo * k..hi * k]),
+                            plan.hidden,
+                            &mut sums,
+                        );
+                        for (b, s) in gb[m * k..(m + 1) * k].iter_mut().zip(&sums) {
+                            *b += *s as f32;
+                        }
+                    }
                     g = below;
                 }
             }
@@ -141,29 +153,79 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
     Ok(y.put_tape(tape))
 }
 
-/// The hidden activation, in place.
-fn activate(z: &mut [f32], act: HiddenActivation) {
-    match act {
-        HiddenActivation::Relu => z.iter_mut().for_each(|v| *v = v.max(0.0)),
-        HiddenActivation::LeakyRelu(slope) => z
-            .iter_mut()
-            .for_each(|v| *v = if *v > 0.0 { *v } else { *v * slope }),
+/// What follows a layer's product: a hidden layer's activation or the network's output one.
+#[derive(Clone, Copy)]
+enum Activation {
+    Hidden(HiddenActivation),
+    Output(OutputActivation),
+}
+
+wide_fn! {
+    /// `z ← f(z + b) ⊙ mask` in place for the rows of `z` (width `b.len()`): the bias joins the
+    /// activation's pass, `x·W + b` rounded as the kernel's own `b + x·W` would be (one addition of
+    /// two f32 values); `mask` is a hidden layer's dropout multiplier.
+    fn add_bias_and_activate(z: &mut [f32], bias: &[f32], act: Activation, mask: Option<&[f32]>) {
+        if bias.is_empty() {
+            return;
+        }
+        for row in z.chunks_exact_mut(bias.len()) {
+            let pairs = row.iter_mut().zip(bias);
+            match act {
+                Activation::Hidden(HiddenActivation::Relu) => {
+                    pairs.for_each(|(v, b)| *v = (*v + b).max(0.0))
+                }
+                Activation::Hidden(HiddenActivation::LeakyRelu(slope)) => pairs.for_each(|(v, b)| {
+                    let x = *v + b;
+                    *v = if x > 0.0 { x } else { x * slope }
+                }),
+                Activation::Output(OutputActivation::Identity) => pairs.for_each(|(v, b)| *v += b),
+                Activation::Output(OutputActivation::Tanh) => {
+                    pairs.for_each(|(v, b)| *v = (*v + b).tanh())
+                }
+            }
+        }
+        if let Some(mask) = mask {
+            z.iter_mut().zip(mask).for_each(|(v, m)| *v *= m);
+        }
     }
 }
 
-/// `g ← g ⊙ act'(z) ⊙ mask`, the derivative read from the sign of the layer's output `a`
-/// (for ReLU and leaky ReLU with a positive slope, `a > 0` exactly when `z > 0`; a unit that
-/// dropout zeroed has mask 0 whatever its sign).
-fn derivative_in_place(g: &mut [f32], a: &[f32], act: HiddenActivation, mask: Option<&[f32]>) {
-    let off = match act {
-        HiddenActivation::Relu => 0.0,
-        HiddenActivation::LeakyRelu(slope) => slope,
-    };
-    g.iter_mut()
-        .zip(a)
-        .for_each(|(g, a)| *g *= if *a > 0.0 { 1.0 } else { off });
-    if let Some(mask) = mask {
-        g.iter_mut().zip(mask).for_each(|(g, m)| *g *= m);
+wide_fn! {
+    /// `g ← g ⊙ act'(z) ⊙ mask` for the rows of `g` (width `sums.len()`), the derivative read from
+    /// the sign of the layer's output `a` (for ReLU and leaky ReLU with a positive slope, `a > 0`
+    /// exactly when `z > 0`; a unit that dropout zeroed has mask 0 whatever its sign), and in the
+    /// same pass the layer's bias gradient: `sums += Σ_rows g` in f64, in row order, as
+    /// [`bias_grad`] sums it.
+    fn derivative_and_bias_sums(
+        g: &mut [f32],
+        a: &[f32],
+        mask: Option<&[f32]>,
+        act: HiddenActivation,
+        sums: &mut [f64],
+    ) {
+        let n = sums.len();
+        if n == 0 {
+            return;
+        }
+        let off = match act {
+            HiddenActivation::Relu => 0.0,
+            HiddenActivation::LeakyRelu(slope) => slope,
+        };
+        for (r, (g_row, a_row)) in g.chunks_exact_mut(n).zip(a.chunks_exact(n)).enumerate() {
+            g_row
+                .iter_mut()
+                .zip(a_row)
+                .for_each(|(g, a)| *g *= if *a > 0.0 { 1.0 } else { off });
+            if let Some(mask) = mask {
+                g_row
+                    .iter_mut()
+                    .zip(&mask[r * n..(r + 1) * n])
+                    .for_each(|(g, k)| *g *= k);
+            }
+            sums.iter_mut()
+                .zip(g_row.iter())
+                .for_each(|(s, g)| *s += f64::from(*g));
+        }
     }
 }
 

@@ -16,6 +16,7 @@ mod init;
 mod mlp;
 mod scratch;
 mod tensor;
+mod wide;
 
 pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
 pub use adam::Adam;

@@ -3,7 +3,7 @@
 
 use super::*;
 use dfdx::prelude::*;
-use rand::SeedableRng;
+use rand::{Rng as _, SeedableRng};
 
 fn rng() -> Rng {
     Rng::seed_from_u64(7)
@@ -410,7 +410,8 @@ fn leaky_relu_hidden_layers_pass_negative_inputs_scaled() {
         .clone()
         .with_hidden_activation(HiddenActivation::LeakyRelu(0.01));
     // Biases start at 0, so the hidden pre-activation at −x is minus the one at x, and with a
-    // linear last layer leaky(h) = relu(h) − 0.01·relu(−h) gives out(x) = relu_out(x) − 0.01·relu_out(−x).
+    // linear last layer leaky(h) = relu(h) − 0.01·relu(−h) gives
+    // out(x) = relu_out(x) − 0.01·relu_out(−x).
     let out = |net: &Mlp, v: f32| {
         net.forward(net.shared_input(&dev, &[v], 1).unwrap())
             .unwrap()
@@ -487,8 +488,13 @@ fn an_absurd_network_is_refused_with_its_size_before_allocating() {
     );
 }
 
-/// The network layer by layer through dfdx's own ops: the reference the fused op must match.
-fn mlp_reference<T: dfdx::tensor::Tape<f32, Cpu>>(net: &Mlp, x: T3<T>) -> T3<T> {
+/// The network layer by layer through dfdx's own ops: the reference the fused op must match,
+/// with each hidden layer's output multiplied by its dropout mask when `masks` are given.
+fn mlp_reference<T: dfdx::tensor::Tape<f32, Cpu>>(
+    net: &Mlp,
+    x: T3<T>,
+    masks: Option<&[Vec<f32>]>,
+) -> T3<T> {
     let (e, rows, _) = *x.shape();
     let layers = net.params().len() / 2;
     let mut h = x;
@@ -505,6 +511,10 @@ fn mlp_reference<T: dfdx::tensor::Tape<f32, Cpu>>(net: &Mlp, x: T3<T>) -> T3<T> 
                 HiddenActivation::Relu => h.relu(),
                 HiddenActivation::LeakyRelu(slope) => h.prelu(slope),
             };
+            if let Some(masks) = masks {
+                let dev = h.device().clone();
+                h = h * t3(&dev, masks[l].clone(), (e, rows, n)).unwrap();
+            }
         }
     }
     match net.output() {
@@ -519,13 +529,13 @@ fn fused_mlp_matches_dfdx_layer_by_layer_in_output_and_every_gradient() {
     // widths off every kernel block, two members, inputs and biases of both signs
     let (e, rows) = (2, 37);
     let vals = |len: usize, s: f32| (0..len).map(|i| (i as f32 * s).sin()).collect::<Vec<_>>();
-    for (hidden, output) in [
-        (HiddenActivation::Relu, OutputActivation::Identity),
-        (HiddenActivation::Relu, OutputActivation::Tanh),
-        (
-            HiddenActivation::LeakyRelu(0.01),
-            OutputActivation::Identity,
-        ),
+    let leaky = HiddenActivation::LeakyRelu(0.01);
+    for (hidden, output, dropout) in [
+        (HiddenActivation::Relu, OutputActivation::Identity, None),
+        (HiddenActivation::Relu, OutputActivation::Tanh, None),
+        (leaky, OutputActivation::Identity, None),
+        (HiddenActivation::Relu, OutputActivation::Tanh, Some(0.25)),
+        (leaky, OutputActivation::Identity, Some(0.3)),
     ] {
         let mut net = Mlp::new(&dev, e, &[19, 23, 17, 3], output, &mut rng())
             .unwrap()
@@ -536,12 +546,32 @@ fn fused_mlp_matches_dfdx_layer_by_layer_in_output_and_every_gradient() {
         }
         let x = t3(&dev, vals(e * rows * 19, 0.31), (e, rows, 19)).unwrap();
         let c = t3(&dev, vals(e * rows * 3, 0.71), (e, rows, 3)).unwrap();
+        // the masks the fused op draws: per hidden layer in order, 0 or 1/(1 − p) per unit
+        let masks: Option<Vec<Vec<f32>>> = dropout.map(|p: f32| {
+            let mut draws = Rng::seed_from_u64(5);
+            [23, 17]
+                .iter()
+                .map(|width| {
+                    (0..e * rows * width)
+                        .map(|_| {
+                            if draws.gen::<f32>() < p {
+                                0.0
+                            } else {
+                                1.0 / (1.0 - p)
+                            }
+                        })
+                        .collect()
+                })
+                .collect()
+        });
         let run = |fused: bool| {
             let xt = x.retaped::<GradTape>();
-            let y = if fused {
-                net.forward(xt).unwrap()
-            } else {
-                mlp_reference(&net, xt)
+            let y = match (fused, dropout) {
+                (true, None) => net.forward(xt).unwrap(),
+                (true, Some(p)) => net
+                    .forward_dropout(xt, p, &mut Rng::seed_from_u64(5))
+                    .unwrap(),
+                (false, _) => mlp_reference(&net, xt, masks.as_deref()),
             };
             let out = y.as_vec();
             let g = (y * c.clone()).sum().backward();
@@ -557,7 +587,7 @@ fn fused_mlp_matches_dfdx_layer_by_layer_in_output_and_every_gradient() {
             for (i, (a, r)) in a.iter().zip(r).enumerate() {
                 assert!(
                     (a - r).abs() <= 1e-5 * (1.0 + r.abs()),
-                    "{hidden:?}/{output:?} tensor {t}[{i}]: fused {a} vs dfdx {r}"
+                    "{hidden:?}/{output:?}/{dropout:?} tensor {t}[{i}]: fused {a} vs dfdx {r}"
                 );
             }
         }
