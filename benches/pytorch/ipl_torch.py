@@ -9,7 +9,8 @@ and one thread, as a careful PyTorch user would write them.
 
 `check` loads ipl's initial weights and batch (`bench_update -- <workload> --dump <dir>`), runs
 one update and compares every loss to ipl's to 1e-4 relative and every parameter after the
-update to 1e-5 (a thirtieth of Adam's first step); it exits 1 on a mismatch.
+update to the same update in f64, to 1e-5 (a thirtieth of Adam's first step; see `check` for
+gradients below Adam's ε); it exits 1 on a mismatch.
 """
 
 import json
@@ -261,11 +262,28 @@ def time_workload(name, seconds):
                           updates_per_s=round(n / s, 3), torch=torch.__version__)))
 
 
+EPS = 1e-8  # Adam's ε
+
+
+def nets_of(learner):
+    return [("critic", learner.critic), ("backend.value", learner.value),
+            ("actor.mean", learner.actor.mean)] + ([("reward", learner.reward)]
+                                                   if learner.reward else [])
+
+
+def one_update(name, folder, dtype):
+    torch.set_default_dtype(dtype)
+    init = {k: v.to(dtype) for k, v in load_file(f"{folder}/init.safetensors").items()}
+    batch = {k: v.to(dtype) if v.is_floating_point() else v
+             for k, v in load_file(f"{folder}/batch.safetensors").items()}
+    learner = Learner(WORKLOADS[name], init)
+    losses = learner.update(batch)
+    torch.set_default_dtype(torch.float32)
+    return learner, losses, init
+
+
 def check(name, folder):
-    c = WORKLOADS[name]
-    learner = Learner(c, load_file(f"{folder}/init.safetensors"))
-    batch = load_file(f"{folder}/batch.safetensors")
-    ours = learner.update(batch)
+    learner, ours, _ = one_update(name, folder, torch.float32)
     with open(f"{folder}/metrics.json") as f:
         theirs = json.load(f)
     worst = 0.0
@@ -273,18 +291,37 @@ def check(name, folder):
         rel = abs(value - theirs[key]) / max(abs(theirs[key]), 1e-12)
         worst = max(worst, rel)
         print(f"{name:>14} {key:>12}: pytorch {value:.7g}  ipl {theirs[key]:.7g}  rel {rel:.1e}")
-    # Adam's first step moves every parameter by about ±lr: a gradient of the wrong sign, or a
-    # zero one that came out as noise, shows here as a difference of order lr = 3e-4.
+    # Adam's first step moves a parameter by Δ = lr·g/(|g| + ε): about ±lr = 3e-4 wherever
+    # |g| ≫ ε, so a gradient of the wrong sign, or a zero one that came out as f32 noise, shows
+    # as a difference of order lr. The reference is the same update in f64. Where the exact
+    # gradient is below ε the step amplifies rounding (dΔ/dg = lr·ε/(|g| + ε)², over 10⁴), and
+    # two f32 implementations differ there by more than 1e-5 (docs/performance.md); such an
+    # entry is compared through the gradient its step implies, g = ε·Δ/(lr − |Δ|), to ε/2.
+    exact, _, init = one_update(name, folder, torch.float64)
+    grads = {id(p): st["exp_avg"] / 0.1  # m after one step is (1 − β₁)·g
+             for opt in (exact.critic_opt, exact.value_opt, exact.actor_opt,
+                         getattr(exact, "reward_opt", None)) if opt
+             for p, st in opt.state.items()}
     after = load_file(f"{folder}/after.safetensors")
-    nets = [("critic", learner.critic), ("backend.value", learner.value),
-            ("actor.mean", learner.actor.mean)] + ([("reward", learner.reward)]
-                                                   if learner.reward else [])
-    moved = max((p.detach() - after[f"{prefix}.{i}"]).abs().max().item()
-                for prefix, net in nets for i, p in enumerate(net.params()))
-    print(f"{name:>14} parameters after one update: max |pytorch − ipl| = {moved:.1e}")
-    if worst > 1e-4 or moved > 1e-5:
-        print(f"{name}: losses differ by {worst:.1e} relative (limit 1e-4) or parameters by "
-              f"{moved:.1e} (limit 1e-5)")
+    moved = {"pytorch": 0.0, "ipl": 0.0}
+    bad = 0
+    for (prefix, net), (_, net64) in zip(nets_of(learner), nets_of(exact)):
+        for i, (p, p64) in enumerate(zip(net.params(), net64.params())):
+            key = f"{prefix}.{i}"
+            ipl, truth = after[key].double(), p64.detach()
+            diff = (ipl - truth).abs()
+            for side, d in (("pytorch", (p.detach().double() - truth).abs()), ("ipl", diff)):
+                moved[side] = max(moved[side], d.max().item())
+            g = grads[id(p64)].reshape(truth.shape)
+            step = init[key].reshape(truth.shape) - ipl
+            implied = EPS * step / (LR - step.abs()).clamp_min(1e-30)
+            ok = (diff <= 1e-5) | ((g.abs() < EPS) & ((implied - g).abs() <= EPS / 2))
+            bad += (~ok).sum().item()
+    print(f"{name:>14} parameters after one update, max |x − f64|: pytorch {moved['pytorch']:.1e}"
+          f"  ipl {moved['ipl']:.1e}; ipl entries off: {bad}")
+    if worst > 1e-4 or bad:
+        print(f"{name}: losses differ by {worst:.1e} relative (limit 1e-4) or {bad} parameters "
+              f"differ from the f64 update by more than 1e-5")
         sys.exit(1)
 
 
