@@ -283,11 +283,13 @@ mod tests {
         assert_eq!(count, 7);
         assert_eq!(next_row, [1, 4, 5, 6]);
         assert_eq!(rows[3].to_bits(), (-0.0f32).to_bits());
-        // two-wide rows: a match must cover the whole row
-        let obs = [1.0, 2.0, 3.0, 4.0];
-        let next = [3.0, 9.0, 7.0, 8.0];
-        let (rows, count, next_row) = distinct_rows(&obs, &next, 2);
-        assert_eq!((rows.len(), count, next_row), (8, 4, vec![2, 3]));
+        // two-wide rows: a match must cover the whole row (the first s' shares only its first
+        // value with the second s), and the second s' is the third s
+        let obs = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let next = [3.0, 9.0, 5.0, 6.0, 7.0, 8.0];
+        let (rows, count, next_row) = distinct_rows(&obs, &next, 3);
+        assert_eq!(rows[6..], [3.0, 9.0, 7.0, 8.0]);
+        assert_eq!((count, next_row), (5, vec![3, 2, 4]));
         assert_eq!(distinct_rows(&[], &[], 0), (vec![], 0, vec![]));
     }
 
