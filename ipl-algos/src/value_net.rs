@@ -264,13 +264,22 @@ impl Xql {
 
 #[cfg(test)]
 mod tests {
-    //! The shared pass of `V(s)` and `V(s')`: which rows it evaluates, and that it gives what
-    //! two separate passes give.
+    //! The backends' names, and the shared pass of `V(s)` and `V(s')`: which rows it
+    //! evaluates, and that it gives what two separate passes give.
     use super::*;
-    use crate::config::IqlConfig;
+    use crate::config::{IqlConfig, XqlConfig};
     use ipl_core::nn::{GaussianActor, OutputActivation};
     use ipl_core::Layout;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_backends_are_named_as_checkpoints_record_them() {
+        // an IPL checkpoint's `algorithm` metadata is "ipl-" + this name
+        let mut rng = Rng::seed_from_u64(0);
+        let iql = Iql::iql(IqlConfig::default(), 3, &[4], 1e-3, &mut rng).unwrap();
+        let xql = Xql::xql(XqlConfig::default(), 3, &[4], 1e-3, &mut rng).unwrap();
+        assert_eq!((iql.name(), xql.name()), ("iql", "xql"));
+    }
 
     #[test]
     fn the_shared_rows_are_every_s_and_each_next_state_that_does_not_follow() {
