@@ -77,8 +77,11 @@ for f in "${files[@]}"; do
   IFS='|' read -r packages targets <<<"${scope[$f]}"
   mkdir -p "mutants/$f"
   echo "== $(date +%T) $f (tests: -p ${packages//,/ -p } $targets)"
-  # shellcheck disable=SC2086 # the target selection is a word list on purpose
+  # The target selection goes to every cargo call, the build (`cargo test --no-run`) included:
+  # given to the test call only, each mutant would build every test target of the packages.
+  target_args=()
+  for word in $targets; do target_args+=("--cargo-arg=$word"); done
   cargo mutants --workspace --in-place --baseline skip --timeout 300 --build-timeout 900 \
-    --file "$f" --test-package "$packages" --output "mutants/$f" -- $targets || true
+    --file "$f" --test-package "$packages" --output "mutants/$f" "${target_args[@]}" || true
 done
 table

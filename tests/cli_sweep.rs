@@ -63,7 +63,7 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
     // 3 built-in + 16 D4RL + 14 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
     // 2 built-in + 4 MetaWorld online ones.
     assert_eq!(presets, 99);
-    assert_eq!(sweeps, 7);
+    assert_eq!(sweeps, 8);
     let lambda = expand(Path::new("configs/sweeps/lambda_robomimic.toml"), None).unwrap();
     assert_eq!(lambda.runs.len(), 2 * 3 * 4);
     assert_eq!(
@@ -79,6 +79,9 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
     // The MetaWorld cells docs/RESULTS.md reports: 2 tasks × 2 methods × 2 budgets × 3 seeds.
     let short = Path::new("configs/sweeps/metaworld_data_scaling_short.toml");
     assert_eq!(expand(short, None).unwrap().runs.len(), 2 * 2 * 2 * 3);
+    // The online cells: IPL-SAC and PEBBLE on drawer-open × 3 seeds.
+    let online = Path::new("configs/sweeps/metaworld_online_short.toml");
+    assert_eq!(expand(online, None).unwrap().runs.len(), 2 * 3);
     // The parameter-efficiency table: 5 tasks × 4 models × 4 query budgets × 5 seeds.
     let pe = expand(Path::new("configs/sweeps/parameter_efficiency.toml"), None).unwrap();
     assert_eq!(pe.runs.len(), 5 * 4 * 4 * 5);

@@ -94,7 +94,12 @@ impl PlackettLuce {
     ) -> Result<T0<GradTape>> {
         let (e, n) = *rewards.shape();
         let (b, k) = (layout.queries, layout.segments);
-        if n != layout.len() || order.len() != b * k || w.len() != b {
+        debug_assert_eq!(
+            w.len(),
+            b,
+            "one weight per query, from this module's callers"
+        );
+        if n != layout.len() || order.len() != b * k {
             return Err(IplError::shape(
                 "Plackett-Luce rewards/order",
                 format!("[E, {}] and [{}]", layout.len(), b * k),
@@ -299,5 +304,64 @@ mod tests {
         };
         let err = b.validate().unwrap_err().to_string();
         assert!(err.contains("permutation"), "{err}");
+    }
+
+    #[test]
+    fn a_ranking_of_one_segment_or_of_one_step_segments_is_rejected() {
+        let batch = |k: usize, s: usize| RankingBatch {
+            obs: Array4::zeros((1, k, s, 1)),
+            action: Array4::zeros((1, k, s, 1)),
+            order: Array2::from_shape_vec((1, k), (0..k).collect()).unwrap(),
+            discount: 0.99,
+        };
+        assert!(batch(2, 2).validate().is_ok());
+        // each bound alone, the other one met, so that neither check can hide behind the other
+        for (k, s) in [(1, 2), (2, 1)] {
+            let err = batch(k, s).validate().unwrap_err().to_string();
+            assert!(err.contains("K ≥ 2 and S ≥ 2"), "K {k}, S {s}: {err}");
+        }
+    }
+
+    #[test]
+    fn rewards_or_an_order_that_do_not_fit_the_layout_are_rejected() {
+        let dev = Cpu::default();
+        let l = Layout {
+            queries: 2,
+            segments: 3,
+            steps: 4,
+            replay: 0,
+        };
+        let order: Vec<usize> = (0..2).flat_map(|_| [2, 0, 1]).collect();
+        let loss = |width: usize, order: &[usize]| {
+            let r = t2(&dev, rewards(1, width, 3), 1, width).unwrap();
+            PlackettLuce.ranking_loss(r.retaped::<GradTape>(), &l, order)
+        };
+        assert!(loss(l.len(), &order).is_ok());
+        // each mismatch alone, the other operand fitting
+        for (width, order) in [(l.len() + 1, &order[..]), (l.len(), &order[..5])] {
+            let err = loss(width, order).unwrap_err().to_string();
+            assert!(err.contains("Plackett-Luce rewards/order"), "{err}");
+        }
+    }
+
+    #[test]
+    fn pairs_need_two_segments_and_a_label_per_query() {
+        let dev = Cpu::default();
+        let loss = |l: Layout, labels: &[f32]| {
+            let r = t2(&dev, rewards(1, l.len(), 5), 1, l.len()).unwrap();
+            PlackettLuce
+                .loss(r.retaped::<GradTape>(), &l, labels)
+                .map(|_| ())
+        };
+        let pairs = Layout::pairs(2, 3, 0);
+        let triples = Layout {
+            segments: 3,
+            ..pairs
+        };
+        assert!(loss(pairs, &[0.0, 1.0]).is_ok());
+        for (l, labels) in [(triples, &[0.0, 1.0][..]), (pairs, &[0.0][..])] {
+            let err = loss(l, labels).unwrap_err().to_string();
+            assert!(err.contains("Plackett-Luce pairs"), "{err}");
+        }
     }
 }

@@ -140,9 +140,7 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
                             plan.hidden,
                             &mut sums,
                         );
-                        for (b, s) in gb[m * k..(m + 1) * k].iter_mut().zip(&sums) {
-                            *b += *s as f32;
-                        }
+                        add_sums(&mut gb[m * k..(m + 1) * k], &sums);
                     }
                     g = below;
                 }
@@ -243,9 +241,14 @@ fn bias_grad(gb: &mut [f32], g: &[f32], e: usize, n: usize) {
                 *s += f64::from(*g);
             }
         }
-        for (b, s) in gb[m * n..(m + 1) * n].iter_mut().zip(&sums) {
-            *b += *s as f32;
-        }
+        add_sums(&mut gb[m * n..(m + 1) * n], &sums);
+    }
+}
+
+/// `gb += sums`, each f64 sum rounded once to f32 (the last step of a bias gradient).
+fn add_sums(gb: &mut [f32], sums: &[f64]) {
+    for (b, s) in gb.iter_mut().zip(sums) {
+        *b += *s as f32;
     }
 }
 
