@@ -147,6 +147,62 @@ fn adam_fits_a_regression_and_polyak_moves_targets() {
 }
 
 #[test]
+fn adam_steps_by_the_learning_rate_it_was_last_set_to() {
+    // Adam's first step is lr·g/(|g| + ε) per entry: a change of lr in magnitude wherever the
+    // gradient is far above ε, so the step shows which learning rate the optimiser used.
+    let dev = Cpu::default();
+    let mut net = Mlp::new(&dev, 1, &[2, 3, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let mut opt = Adam::new(&dev, 0.1, &net.params().iter().collect::<Vec<_>>()).unwrap();
+    assert_eq!((opt.lr(), opt.steps()), (0.1, 0));
+    opt.set_lr(0.003);
+    assert_eq!(opt.lr(), 0.003);
+    let before: Vec<Vec<f32>> = net.params().iter().map(|p| p.as_vec()).collect();
+    let x = net.shared_input(&dev, &[0.5, -1.0], 1).unwrap();
+    let mut g = net
+        .forward(x.retaped::<GradTape>())
+        .unwrap()
+        .sum()
+        .backward();
+    let grads: Vec<Vec<f32>> = net.params().iter().map(|p| g.get(p).as_vec()).collect();
+    opt.update(net.params_mut(), &mut g).unwrap();
+    assert_eq!(opt.steps(), 1);
+    let mut checked = 0;
+    for ((p, b), gr) in net.params().iter().zip(&before).zip(&grads) {
+        for ((a, b), gr) in p.as_vec().iter().zip(b).zip(gr) {
+            if gr.abs() > 1e-3 {
+                let want = -0.003 * gr.signum();
+                assert!((a - b - want).abs() < 1e-6, "step {} vs {want}", a - b);
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 0);
+}
+
+#[test]
+fn adam_state_that_does_not_fit_is_refused() {
+    let dev = Cpu::default();
+    let net = Mlp::new(&dev, 1, &[2, 3, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let mut opt = Adam::new(&dev, 0.1, &net.params().iter().collect::<Vec<_>>()).unwrap();
+    let fit: Vec<Vec<f32>> = net
+        .params()
+        .iter()
+        .map(|p| vec![0.5; p.as_vec().len()])
+        .collect();
+    let (short, mut long) = (fit[1..].to_vec(), fit.clone());
+    long[0].push(0.0);
+    // each moment list alone of the wrong tensor count, then one tensor of the wrong length
+    for (m1, m2) in [(&short, &fit), (&fit, &short)] {
+        let err = opt.set_state(3, m1, m2).unwrap_err().to_string();
+        assert!(err.contains("wrong tensor count"), "{err}");
+    }
+    let err = opt.set_state(3, &fit, &long).unwrap_err().to_string();
+    assert!(err.contains("wrong length"), "{err}");
+    opt.set_state(3, &fit, &fit).unwrap();
+    assert_eq!(opt.steps(), 3);
+}
+
+#[test]
 fn checkpoint_round_trip_restores_params_moments_and_rng() {
     use rand::RngCore;
     let dev = Cpu::default();
@@ -400,6 +456,46 @@ fn inverted_dropout_is_unbiased_seeded_and_off_at_zero() {
         );
     }
     assert!(net.forward_dropout(x, 1.0, &mut rng()).is_err());
+}
+
+#[test]
+fn dropout_draws_one_uniform_per_hidden_unit_and_no_more() {
+    // The RNG moves on by exactly E·B·(hidden widths) draws, layer by layer: the output layer has
+    // no mask, and a run's later draws from the same RNG (the next batch's masks) must not shift.
+    let dev = Cpu::default();
+    let net = Mlp::new(
+        &dev,
+        2,
+        &[3, 4, 5, 2],
+        OutputActivation::Identity,
+        &mut rng(),
+    )
+    .unwrap();
+    let x = net
+        .shared_input(&dev, &[0.3, -0.7, 1.1, 0.2, 0.4, -0.1], 2)
+        .unwrap();
+    let mut used = Rng::seed_from_u64(11);
+    net.forward_dropout(x, 0.2, &mut used).unwrap();
+    let mut want = Rng::seed_from_u64(11);
+    for _ in 0..2 * 2 * (4 + 5) {
+        want.gen::<f32>();
+    }
+    assert_eq!(used.gen::<u64>(), want.gen::<u64>());
+}
+
+#[test]
+fn an_input_of_the_wrong_ensemble_or_width_is_rejected() {
+    let dev = Cpu::default();
+    let net = Mlp::new(&dev, 2, &[3, 4, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    assert!(net
+        .forward(t3(&dev, vec![0.0; 2 * 3], (2, 1, 3)).unwrap())
+        .is_ok());
+    // each mismatch alone, the other axis right
+    for shape in [(3, 1, 3), (2, 1, 4)] {
+        let x = t3(&dev, vec![0.0; shape.0 * shape.1 * shape.2], shape).unwrap();
+        let err = net.forward(x).unwrap_err().to_string();
+        assert!(err.contains("network input"), "{shape:?}: {err}");
+    }
 }
 
 #[test]
