@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Mutation testing of the numerical core with cargo-mutants (not part of .ci/run: each mutant
-# rebuilds the crates above the mutated one, 20 s to build and up to 40 s to test here, and
-# the list holds about 1 000 mutants; run it file by file, across sessions if need be).
+# rebuilds the crates above the mutated one, about 10 s to build and up to 30 s to test here,
+# and the list holds about 1 000 mutants; run it file by file, across sessions if need be).
 #
 #   cargo install cargo-mutants --locked
 #   scripts/mutants.sh                       # every listed file
