@@ -285,6 +285,10 @@ fn shapes_hold_for_1_and_256_rows(method: &MethodConfig) {
         agent.act(&[0.0; OBS + 1], true).is_err(),
         "{label}: ragged observations are an error"
     );
+    assert!(
+        agent.act(&[], true).is_err(),
+        "{label}: no observation at all is an error, not an empty action list"
+    );
 }
 
 fn preference_logits_score_pairs_without_training(method: &MethodConfig) {
