@@ -126,6 +126,71 @@ fn sac_soft_value_target_matches_hand_computation() {
 }
 
 #[test]
+fn sac_advantage_is_q_minus_the_soft_value_at_a_policy_sample() {
+    let mut ac = hand_nets(0.5);
+    ac.critic = ac.target_critic.clone();
+    let (obs, action) = ([0.4f32, -1.2, 2.0], [0.1f32, -0.6, 0.9]);
+    let zeros = [0.0f32; 3];
+    let step = StepData {
+        obs: &obs,
+        action: &action,
+        next_obs: &zeros,
+        discount: &[0.99; 3],
+        layout: Layout {
+            replay: 3,
+            ..Layout::default()
+        },
+        q_target: &zeros,
+        q_online: None,
+    };
+    let cfg = SacConfig {
+        init_alpha: 0.2,
+        ..SacConfig::default()
+    };
+    let mut sac = Sac::new(cfg, 1, 3e-4).unwrap();
+    let (sigma, mu) = (0.5f32.exp(), 0.3f32.tanh());
+    let mean_q = |s: f32, a: f32| 0.5 * (q_hand(0, s, a) + q_hand(1, s, a));
+    let given = [10.0f32, 20.0, 30.0];
+    // Q(s, a) from the critics, then the one the learner passes in
+    for q_online in [None, Some(&given[..])] {
+        let mut rng = Rng::seed_from_u64(5);
+        let mut hand_rng = rng.clone();
+        let step = StepData { q_online, ..step };
+        let adv = sac.advantage(&step, &ac.nets(), None, &mut rng).unwrap();
+        assert_eq!(adv.len(), 3);
+        for (i, s) in obs.iter().enumerate() {
+            let eps: f32 = hand_rng.sample(StandardNormal);
+            let a_tilde = (mu + sigma * eps).clamp(-1.0, 1.0);
+            let log_pi = -0.5 * eps * eps - 0.5 - HALF_LOG_2PI;
+            let v = mean_q(*s, a_tilde) - 0.2 * log_pi;
+            let q = q_online.map_or(mean_q(*s, action[i]), |q| q[i]);
+            assert!(
+                (adv[i] - (q - v)).abs() < 1e-4,
+                "row {i}: {} vs {}",
+                adv[i],
+                q - v
+            );
+        }
+    }
+    let empty = StepData {
+        obs: &[],
+        action: &[],
+        next_obs: &[],
+        discount: &[],
+        layout: Layout::default(),
+        q_target: &[],
+        q_online: None,
+    };
+    let mut rng = Rng::seed_from_u64(5);
+    assert!(sac
+        .advantage(&empty, &ac.nets(), None, &mut rng)
+        .unwrap()
+        .is_empty());
+    // SAC's weighted-likelihood fallback is behaviour cloning
+    assert_eq!(sac.policy_weights(&[-3.0, 0.0, 2.0]), vec![1.0; 3]);
+}
+
+#[test]
 fn temperature_moves_toward_the_target_entropy() {
     let mut sac = Sac::new(SacConfig::default(), 2, 3e-4).unwrap();
     assert_eq!(sac.target_entropy(), -2.0);
@@ -157,6 +222,20 @@ fn temperature_moves_toward_the_target_entropy() {
         );
         last = sac.alpha();
     }
+    // entropy 1 lies between the target −2 and the entropies above: the gap is
+    // mean log π + H̄ = −1 − 2 = −3, so α falls, and the loss is −log α · gap
+    let mut sac = Sac::new(SacConfig::default(), 2, 3e-4).unwrap();
+    let m = sac.update_temperature(&[-1.0; 8]).unwrap();
+    let want = -(0.1f64.ln()) * -3.0;
+    assert!(
+        (m["alpha_loss"] - want).abs() < 1e-5,
+        "{} vs {want}",
+        m["alpha_loss"]
+    );
+    assert!(
+        sac.alpha() < 0.1,
+        "α rose while the entropy is above target"
+    );
     // a fixed temperature stays fixed
     let mut fixed = Sac::new(
         SacConfig {
@@ -171,6 +250,30 @@ fn temperature_moves_toward_the_target_entropy() {
     assert!((fixed.alpha() - 0.1).abs() < 1e-7);
     assert_eq!(fixed.num_params(), 0);
     assert_eq!(sac.num_params(), 1);
+}
+
+#[test]
+fn sac_keeps_its_config_and_sets_only_a_valid_temperature() {
+    let cfg = SacConfig {
+        init_alpha: 0.3,
+        use_min_target: true,
+        action_bound: Some(2.0),
+        ..SacConfig::default()
+    };
+    let mut sac = Sac::new(cfg.clone(), 1, 3e-4).unwrap();
+    assert_eq!(sac.config(), &cfg);
+    assert_eq!(sac.name(), "sac");
+    sac.set_alpha(0.5).unwrap();
+    assert!((sac.alpha() - 0.5).abs() < 1e-6, "α {}", sac.alpha());
+    // a tiny positive α is valid: only zero, negative and non-finite values are refused
+    sac.set_alpha(1e-30).unwrap();
+    assert!(sac.alpha() > 0.0 && sac.alpha() < 1e-29);
+    sac.set_alpha(0.5).unwrap();
+    for bad in [0.0, -0.5, f32::NAN, f32::INFINITY] {
+        let err = sac.set_alpha(bad).unwrap_err().to_string();
+        assert!(err.contains("sac.alpha"), "{bad}: {err}");
+        assert!((sac.alpha() - 0.5).abs() < 1e-6, "{bad} changed α");
+    }
 }
 
 #[test]
@@ -593,6 +696,9 @@ fn sac_checkpoint_round_trip_keeps_the_temperature() {
     };
     let (_, agent) = short_run(ipl_agent(3), 3, cfg);
     agent.save(&path).unwrap();
+    // the checkpoint names the learner by the backend's name
+    let r = ipl::core::nn::CheckpointReader::open(&path).unwrap();
+    assert_eq!(r.meta("algorithm").unwrap(), "ipl-sac");
     let mut restored = ipl_agent(99);
     restored.load(&path).unwrap();
     assert_eq!(restored.backend().alpha(), agent.backend().alpha());
