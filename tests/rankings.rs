@@ -37,8 +37,8 @@ fn learner_with<P: PreferenceModel>(
         },
         ..IplConfig::default()
     };
-    InversePreference::new(
-        cfg,
+    let agent = InversePreference::new(
+        cfg.clone(),
         AgentInit {
             obs_dim: obs,
             act_dim: act,
@@ -58,7 +58,9 @@ fn learner_with<P: PreferenceModel>(
             replay_weight: Some(0.5),
         },
     )
-    .unwrap()
+    .unwrap();
+    assert_eq!(agent.config(), &cfg, "the learner keeps its configuration");
+    agent
 }
 
 #[test]
@@ -149,6 +151,94 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
         "{err}"
     );
     assert_eq!(fresh.steps(), 0);
+}
+
+/// The ensemble's `Q(s, a)` on the first `S − 1` steps of every segment, `[E][query][segment]`
+/// summed: with a discount of 0 these are the implicit returns `Σ_t (Q − 0·V_targ)`.
+fn critic_returns(agent: &IplRank, obs: &Array4<f32>, action: &Array4<f32>) -> Vec<Vec<Vec<f32>>> {
+    let [q, k, s, _] = *obs.shape() else {
+        unreachable!()
+    };
+    let critic = &agent.actor_critic().critic;
+    let mut rows = Vec::new();
+    for b in 0..q {
+        for j in 0..k {
+            for t in 0..s - 1 {
+                rows.extend(obs.slice(ndarray::s![b, j, t, ..]).iter());
+                rows.extend(action.slice(ndarray::s![b, j, t, ..]).iter());
+            }
+        }
+    }
+    let n = q * k * (s - 1);
+    let dev = ipl::core::nn::Cpu::default();
+    let values = critic
+        .forward(critic.shared_input(&dev, &rows, n).unwrap())
+        .unwrap()
+        .as_vec();
+    (0..critic.ensemble())
+        .map(|m| {
+            (0..q)
+                .map(|b| {
+                    (0..k)
+                        .map(|j| {
+                            (0..s - 1)
+                                .map(|t| values[m * n + (b * k + j) * (s - 1) + t])
+                                .sum()
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn top1_accuracy_counts_first_ranked_segments_with_the_strictly_largest_implicit_return() {
+    let (o, a, queries, k, s) = (3, 2, 6, 3, 3);
+    let mut agent = learner(8, o, a, 4);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let mut obs = Array4::from_shape_fn((queries, k, s, o), |_| rng.gen_range(-1.0..1.0f32));
+    let mut action = Array4::from_shape_fn((queries, k, s, a), |_| rng.gen_range(-1.0..1.0f32));
+    // query 0: member 0's best segment is copied over another, so the two tie exactly at the top
+    let before = critic_returns(&agent, &obs, &action);
+    let r0 = &before[0][0];
+    let best = (0..k).max_by(|&x, &y| r0[x].total_cmp(&r0[y])).unwrap();
+    let copy = (best + 1) % k;
+    for arr in [&mut obs, &mut action] {
+        let seg = arr.slice(ndarray::s![0, best, .., ..]).to_owned();
+        arr.slice_mut(ndarray::s![0, copy, .., ..]).assign(&seg);
+    }
+    let returns = critic_returns(&agent, &obs, &action);
+    assert_eq!(returns[0][0][best], returns[0][0][copy]);
+    // query 0 ranks the tied best first; query b > 0 ranks segment b % K first
+    let order = Array2::from_shape_fn((queries, k), |(b, r)| {
+        let first = if b == 0 { best } else { b % k };
+        (first + r) % k
+    });
+    let mut want = 0;
+    for member in &returns {
+        for (b, ret) in member.iter().enumerate() {
+            let first = order[[b, 0]];
+            want += usize::from((0..k).all(|j| j == first || ret[j] < ret[first]));
+        }
+    }
+    let cases = returns.len() * queries;
+    assert!(
+        0 < want && want < cases,
+        "the case should separate the counts: {want}"
+    );
+    let batch = RankingBatch {
+        obs,
+        action,
+        order,
+        discount: 0.0,
+    };
+    let m = agent.update_rankings(&batch, None).unwrap();
+    let got = m["rank_top1_accuracy"];
+    assert!(
+        (got - want as f64 / cases as f64).abs() < 1e-12,
+        "top-1 accuracy {got}, by hand {want} / {cases}"
+    );
 }
 
 #[test]
