@@ -392,3 +392,107 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
     let unknown = serde_json::from_str::<IplConfig>(r#"{"lambda": 0.5, "lamda": 1.0}"#);
     assert!(unknown.unwrap_err().to_string().contains("lamda"));
 }
+
+/// A backend that records the rows and the `Q(s, a)` the learner hands to `advantage`.
+#[derive(Debug, Clone, Default)]
+struct AdvantageSpy {
+    seen: Option<(Vec<f32>, Vec<f32>, Option<Vec<f32>>)>,
+}
+
+impl ValueUpdate for AdvantageSpy {
+    fn name(&self) -> &'static str {
+        "spy"
+    }
+
+    fn target_value(
+        &mut self,
+        step: &StepData<'_>,
+        _: &ipl::core::Nets<'_>,
+        _: &mut ipl::core::nn::Rng,
+    ) -> ipl::core::Result<Vec<f32>> {
+        Ok(vec![0.0; step.len()])
+    }
+
+    fn advantage(
+        &mut self,
+        step: &StepData<'_>,
+        _: &ipl::core::Nets<'_>,
+        _: Option<&[f32]>,
+        _: &mut ipl::core::nn::Rng,
+    ) -> ipl::core::Result<Vec<f32>> {
+        self.seen = Some((
+            step.obs.to_vec(),
+            step.action.to_vec(),
+            step.q_online.map(<[f32]>::to_vec),
+        ));
+        Ok(vec![0.0; step.len()])
+    }
+
+    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+        vec![1.0; advantages.len()]
+    }
+}
+
+#[test]
+fn the_actor_step_gets_the_critics_q_from_before_their_step() {
+    let (obs, act) = (3, 2);
+    let cfg = IplConfig {
+        network: net(vec![8, 8]),
+        ..IplConfig::default()
+    };
+    let init = AgentInit {
+        obs_dim: obs,
+        act_dim: act,
+        seed: 2,
+    };
+    let mut agent = ipl::algos::InversePreference::new(
+        cfg,
+        init,
+        |_, _, _| Ok(AdvantageSpy::default()),
+        ipl::core::BradleyTerry,
+        ipl::core::L2 {
+            replay_weight: Some(0.5),
+        },
+    )
+    .unwrap();
+    let before = agent.actor_critic().critic.clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    agent
+        .update(&batch(&mut rng, obs, act, 4, 3, 6, None))
+        .unwrap();
+    let (o, a, q) = agent.backend().seen.clone().expect("advantage was called");
+    let q = q.expect("the learner hands the backend its Q(s, a)");
+    let n = q.len();
+    let sa: Vec<f32> = (0..n)
+        .flat_map(|i| {
+            o[i * obs..(i + 1) * obs]
+                .iter()
+                .chain(&a[i * act..(i + 1) * act])
+        })
+        .copied()
+        .collect();
+    let dev = ipl::core::nn::Cpu::default();
+    let mean_q = |net: &Mlp| -> Vec<f32> {
+        let v = net
+            .forward(net.shared_input(&dev, &sa, n).unwrap())
+            .unwrap()
+            .as_vec();
+        let e = net.ensemble();
+        (0..n)
+            .map(|i| (0..e).map(|m| v[m * n + i]).sum::<f32>() / e as f32)
+            .collect()
+    };
+    let (pre, post) = (mean_q(&before), mean_q(&agent.actor_critic().critic));
+    for i in 0..n {
+        assert!(
+            (q[i] - pre[i]).abs() < 1e-5,
+            "row {i}: {} vs {}",
+            q[i],
+            pre[i]
+        );
+    }
+    assert!(
+        q.iter().zip(&post).any(|(x, y)| (x - y).abs() > 1e-4),
+        "the critics did not move, so the test cannot tell before from after"
+    );
+}
