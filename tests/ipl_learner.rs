@@ -410,7 +410,16 @@ impl ValueUpdate for AdvantageSpy {
         _: &ipl::core::Nets<'_>,
         _: &mut ipl::core::nn::Rng,
     ) -> ipl::core::Result<Vec<f32>> {
-        Ok(vec![0.0; step.len()])
+        // V_targ(s') = the sum of s' (a row-dependent value, so that γ·V does not cancel in
+        // the difference of two segments' returns)
+        let n = step.len();
+        let width = step.next_obs.len() / n.max(1);
+        Ok(step
+            .next_obs
+            .chunks(width.max(1))
+            .map(|o| o.iter().sum())
+            .take(n)
+            .collect())
     }
 
     fn advantage(
@@ -433,9 +442,10 @@ impl ValueUpdate for AdvantageSpy {
     }
 }
 
-#[test]
-fn the_actor_step_gets_the_critics_q_from_before_their_step() {
-    let (obs, act) = (3, 2);
+fn spy_learner(
+    obs: usize,
+    act: usize,
+) -> ipl::algos::InversePreference<AdvantageSpy, ipl::core::BradleyTerry, ipl::core::L2> {
     let cfg = IplConfig {
         network: net(vec![8, 8]),
         ..IplConfig::default()
@@ -445,7 +455,7 @@ fn the_actor_step_gets_the_critics_q_from_before_their_step() {
         act_dim: act,
         seed: 2,
     };
-    let mut agent = ipl::algos::InversePreference::new(
+    ipl::algos::InversePreference::new(
         cfg,
         init,
         |_, _, _| Ok(AdvantageSpy::default()),
@@ -454,7 +464,21 @@ fn the_actor_step_gets_the_critics_q_from_before_their_step() {
             replay_weight: Some(0.5),
         },
     )
-    .unwrap();
+    .unwrap()
+}
+
+/// The ensemble's `Q(s, a)` on `[s, a]` rows, row-major `[E, N]`.
+fn critic_values(net: &Mlp, sa: &[f32], n: usize) -> Vec<f32> {
+    let dev = ipl::core::nn::Cpu::default();
+    net.forward(net.shared_input(&dev, sa, n).unwrap())
+        .unwrap()
+        .as_vec()
+}
+
+#[test]
+fn the_actor_step_gets_the_critics_q_from_before_their_step() {
+    let (obs, act) = (3, 2);
+    let mut agent = spy_learner(obs, act);
     let before = agent.actor_critic().critic.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
     agent
@@ -471,12 +495,8 @@ fn the_actor_step_gets_the_critics_q_from_before_their_step() {
         })
         .copied()
         .collect();
-    let dev = ipl::core::nn::Cpu::default();
     let mean_q = |net: &Mlp| -> Vec<f32> {
-        let v = net
-            .forward(net.shared_input(&dev, &sa, n).unwrap())
-            .unwrap()
-            .as_vec();
+        let v = critic_values(net, &sa, n);
         let e = net.ensemble();
         (0..n)
             .map(|i| (0..e).map(|m| v[m * n + i]).sum::<f32>() / e as f32)
@@ -495,4 +515,46 @@ fn the_actor_step_gets_the_critics_q_from_before_their_step() {
         q.iter().zip(&post).any(|(x, y)| (x - y).abs() > 1e-4),
         "the critics did not move, so the test cannot tell before from after"
     );
+}
+
+#[test]
+fn preference_logits_are_differences_of_implicit_returns_with_the_backends_v() {
+    let (obs, act, pairs, seg) = (3, 2, 4, 3);
+    let mut agent = spy_learner(obs, act);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let p = batch(&mut rng, obs, act, pairs, seg, 0, None)
+        .preference
+        .unwrap();
+    let (e, logits) = agent.preference_logits(&p).unwrap();
+    let critic = &agent.actor_critic().critic;
+    assert_eq!((e, logits.len()), (critic.ensemble(), e * pairs));
+    // Σ_t Q_m(s_t, a_t) − γ·V(s_{t+1}) over the S − 1 transitions, V(s') = Σ s' as the spy says
+    let implicit_return = |o: &ndarray::Array3<f32>,
+                           a: &ndarray::Array3<f32>,
+                           b: usize,
+                           m: usize| {
+        let sa: Vec<f32> = (0..seg - 1)
+            .flat_map(|t| {
+                o.slice(ndarray::s![b, t, ..])
+                    .to_vec()
+                    .into_iter()
+                    .chain(a.slice(ndarray::s![b, t, ..]).to_vec())
+            })
+            .collect();
+        let q = critic_values(critic, &sa, seg - 1);
+        (0..seg - 1)
+            .map(|t| q[m * (seg - 1) + t] - p.discount * o.slice(ndarray::s![b, t + 1, ..]).sum())
+            .sum::<f32>()
+    };
+    for m in 0..e {
+        for b in 0..pairs {
+            let want = implicit_return(&p.obs_2, &p.action_2, b, m)
+                - implicit_return(&p.obs_1, &p.action_1, b, m);
+            let got = logits[m * pairs + b];
+            assert!(
+                (got - want).abs() < 1e-4,
+                "member {m} pair {b}: {got} vs {want}"
+            );
+        }
+    }
 }
