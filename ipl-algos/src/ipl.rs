@@ -350,15 +350,18 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
 
 /// Pearson correlation between the ensemble-mean implicit reward and the true reward on the
 /// replay rows, when they carry one (a diagnostic: IPL never reads the true reward). `None`
-/// with fewer than two replay rows or a constant series.
+/// when the rewards do not cover the replay rows, with fewer than two of them, or for a
+/// constant series.
 fn replay_reward_correlation(r: &[f32], e: usize, n: usize, flat: &Flat) -> Option<f64> {
     let truth = flat.replay_reward.as_ref()?;
     let from = flat.layout.pref_len();
-    if truth.len() < 2 || from + truth.len() != n {
+    if from + truth.len() != n {
         return None;
     }
+    // the ensemble's sum: a correlation does not see the mean's factor 1/E (and fewer than two
+    // rows give a zero variance below)
     let implicit: Vec<f64> = (from..n)
-        .map(|i| (0..e).map(|k| f64::from(r[k * n + i])).sum::<f64>() / e as f64)
+        .map(|i| (0..e).map(|k| f64::from(r[k * n + i])).sum::<f64>())
         .collect();
     let truth: Vec<f64> = truth.iter().map(|v| f64::from(*v)).collect();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
@@ -408,5 +411,27 @@ mod tests {
             ..flat
         };
         assert_eq!(replay_reward_correlation(&r, 2, 5, &unlabelled), None);
+        // two replay rows: a perfect (anti-)correlation; one row: no variance
+        let two = Flat {
+            replay_reward: Some(vec![0.0, 1.0]),
+            layout: Layout::pairs(1, 1, 2),
+            ..Flat::default()
+        };
+        let r2 = [9.0, -9.0, 1.0, 2.0, 9.0, -9.0, 3.0, -5.0];
+        let c = replay_reward_correlation(&r2, 2, 4, &two).unwrap();
+        assert!((c + 1.0).abs() < 1e-12, "{c}");
+        let one = Flat {
+            replay_reward: Some(vec![1.0]),
+            layout: Layout::pairs(1, 1, 1),
+            ..Flat::default()
+        };
+        assert_eq!(replay_reward_correlation(&r2[..3], 1, 3, &one), None);
+        // rewards for a different number of rows than the batch's replay part
+        let short = Flat {
+            replay_reward: Some(vec![0.0, 1.0]),
+            layout: Layout::pairs(1, 1, 3),
+            ..Flat::default()
+        };
+        assert_eq!(replay_reward_correlation(&r, 2, 5, &short), None);
     }
 }
