@@ -393,10 +393,18 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
     assert!(unknown.unwrap_err().to_string().contains("lamda"));
 }
 
-/// A backend that records the rows and the `Q(s, a)` the learner hands to `advantage`.
+/// What the learner handed to `advantage`: the rows and the critics' `Q(s, a)`.
+#[derive(Debug, Clone)]
+struct Seen {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    q_online: Option<Vec<f32>>,
+}
+
+/// A backend that records what the learner hands to `advantage`.
 #[derive(Debug, Clone, Default)]
 struct AdvantageSpy {
-    seen: Option<(Vec<f32>, Vec<f32>, Option<Vec<f32>>)>,
+    seen: Option<Seen>,
 }
 
 impl ValueUpdate for AdvantageSpy {
@@ -429,11 +437,11 @@ impl ValueUpdate for AdvantageSpy {
         _: Option<&[f32]>,
         _: &mut ipl::core::nn::Rng,
     ) -> ipl::core::Result<Vec<f32>> {
-        self.seen = Some((
-            step.obs.to_vec(),
-            step.action.to_vec(),
-            step.q_online.map(<[f32]>::to_vec),
-        ));
+        self.seen = Some(Seen {
+            obs: step.obs.to_vec(),
+            action: step.action.to_vec(),
+            q_online: step.q_online.map(<[f32]>::to_vec),
+        });
         Ok(vec![0.0; step.len()])
     }
 
@@ -484,8 +492,12 @@ fn the_actor_step_gets_the_critics_q_from_before_their_step() {
     agent
         .update(&batch(&mut rng, obs, act, 4, 3, 6, None))
         .unwrap();
-    let (o, a, q) = agent.backend().seen.clone().expect("advantage was called");
-    let q = q.expect("the learner hands the backend its Q(s, a)");
+    let Seen {
+        obs: o,
+        action: a,
+        q_online,
+    } = agent.backend().seen.clone().expect("advantage was called");
+    let q = q_online.expect("the learner hands the backend its Q(s, a)");
     let n = q.len();
     let sa: Vec<f32> = (0..n)
         .flat_map(|i| {
