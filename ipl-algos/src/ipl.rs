@@ -364,14 +364,13 @@ fn replay_reward_correlation(r: &[f32], e: usize, n: usize, flat: &Flat) -> Opti
         .map(|i| (0..e).map(|k| f64::from(r[k * n + i])).sum::<f64>())
         .collect();
     let truth: Vec<f64> = truth.iter().map(|v| f64::from(*v)).collect();
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let (mx, my) = (mean(&implicit), mean(&truth));
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (x, y) in implicit.iter().zip(&truth) {
-        sxy += (x - mx) * (y - my);
-        sxx += (x - mx) * (x - mx);
-        syy += (y - my) * (y - my);
-    }
+    let centred = |v: &[f64]| -> Vec<f64> {
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter().map(|x| x - mean).collect()
+    };
+    let (dx, dy) = (centred(&implicit), centred(&truth));
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+    let (sxy, sxx, syy) = (dot(&dx, &dy), dot(&dx, &dx), dot(&dy, &dy));
     (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
 }
 
@@ -426,6 +425,13 @@ mod tests {
             ..Flat::default()
         };
         assert_eq!(replay_reward_correlation(&r2[..3], 1, 3, &one), None);
+        // a constant true reward
+        let flat_truth = Flat {
+            replay_reward: Some(vec![1.0, 1.0]),
+            layout: Layout::pairs(1, 1, 2),
+            ..Flat::default()
+        };
+        assert_eq!(replay_reward_correlation(&r2, 2, 4, &flat_truth), None);
         // rewards for a different number of rows than the batch's replay part
         let short = Flat {
             replay_reward: Some(vec![0.0, 1.0]),
