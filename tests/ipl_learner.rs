@@ -346,6 +346,29 @@ fn bad_batches_are_errors_not_nan() {
 }
 
 #[test]
+fn an_update_that_overflows_is_a_divergence_error_naming_the_metric_and_step() {
+    let mut agent = ipl_with(vec![8], 4, 2, 1);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    agent.update(&batch(&mut rng, 4, 2, 2, 4, 8, None)).unwrap();
+    // critic weights of 1e30: Q overflows f32, so the update's metrics are not finite
+    for p in agent.parts_mut().0.critic.params_mut() {
+        let huge = vec![1e30; p.as_vec().len()];
+        p.copy_from(&huge);
+    }
+    match agent.update(&batch(&mut rng, 4, 2, 2, 4, 8, None)) {
+        Err(IplError::Diverged {
+            metric,
+            value,
+            step,
+        }) => {
+            assert!(!value.is_finite(), "{metric} = {value}");
+            assert_eq!(step, 2, "the update counter when it happened");
+        }
+        other => panic!("expected a divergence error, got {other:?}"),
+    }
+}
+
+#[test]
 fn invalid_hyper_parameters_are_rejected_before_training() {
     const SMALL: AgentInit = AgentInit {
         obs_dim: 4,
