@@ -2,7 +2,7 @@
 //! initialisation), what one update may and may not change, determinism, checkpoints, validation.
 
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig};
-use ipl::algos::flatten::flatten;
+use ipl::algos::flatten::{concat_rows, flatten};
 use ipl::algos::methods::{ipl_iql, mr_iql, IplIql};
 use ipl::core::nn::dfdx::shapes::HasShape;
 use ipl::core::nn::Mlp;
@@ -449,7 +449,6 @@ impl ValueUpdate for AdvantageSpy {
             .next_obs
             .chunks(width.max(1))
             .map(|o| o.iter().sum())
-            .take(n)
             .collect())
     }
 
@@ -522,14 +521,7 @@ fn the_actor_step_gets_the_critics_q_from_before_their_step() {
     } = agent.backend().seen.clone().expect("advantage was called");
     let q = q_online.expect("the learner hands the backend its Q(s, a)");
     let n = q.len();
-    let sa: Vec<f32> = (0..n)
-        .flat_map(|i| {
-            o[i * obs..(i + 1) * obs]
-                .iter()
-                .chain(&a[i * act..(i + 1) * act])
-        })
-        .copied()
-        .collect();
+    let sa = concat_rows(&o, obs, &a, act);
     let mean_q = |net: &Mlp| -> Vec<f32> {
         let v = critic_values(net, &sa, n);
         let e = net.ensemble();
@@ -568,14 +560,13 @@ fn preference_logits_are_differences_of_implicit_returns_with_the_backends_v() {
                            a: &ndarray::Array3<f32>,
                            b: usize,
                            m: usize| {
-        let sa: Vec<f32> = (0..seg - 1)
-            .flat_map(|t| {
-                o.slice(ndarray::s![b, t, ..])
-                    .to_vec()
-                    .into_iter()
-                    .chain(a.slice(ndarray::s![b, t, ..]).to_vec())
-            })
-            .collect();
+        let steps = |x: &ndarray::Array3<f32>| {
+            x.slice(ndarray::s![b, ..seg - 1, ..])
+                .iter()
+                .copied()
+                .collect::<Vec<f32>>()
+        };
+        let sa = concat_rows(&steps(o), obs, &steps(a), act);
         let q = critic_values(critic, &sa, seg - 1);
         (0..seg - 1)
             .map(|t| q[m * (seg - 1) + t] - p.discount * o.slice(ndarray::s![b, t + 1, ..]).sum())

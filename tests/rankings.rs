@@ -3,6 +3,7 @@
 //! scripted 4-way rankings alone.
 
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig};
+use ipl::algos::flatten::concat_rows;
 use ipl::algos::value_net::Iql;
 use ipl::algos::InversePreference;
 use ipl::builtin::{evaluate_agent, BuiltinData};
@@ -156,19 +157,18 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
 /// The ensemble's `Q(s, a)` on the first `S − 1` steps of every segment, `[E][query][segment]`
 /// summed: with a discount of 0 these are the implicit returns `Σ_t (Q − 0·V_targ)`.
 fn critic_returns(agent: &IplRank, obs: &Array4<f32>, action: &Array4<f32>) -> Vec<Vec<Vec<f32>>> {
-    let [q, k, s, _] = *obs.shape() else {
+    let [q, k, s, obs_dim] = *obs.shape() else {
         unreachable!()
     };
     let critic = &agent.actor_critic().critic;
-    let mut rows = Vec::new();
-    for b in 0..q {
-        for j in 0..k {
-            for t in 0..s - 1 {
-                rows.extend(obs.slice(ndarray::s![b, j, t, ..]).iter());
-                rows.extend(action.slice(ndarray::s![b, j, t, ..]).iter());
-            }
-        }
-    }
+    // rows in (query, segment, step) order
+    let steps = |x: &Array4<f32>| -> Vec<f32> {
+        x.slice(ndarray::s![.., .., ..s - 1, ..])
+            .iter()
+            .copied()
+            .collect()
+    };
+    let rows = concat_rows(&steps(obs), obs_dim, &steps(action), action.shape()[3]);
     let n = q * k * (s - 1);
     let dev = ipl::core::nn::Cpu::default();
     let values = critic
