@@ -383,3 +383,6 @@ impl RewardSource for RewardEnsemble {
         self.fit(&data)
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -254,10 +254,18 @@ fn reparameterized_loss_with_min_over_critics_matches_its_formula_and_finite_dif
     check_reparameterized_loss(true);
 }
 
-/// The reparameterised loss against its formula written out here, and its gradient into every
-/// actor and critic parameter against central differences; `min`: the critic term is
-/// `min_e Q_e` instead of the mean.
-fn check_reparameterized_loss(min: bool) {
+/// The actor, twin critic and batch of the reparameterised-loss tests: `obs_dim` 3, `a_dim` 2,
+/// `B` 4, parameters set by [`fill`], `log σ = (0.2, −0.3)`, `ε` spread over about ±1.3.
+struct ReparamCase {
+    dev: Cpu,
+    actor: GaussianActor,
+    critic: Mlp,
+    obs: Vec<f32>,
+    eps: Vec<f32>,
+    coeffs: [f32; 4],
+}
+
+fn reparam_case() -> ReparamCase {
     let dev = Cpu::default();
     let mut r = rng();
     let (obs_dim, a_dim, b) = (3, 2, 4);
@@ -277,41 +285,72 @@ fn check_reparameterized_loss(min: bool) {
     let eps: Vec<f32> = (0..b * a_dim)
         .map(|i| (i as f32 * 0.71).sin() * 1.3)
         .collect();
-    let coeffs = [0.1f32, 0.4, 0.3, 0.2];
-    let alpha = 0.3f32;
-    let (loss, log_prob) = actor
-        .reparameterized_loss(&dev, &obs, &eps, &critic, alpha, None, min, &coeffs)
-        .unwrap();
-
-    // The value: Σ c_i [α log π(ã_i) − mean_e (min_e) Q_e(s_i, ã_i)] with ã = μ + σ ε, by hand.
-    let mu = actor.mean_action(&dev, &obs, b).unwrap();
-    let std = actor.std();
-    let a_tilde: Vec<f32> = (0..b * a_dim)
-        .map(|k| mu[k] + std[k % a_dim] * eps[k])
-        .collect();
-    let want_logp = actor.log_prob(&dev, &obs, &a_tilde, b).unwrap();
-    for (got, want) in log_prob.iter().zip(&want_logp) {
-        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
+    ReparamCase {
+        dev,
+        actor,
+        critic,
+        obs,
+        eps,
+        coeffs: [0.1, 0.4, 0.3, 0.2],
     }
+}
+
+/// `Σ c_i [α log π(ã_i) − mean_e (min_e) Q_e(s_i, clamp(ã_i))]` with `ã = μ + σ ε`, written out
+/// with the actor's forward pass and `log_prob`; also returns `log π(ã_i)`.
+fn reparam_loss_by_hand(
+    c: &ReparamCase,
+    alpha: f32,
+    bound: Option<f32>,
+    min: bool,
+) -> (f32, Vec<f32>) {
+    let (obs_dim, a_dim, b) = (3, 2, 4);
+    let mu = c.actor.mean_action(&c.dev, &c.obs, b).unwrap();
+    let std = c.actor.std();
+    let a_tilde: Vec<f32> = (0..b * a_dim)
+        .map(|k| mu[k] + std[k % a_dim] * c.eps[k])
+        .collect();
+    let logp = c.actor.log_prob(&c.dev, &c.obs, &a_tilde, b).unwrap();
     let mut sa = Vec::new();
     for i in 0..b {
-        sa.extend_from_slice(&obs[i * obs_dim..(i + 1) * obs_dim]);
-        sa.extend_from_slice(&a_tilde[i * a_dim..(i + 1) * a_dim]);
+        sa.extend_from_slice(&c.obs[i * obs_dim..(i + 1) * obs_dim]);
+        for &a in &a_tilde[i * a_dim..(i + 1) * a_dim] {
+            sa.push(bound.map_or(a, |m| a.clamp(-m, m)));
+        }
     }
-    let q = critic
-        .forward(critic.shared_input(&dev, &sa, b).unwrap())
+    let q = c
+        .critic
+        .forward(c.critic.shared_input(&c.dev, &sa, b).unwrap())
         .unwrap()
         .as_vec();
-    let want: f32 = (0..b)
+    let loss = (0..b)
         .map(|i| {
             let q_i = if min {
                 q[i].min(q[b + i])
             } else {
                 0.5 * (q[i] + q[b + i])
             };
-            coeffs[i] * (alpha * want_logp[i] - q_i)
+            c.coeffs[i] * (alpha * logp[i] - q_i)
         })
         .sum();
+    (loss, logp)
+}
+
+/// The reparameterised loss against its formula written out here, and its gradient into every
+/// actor and critic parameter against central differences; `min`: the critic term is
+/// `min_e Q_e` instead of the mean.
+fn check_reparameterized_loss(min: bool) {
+    let case = reparam_case();
+    let (dev, actor, critic) = (&case.dev, &case.actor, &case.critic);
+    let (obs, eps, coeffs) = (&case.obs[..], &case.eps[..], &case.coeffs[..]);
+    let (obs_dim, a_dim) = (3, 2);
+    let alpha = 0.3f32;
+    let (loss, log_prob) = actor
+        .reparameterized_loss(dev, obs, eps, critic, alpha, None, min, coeffs)
+        .unwrap();
+    let (want, want_logp) = reparam_loss_by_hand(&case, alpha, None, min);
+    for (got, want) in log_prob.iter().zip(&want_logp) {
+        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
+    }
     assert!(
         (loss.array() - want).abs() < 1e-5,
         "{} vs {want}",
@@ -321,7 +360,7 @@ fn check_reparameterized_loss(min: bool) {
     // The gradient, into every actor parameter (through ã and log π) and every critic one.
     let grads = loss.backward();
     let eval = |a: &GaussianActor, c: &Mlp| {
-        a.reparameterized_loss(&dev, &obs, &eps, c, alpha, None, min, &coeffs)
+        a.reparameterized_loss(dev, obs, eps, c, alpha, None, min, coeffs)
             .unwrap()
             .0
             .array() as f64
@@ -338,7 +377,7 @@ fn check_reparameterized_loss(min: bool) {
                 let mut v = base.clone();
                 v[k] += delta;
                 a2.params_mut()[pi].copy_from(&v);
-                eval(&a2, &critic)
+                eval(&a2, critic)
             };
             let fd = (at(h) - at(-h)) / (2.0 * h as f64);
             assert!(
@@ -357,7 +396,7 @@ fn check_reparameterized_loss(min: bool) {
                 let mut v = base.clone();
                 v[k] += delta;
                 c2.params_mut()[pi].copy_from(&v);
-                eval(&actor, &c2)
+                eval(actor, &c2)
             };
             let fd = (at(h) - at(-h)) / (2.0 * h as f64);
             assert!(
@@ -389,7 +428,7 @@ fn check_reparameterized_loss(min: bool) {
         ps[0].copy_from(&w);
     }
     let (loss, _) = actor
-        .reparameterized_loss(&dev, &obs, &eps, &flat_critic, alpha, None, false, &coeffs)
+        .reparameterized_loss(dev, obs, eps, &flat_critic, alpha, None, false, coeffs)
         .unwrap();
     let g = loss.backward().get(&actor.log_std).as_vec();
     for v in g {
@@ -398,6 +437,90 @@ fn check_reparameterized_loss(min: bool) {
             "d/dlog σ = {v}, want −α = {}",
             -alpha
         );
+    }
+}
+
+#[test]
+fn with_an_action_bound_the_critic_sees_the_clamped_action_and_log_pi_the_unclamped_one() {
+    let case = reparam_case();
+    let (alpha, bound) = (0.3f32, 0.4f32);
+    let (loss, log_prob) = case
+        .actor
+        .reparameterized_loss(
+            &case.dev,
+            &case.obs,
+            &case.eps,
+            &case.critic,
+            alpha,
+            Some(bound),
+            false,
+            &case.coeffs,
+        )
+        .unwrap();
+    let (want, want_logp) = reparam_loss_by_hand(&case, alpha, Some(bound), false);
+    assert_eq!(log_prob.len(), want_logp.len());
+    for (got, want) in log_prob.iter().zip(&want_logp) {
+        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
+    }
+    assert!(
+        (loss.array() - want).abs() < 1e-5,
+        "{} vs {want}",
+        loss.array()
+    );
+    // The bound is active on some rows and not on others, so both sides of the clamp count.
+    let (unbounded, _) = reparam_loss_by_hand(&case, alpha, None, false);
+    assert!((unbounded - want).abs() > 1e-3, "{unbounded} vs {want}");
+    let mu = case.actor.mean_action(&case.dev, &case.obs, 4).unwrap();
+    let std = case.actor.std();
+    let inside = (0..8)
+        .filter(|&k| (mu[k] + std[k % 2] * case.eps[k]).abs() < bound)
+        .count();
+    assert!(
+        0 < inside && inside < 8,
+        "{inside} of 8 actions inside ±{bound}"
+    );
+}
+
+#[test]
+fn actor_counts_its_parameters() {
+    let dev = Cpu::default();
+    let actor = GaussianActor::new(&dev, 3, &[5, 4], 2, &mut rng()).unwrap();
+    // mean network (3·5 + 5) + (5·4 + 4) + (4·2 + 2), and one log σ per action dimension
+    assert_eq!(actor.num_params(), 20 + 24 + 10 + 2);
+    assert_eq!(actor.act_dim(), 2);
+}
+
+#[test]
+fn actor_inputs_of_the_wrong_shape_are_errors_naming_the_input() {
+    let case = reparam_case();
+    let (dev, actor) = (&case.dev, &case.actor);
+    let err = actor
+        .log_prob(dev, &case.obs, &[0.0; 7], 4)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("log_prob actions"), "{err}");
+    let loss = |obs: &[f32], eps: &[f32], critic: &Mlp, coeffs: &[f32]| {
+        actor
+            .reparameterized_loss(dev, obs, eps, critic, 0.3, None, false, coeffs)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string()
+    };
+    // each mismatch alone, everything else right
+    let c = &case.coeffs[..];
+    for err in [
+        loss(&case.obs[..9], &case.eps, &case.critic, c),
+        loss(&case.obs, &case.eps[..6], &case.critic, c),
+        loss(&[], &[], &case.critic, &[]),
+    ] {
+        assert!(err.contains("reparameterized_loss obs/eps"), "{err}");
+    }
+    let mut r = rng();
+    let wide = Mlp::new(dev, 2, &[6, 6, 1], OutputActivation::Identity, &mut r).unwrap();
+    let two_out = Mlp::new(dev, 2, &[5, 6, 2], OutputActivation::Identity, &mut r).unwrap();
+    for critic in [&wide, &two_out] {
+        let err = loss(&case.obs, &case.eps, critic, c);
+        assert!(err.contains("reparameterized_loss critic"), "{err}");
     }
 }
 
