@@ -49,8 +49,10 @@ fn report_gives_final_value_and_max_of_the_seed_mean_with_std() {
         table.contains("| A | 2 | d4rl_score | 3.00 ± 1.00 | 4.00 ± 2.00 | 10 |"),
         "{table}"
     );
+    // B's mean is 1 at both steps: the maximum is reported at the first step that reaches it.
+    assert_eq!(aggs[1].max_of_mean(), Some((0, 1.0, 0.0)));
     assert!(
-        table.contains("| B | 1 | d4rl_score | 1.00 ± 0.00 | 1.00 ± 0.00 |"),
+        table.contains("| B | 1 | d4rl_score | 1.00 ± 0.00 | 1.00 ± 0.00 | 0 |"),
         "{table}"
     );
     // A folder that is not a run is named.

@@ -103,12 +103,13 @@ impl Aggregate {
     pub fn final_value(&self) -> Option<(u64, f64, f64)> {
         self.curve.last().copied()
     }
-    /// The maximum over the curve of the seed mean, with the std there.
+    /// The maximum over the curve of the seed mean, with the std there, at the first step
+    /// that reaches it (`max_by` would give the last of tied steps).
     pub fn max_of_mean(&self) -> Option<(u64, f64, f64)> {
         self.curve
             .iter()
             .copied()
-            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .reduce(|best, p| if p.1 > best.1 { p } else { best })
     }
 }
 
