@@ -5,7 +5,7 @@
 use super::*;
 use crate::flatten::flatten;
 use ipl_core::Transitions;
-use ndarray::{Array1, Array2, Array3};
+use ndarray::{s, Array1, Array2, Array3, Zip};
 
 const OBS: usize = 3;
 const ACT: usize = 2;
@@ -298,6 +298,57 @@ fn a_fit_epoch_reports_the_minibatch_mean_of_the_summed_bce_and_the_decided_accu
     );
     assert_eq!(decided, 8, "two members × four decided pairs");
     assert_eq!((m["reward_epochs"], ens.epochs()), (1.0, 1));
+}
+
+/// Swaps pair `q`'s two segments, which negates its logits.
+fn swap_segments(p: &mut PreferenceBatch, q: usize) {
+    for (one, two) in [
+        (&mut p.obs_1, &mut p.obs_2),
+        (&mut p.action_1, &mut p.action_2),
+    ] {
+        Zip::from(one.slice_mut(s![q, .., ..]))
+            .and(two.slice_mut(s![q, .., ..]))
+            .for_each(std::mem::swap);
+    }
+}
+
+/// The fit's accuracy on pairs whose logit signs the test sets: each pair is oriented (its two
+/// segments swapped if need be) so that the one-member ensemble's logit has the wanted sign,
+/// one pair has two identical segments (logit exactly 0, which counts as "segment 1"), one is
+/// a tie. Right: three `l > 0, y = 1`, one `l < 0, y = 0`; wrong: one `l > 0, y = 0`, the
+/// `l = 0, y = 1` pair: 4 of 6 decided, which a flipped or loosened comparison changes.
+#[test]
+fn fit_accuracy_counts_logit_signs_against_labels_over_decided_pairs() {
+    let mut p = pairs(&[1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.5]);
+    let mut ens = ensemble(1, 64, 1, 0.95);
+    ens.opt.set_lr(1e-12);
+    let initial = logits_by_hand(ens.net(), &p);
+    let positive = [true, true, true, true, false];
+    for (q, &want_positive) in positive.iter().enumerate() {
+        if (initial[q] > 0.0) != want_positive {
+            swap_segments(&mut p, q);
+        }
+    }
+    p.obs_2
+        .slice_mut(s![5, .., ..])
+        .assign(&p.obs_1.slice(s![5, .., ..]));
+    p.action_2
+        .slice_mut(s![5, .., ..])
+        .assign(&p.action_1.slice(s![5, .., ..]));
+    let logits = logits_by_hand(ens.net(), &p);
+    for (q, &want_positive) in positive.iter().enumerate() {
+        assert_eq!(
+            logits[q] > 0.0,
+            want_positive,
+            "pair {q}: logit {}",
+            logits[q]
+        );
+        assert_ne!(logits[q], 0.0);
+    }
+    assert_eq!(logits[5], 0.0);
+    assert_eq!(accuracy_counts(&logits, &p.label.to_vec()), (4, 6));
+    let m = ens.fit(&dataset(&p)).unwrap();
+    assert_eq!(m["reward_accuracy"], 4.0 / 6.0);
 }
 
 #[test]
