@@ -335,6 +335,33 @@ fn reparam_loss_by_hand(
     (loss, logp)
 }
 
+/// The reparameterised loss of `c`, with its `log π(ã)`, checked against
+/// [`reparam_loss_by_hand`]; returns the taped loss (for a gradient check) and the hand value.
+fn reparam_loss_checked(
+    c: &ReparamCase,
+    alpha: f32,
+    bound: Option<f32>,
+    min: bool,
+) -> (T0<GradTape>, f32) {
+    let (loss, log_prob) = c
+        .actor
+        .reparameterized_loss(
+            &c.dev, &c.obs, &c.eps, &c.critic, alpha, bound, min, &c.coeffs,
+        )
+        .unwrap();
+    let (want, want_logp) = reparam_loss_by_hand(c, alpha, bound, min);
+    assert_eq!(log_prob.len(), want_logp.len());
+    for (got, want) in log_prob.iter().zip(&want_logp) {
+        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
+    }
+    assert!(
+        (loss.array() - want).abs() < 1e-5,
+        "{} vs {want}",
+        loss.array()
+    );
+    (loss, want)
+}
+
 /// The reparameterised loss against its formula written out here, and its gradient into every
 /// actor and critic parameter against central differences; `min`: the critic term is
 /// `min_e Q_e` instead of the mean.
@@ -344,18 +371,7 @@ fn check_reparameterized_loss(min: bool) {
     let (obs, eps, coeffs) = (&case.obs[..], &case.eps[..], &case.coeffs[..]);
     let (obs_dim, a_dim) = (3, 2);
     let alpha = 0.3f32;
-    let (loss, log_prob) = actor
-        .reparameterized_loss(dev, obs, eps, critic, alpha, None, min, coeffs)
-        .unwrap();
-    let (want, want_logp) = reparam_loss_by_hand(&case, alpha, None, min);
-    for (got, want) in log_prob.iter().zip(&want_logp) {
-        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
-    }
-    assert!(
-        (loss.array() - want).abs() < 1e-5,
-        "{} vs {want}",
-        loss.array()
-    );
+    let (loss, _) = reparam_loss_checked(&case, alpha, None, min);
 
     // The gradient, into every actor parameter (through ã and log π) and every critic one.
     let grads = loss.backward();
@@ -444,29 +460,7 @@ fn check_reparameterized_loss(min: bool) {
 fn with_an_action_bound_the_critic_sees_the_clamped_action_and_log_pi_the_unclamped_one() {
     let case = reparam_case();
     let (alpha, bound) = (0.3f32, 0.4f32);
-    let (loss, log_prob) = case
-        .actor
-        .reparameterized_loss(
-            &case.dev,
-            &case.obs,
-            &case.eps,
-            &case.critic,
-            alpha,
-            Some(bound),
-            false,
-            &case.coeffs,
-        )
-        .unwrap();
-    let (want, want_logp) = reparam_loss_by_hand(&case, alpha, Some(bound), false);
-    assert_eq!(log_prob.len(), want_logp.len());
-    for (got, want) in log_prob.iter().zip(&want_logp) {
-        assert!((got - want).abs() < 1e-5, "log π(ã): {got} vs {want}");
-    }
-    assert!(
-        (loss.array() - want).abs() < 1e-5,
-        "{} vs {want}",
-        loss.array()
-    );
+    let (_, want) = reparam_loss_checked(&case, alpha, Some(bound), false);
     // The bound is active on some rows and not on others, so both sides of the clamp count.
     let (unbounded, _) = reparam_loss_by_hand(&case, alpha, None, false);
     assert!((unbounded - want).abs() > 1e-3, "{unbounded} vs {want}");
