@@ -295,6 +295,15 @@ fn reparam_case() -> ReparamCase {
     }
 }
 
+/// The case's sampled actions `ã = μ(s) + σ ε`, `[B, a_dim]`, from the actor's forward pass.
+fn reparam_actions(c: &ReparamCase) -> Vec<f32> {
+    let mu = c.actor.mean_action(&c.dev, &c.obs, c.coeffs.len()).unwrap();
+    let std = c.actor.std();
+    (0..mu.len())
+        .map(|k| mu[k] + std[k % std.len()] * c.eps[k])
+        .collect()
+}
+
 /// `Σ c_i [α log π(ã_i) − mean_e (min_e) Q_e(s_i, clamp(ã_i))]` with `ã = μ + σ ε`, written out
 /// with the actor's forward pass and `log_prob`; also returns `log π(ã_i)`.
 fn reparam_loss_by_hand(
@@ -304,11 +313,7 @@ fn reparam_loss_by_hand(
     min: bool,
 ) -> (f32, Vec<f32>) {
     let (obs_dim, a_dim, b) = (3, 2, 4);
-    let mu = c.actor.mean_action(&c.dev, &c.obs, b).unwrap();
-    let std = c.actor.std();
-    let a_tilde: Vec<f32> = (0..b * a_dim)
-        .map(|k| mu[k] + std[k % a_dim] * c.eps[k])
-        .collect();
+    let a_tilde = reparam_actions(c);
     let logp = c.actor.log_prob(&c.dev, &c.obs, &a_tilde, b).unwrap();
     let mut sa = Vec::new();
     for i in 0..b {
@@ -464,10 +469,9 @@ fn with_an_action_bound_the_critic_sees_the_clamped_action_and_log_pi_the_unclam
     // The bound is active on some rows and not on others, so both sides of the clamp count.
     let (unbounded, _) = reparam_loss_by_hand(&case, alpha, None, false);
     assert!((unbounded - want).abs() > 1e-3, "{unbounded} vs {want}");
-    let mu = case.actor.mean_action(&case.dev, &case.obs, 4).unwrap();
-    let std = case.actor.std();
-    let inside = (0..8)
-        .filter(|&k| (mu[k] + std[k % 2] * case.eps[k]).abs() < bound)
+    let inside = reparam_actions(&case)
+        .iter()
+        .filter(|a| a.abs() < bound)
         .count();
     assert!(
         0 < inside && inside < 8,
