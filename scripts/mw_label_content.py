@@ -10,8 +10,8 @@ done, and whether their labels prefer the segment that does more of it.
 (y 0.73) at the segment's furthest, where success is within 0.03 of 0.20 out; for button-press,
 how far the button (obs[5]) moves within the segment. Per N, one row: the share of label 1,
 the segments past each threshold and the pairs with at least one such segment, the pairs whose
-two segments' progress differs by more than `--decided`, and the share of those whose label
-prefers the segment with more progress. Needs numpy.
+two segments' progress differs by more than the task's margin (5 cm drawer, 2 cm button), and
+the share of those whose label prefers the segment with more progress. Needs numpy.
 """
 import argparse
 import os
