@@ -8,7 +8,7 @@
 //!     --per-round K --every F --random-steps N --hidden W --critics E --lambda λ --lr LR
 //!     --segment L --subsample S (0: none) --pref-batch B --query-window N (none: whole buffer)
 //!     --updates-per-step U --discount γ --chi2-replay-weight W (none: no split)
-//!     --methods ipl,pebble,oracle --min-target B --soft-target B --unbounded B
+//!     --methods ipl,pebble,oracle --min-target B --soft-target B
 //!     --init-alpha A --learn-alpha B --target-entropy H (none: −|A|)]
 //! ```
 //!
@@ -34,6 +34,7 @@ use ipl::algos::config::{
     IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
 };
 use ipl::algos::{OracleReward, Sac, TwoPhase};
+use ipl::core::nn::ActorKind;
 use ipl::core::{AgentInit, OfflineRL};
 use ipl::envs::{
     evaluate, expert_action, observed_goal, BoxSpace, EvalStats, PointReach, PointReachConfig,
@@ -132,11 +133,6 @@ fn parse_args() -> Result<Args> {
             "--methods" => a.methods = value.split(',').map(str::to_string).collect(),
             "--min-target" => a.sac.use_min_target = value.parse().with_context(ctx)?,
             "--soft-target" => a.sac.use_soft_target = value.parse().with_context(ctx)?,
-            "--unbounded" => {
-                if value.parse().with_context(ctx)? {
-                    a.sac.action_bound = None;
-                }
-            }
             "--init-alpha" => a.sac.init_alpha = value.parse().with_context(ctx)?,
             "--learn-alpha" => a.sac.learn_alpha = value.parse().with_context(ctx)?,
             "--target-entropy" => {
@@ -247,10 +243,12 @@ fn main() -> Result<()> {
         o.eval_seed,
     )?;
 
+    // every method here is SAC, whose policy is the squashed actor (docs/algorithm.md §3.4)
     let network = NetworkConfig {
         hidden: vec![args.hidden, args.hidden],
         critic_ensemble: args.critics,
         lr: args.lr,
+        actor: ActorKind::Squashed,
         ..NetworkConfig::default()
     };
     let td = TdConfig {

@@ -401,8 +401,15 @@ fn module_params(names: &[&str], module: &str) -> Vec<String> {
             .collect()
     };
     if module == "actor" {
+        // the tanh-mean actor's `actor.mean.*` and `actor.log_std`, or the squashed `actor.net.*`
         let mut p = numbered("actor.mean");
-        p.push("actor.log_std".into());
+        p.extend(numbered("actor.net"));
+        p.extend(
+            names
+                .iter()
+                .filter(|n| **n == "actor.log_std")
+                .map(|n| n.to_string()),
+        );
         p
     } else {
         numbered(module)

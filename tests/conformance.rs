@@ -9,6 +9,7 @@ use ipl::algos::config::{
 };
 use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig, Plugin};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
+use ipl::core::nn::ActorKind;
 use ipl::core::AgentInit;
 use ipl::core::{BradleyTerry, PlackettLuce, L2};
 use ipl::data::SamplerConfig;
@@ -74,9 +75,14 @@ fn methods(width: usize) -> Vec<MethodConfig> {
     learners
         .iter()
         .flat_map(|l| {
-            backends.iter().map(move |b| MethodConfig {
-                learner: l.clone(),
-                backend: b(),
+            backends.iter().map(move |b| {
+                let backend = b();
+                let mut learner = l.clone();
+                // SAC's reparameterised objective needs the squashed actor (docs/algorithm.md §3.4)
+                if backend.typetag_name() == "sac" {
+                    learner.network_mut().actor = ActorKind::Squashed;
+                }
+                MethodConfig { learner, backend }
             })
         })
         .collect()

@@ -9,7 +9,7 @@ use ipl::algos::config::{
     IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig, XqlConfig,
 };
 use ipl::algos::{LearnerConfig, MethodConfig};
-use ipl::core::nn::{CheckpointReader, CheckpointWriter};
+use ipl::core::nn::{ActorKind, CheckpointReader, CheckpointWriter};
 use ipl::core::{AgentInit, Batch, BradleyTerry, OfflineRL, PreferenceBatch, Transitions};
 use ipl::testing::checkpoint_tensors;
 use ndarray::{Array1, Array2, Array3};
@@ -85,6 +85,7 @@ fn learner(f: &Value, case: &str) -> Box<dyn OfflineRL + Send> {
         lr: num(&c["lr"]),
         tau: num(&c["tau"]),
         actor_dropout: 0.0,
+        actor: ActorKind::TanhMean,
     };
     let iql = IqlConfig {
         expectile: num(&c["expectile"]) as f32,

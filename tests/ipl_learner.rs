@@ -210,19 +210,19 @@ fn one_update_moves_what_it_should_and_nothing_else() {
     let before = agent.clone();
     agent.update(&b).unwrap();
     let (old, new) = (before.actor_critic(), agent.actor_critic());
-    for (name, a, b) in [
-        ("critic", &old.critic, &new.critic),
-        ("actor", &old.actor.mean, &new.actor.mean),
-    ] {
-        for (i, (x, y)) in params(a).iter().zip(params(b)).enumerate() {
-            assert!(x != &y, "{name} param {i} did not change");
-        }
+    for (i, (x, y)) in params(&old.critic)
+        .iter()
+        .zip(params(&new.critic))
+        .enumerate()
+    {
+        assert!(x != &y, "critic param {i} did not change");
     }
-    assert_ne!(
-        old.actor.log_std.as_vec(),
-        new.actor.log_std.as_vec(),
-        "log_std did not change"
-    );
+    // the mean network's tensors, then log σ
+    let (a0, a1) = (old.actor.params(), new.actor.params());
+    assert_eq!(a0.len(), 7);
+    for (i, (x, y)) in a0.iter().zip(&a1).enumerate() {
+        assert_ne!(x.as_vec(), y.as_vec(), "actor param {i} did not change");
+    }
     // targets move only by Polyak: Q̄' = (1 − τ)·Q̄ + τ·Q'
     let tau = agent.config().network.tau as f32;
     for ((t0, t1), q1) in params(&old.target_critic)
@@ -275,7 +275,11 @@ fn same_seed_same_parameters_after_100_updates() {
         let ac = agent.actor_critic();
         (
             params(&ac.critic),
-            params(&ac.actor.mean),
+            ac.actor
+                .params()
+                .iter()
+                .map(|p| p.as_vec())
+                .collect::<Vec<_>>(),
             params(agent.backend().value()),
         )
     };

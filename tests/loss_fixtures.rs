@@ -5,8 +5,11 @@ use ipl::core::losses::{
     awr_weights, bce_with_logits_mean, clip_next_value, expectile_loss, linex_loss,
 };
 use ipl::core::nn::dfdx::prelude::*;
-use ipl::core::nn::{gaussian_nll, t1, t2, Cpu, GradTape};
+use ipl::core::nn::{
+    gaussian_nll, t1, t2, Cpu, GradTape, Mlp, OutputActivation, Rng, SquashedActor,
+};
 use ipl::core::{BradleyTerry, Layout, PreferenceModel, Regularizer, L2};
+use rand::SeedableRng;
 use serde_json::Value;
 
 fn fixtures() -> Value {
@@ -213,5 +216,65 @@ fn linex_matches_numpy() {
         for (a, e) in analytic.iter().zip(vec1(&c["grad_pred"])) {
             close(*a, e, "linex gradient");
         }
+    }
+}
+
+/// SAC's reparameterised loss with the squashed actor (docs/algorithm.md §3.4): heads, actions,
+/// `log π` (one state saturates `tanh`) and the loss against numpy, and the gradient into every
+/// actor parameter against numpy's float64 central differences.
+#[test]
+fn squashed_sac_actor_loss_and_gradient_match_numpy() {
+    let dev = Cpu::default();
+    let mut rng = Rng::seed_from_u64(0);
+    for c in fixtures()["squashed_sac"].as_array().unwrap() {
+        assert!(num(&c["max_abs_u"]) > 9.0, "the fixture saturates tanh");
+        let mut actor = SquashedActor::new(&dev, 3, &[5], 2, &mut rng).unwrap();
+        let mut critic =
+            Mlp::new(&dev, 2, &[5, 6, 1], OutputActivation::Identity, &mut rng).unwrap();
+        for (p, v) in actor.net.params_mut().into_iter().zip(vec2(&c["actor"])) {
+            p.copy_from(&v);
+        }
+        for (p, v) in critic.params_mut().into_iter().zip(vec2(&c["critic"])) {
+            p.copy_from(&v);
+        }
+        let (obs, eps) = (vec2(&c["obs"]).concat(), vec2(&c["eps"]).concat());
+        let b = obs.len() / 3;
+        let mean = actor.mean_action(&dev, &obs, b).unwrap();
+        let (_, log_std) = actor.heads(&dev, &obs, b).unwrap();
+        let pairs = [
+            (mean, vec2(&c["mean_action"]).concat(), "mean action"),
+            (log_std, vec2(&c["log_std"]).concat(), "log σ"),
+        ];
+        for (got, want, what) in pairs {
+            for (g, w) in got.iter().zip(&want) {
+                close(*g, *w, what);
+            }
+        }
+        let (loss, log_prob) = actor
+            .reparameterized_loss(
+                &dev,
+                &obs,
+                &eps,
+                &critic,
+                num(&c["alpha"]),
+                c["min_over_critics"].as_bool().unwrap(),
+                &vec1(&c["coeffs"]),
+            )
+            .unwrap();
+        for (g, w) in log_prob.iter().zip(vec1(&c["log_prob"])) {
+            close(*g, w, "log π");
+        }
+        close(loss.array(), num(&c["loss"]), "squashed SAC loss");
+        let grads = loss.backward();
+        let want = vec2(&c["actor_grads"]);
+        for (k, p) in actor.net.params().iter().enumerate() {
+            for (g, w) in grads.get(p).as_vec().iter().zip(&want[k]) {
+                close(*g, *w, &format!("actor gradient {k}"));
+            }
+        }
+        // numpy's actions: the saturated entry is exactly ±1, outside log_prob's support
+        let actions = vec2(&c["actions"]).concat();
+        assert!(actions.iter().any(|a| a.abs() == 1.0));
+        assert!(actor.log_prob(&dev, &obs, &actions, b).is_err());
     }
 }

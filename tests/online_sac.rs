@@ -8,7 +8,7 @@ use ipl::algos::config::{
     IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
 };
 use ipl::algos::{ActorCritic, Sac};
-use ipl::core::nn::Rng;
+use ipl::core::nn::{ActorKind, Rng, LOG_STD_MAX, LOG_STD_MIN};
 use ipl::core::{AgentInit, Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
 use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
 use ipl::online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode};
@@ -17,25 +17,28 @@ use rand_distr::StandardNormal;
 
 const HALF_LOG_2PI: f32 = 0.918_938_5;
 
-/// Actor and twin critics with hand-set weights on 1-D observations and actions:
-/// `μ(s) = tanh(0.3)`, `σ = exp(log_std)`, `Q̄_e(s, a) = u_e·(s + 5) + w_e·(a + 5) + c_e`
-/// (hidden biases of 5 keep both ReLUs in their linear part).
-fn hand_nets(log_std: f32) -> ActorCritic {
+/// Actor and twin critics with hand-set weights on 1-D observations and actions: the squashed
+/// actor's network outputs the constants `[0.3, ℓ]` (every weight 0), so `μ = 0.3` before the
+/// squash and `log σ = −5 + 3.5·(tanh ℓ + 1)`, with `ℓ` chosen to give `log σ = log_std`;
+/// `Q̄_e(s, a) = u_e·(s + 5) + w_e·(a + 5) + c_e` (hidden biases of 5 keep both ReLUs in their
+/// linear part). Returns the networks and `σ` as the actor computes it.
+fn hand_nets(log_std: f32) -> (ActorCritic, f32) {
     let cfg = NetworkConfig {
         hidden: vec![2],
         critic_ensemble: 2,
+        actor: ActorKind::Squashed,
         ..NetworkConfig::default()
     };
     let mut ac = ActorCritic::new(&cfg, 1, 1, 0).unwrap();
+    let raw = ((log_std - LOG_STD_MIN) / (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) - 1.0).atanh();
     {
-        let mut p = ac.actor.mean.params_mut();
+        let mut p = ac.actor.params_mut();
         for t in p.iter_mut() {
             let n = t.as_vec().len();
             t.copy_from(&vec![0.0; n]);
         }
-        p[3].copy_from(&[0.3]);
+        p[3].copy_from(&[0.3, raw]);
     }
-    ac.actor.log_std.copy_from(&[log_std]);
     let mut p = ac.target_critic.params_mut();
     // layer 1: [E, 2, 2] identity per member, bias 5
     p[0].copy_from(&[1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
@@ -43,7 +46,16 @@ fn hand_nets(log_std: f32) -> ActorCritic {
     // layer 2: [E, 2, 1]: (u_1, w_1), (u_2, w_2); bias c_e
     p[2].copy_from(&[0.5, 2.0, -1.0, 3.0]);
     p[3].copy_from(&[0.25, -0.75]);
-    ac
+    let sigma = (LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw.tanh() + 1.0)).exp();
+    assert!((sigma.ln() - log_std).abs() < 1e-5);
+    (ac, sigma)
+}
+
+/// `log π(tanh u)` of the squashed 1-D Gaussian at `u = μ + σ ε`: the Gaussian density of `u`
+/// minus `log(1 − tanh² u) = −2 log cosh u` (f64).
+fn log_pi_hand(eps: f32, sigma: f32, u: f32) -> f64 {
+    let (e, u) = (eps as f64, u as f64);
+    -0.5 * e * e - (sigma as f64).ln() - HALF_LOG_2PI as f64 + 2.0 * u.cosh().ln()
 }
 
 fn q_hand(e: usize, s: f32, a: f32) -> f32 {
@@ -68,21 +80,13 @@ fn sac_soft_value_target_matches_hand_computation() {
         q_target: &zeros,
         q_online: None,
     };
-    // σ = e^0.5 ≈ 1.65, so some samples leave [−1, 1] and are clamped for the critics
-    let ac = hand_nets(0.5);
-    let sigma = 0.5f32.exp();
-    let mu = 0.3f32.tanh();
-    for (use_min_target, use_soft_target, bound) in [
-        (false, true, Some(1.0)),
-        (true, true, Some(1.0)),
-        (false, false, Some(1.0)),
-        (false, true, None),
-    ] {
+    // σ = e^0.5 ≈ 1.65: samples spread over most of (−1, 1), the tanh correction matters
+    let (ac, sigma) = hand_nets(0.5);
+    for (use_min_target, use_soft_target) in [(false, true), (true, true), (false, false)] {
         let cfg = SacConfig {
             init_alpha: 0.2,
             use_min_target,
             use_soft_target,
-            action_bound: bound,
             ..SacConfig::default()
         };
         let mut sac = Sac::new(cfg, 1, 3e-4).unwrap();
@@ -90,35 +94,31 @@ fn sac_soft_value_target_matches_hand_computation() {
         let mut rng = Rng::seed_from_u64(3);
         let mut hand_rng = rng.clone();
         let v = sac.target_value(&step, &ac.nets(), &mut rng).unwrap();
-        let mut clamped = 0;
         for (i, s) in next_obs.iter().enumerate() {
             let eps: f32 = hand_rng.sample(StandardNormal);
-            let raw = mu + sigma * eps;
-            let a = bound.map_or(raw, |b: f32| raw.clamp(-b, b));
-            clamped += usize::from(a != raw);
+            let u = 0.3 + sigma * eps;
+            let a = u.tanh();
             let (q1, q2) = (q_hand(0, *s, a), q_hand(1, *s, a));
             let q = if use_min_target {
                 q1.min(q2)
             } else {
                 0.5 * (q1 + q2)
+            } as f64;
+            let want = if use_soft_target {
+                q - 0.2 * log_pi_hand(eps, sigma, u)
+            } else {
+                q
             };
-            let log_pi = -0.5 * eps * eps - 0.5 - HALF_LOG_2PI;
-            let want = if use_soft_target { q - 0.2 * log_pi } else { q };
             assert!(
-                (v[i] - want).abs() < 1e-4,
-                "row {i} (min {use_min_target}, soft {use_soft_target}, bound {bound:?}): \
-                 {} vs {want}",
+                (v[i] as f64 - want).abs() < 1e-4,
+                "row {i} (min {use_min_target}, soft {use_soft_target}): {} vs {want}",
                 v[i]
             );
-        }
-        if bound.is_some() {
-            assert!(clamped > 0, "the case should exercise the clamp");
         }
         assert_eq!(
             sac.policy_objective(),
             PolicyObjective::Reparameterized {
                 alpha: sac.alpha(),
-                action_bound: bound,
                 min_over_critics: false,
             }
         );
@@ -127,7 +127,7 @@ fn sac_soft_value_target_matches_hand_computation() {
 
 #[test]
 fn sac_advantage_is_q_minus_the_soft_value_at_a_policy_sample() {
-    let mut ac = hand_nets(0.5);
+    let (mut ac, sigma) = hand_nets(0.5);
     ac.critic = ac.target_critic.clone();
     let (obs, action) = ([0.4f32, -1.2, 2.0], [0.1f32, -0.6, 0.9]);
     let zeros = [0.0f32; 3];
@@ -148,8 +148,7 @@ fn sac_advantage_is_q_minus_the_soft_value_at_a_policy_sample() {
         ..SacConfig::default()
     };
     let mut sac = Sac::new(cfg, 1, 3e-4).unwrap();
-    let (sigma, mu) = (0.5f32.exp(), 0.3f32.tanh());
-    let mean_q = |s: f32, a: f32| 0.5 * (q_hand(0, s, a) + q_hand(1, s, a));
+    let mean_q = |s: f32, a: f32| 0.5 * (q_hand(0, s, a) + q_hand(1, s, a)) as f64;
     let given = [10.0f32, 20.0, 30.0];
     // Q(s, a) from the critics, then the one the learner passes in
     for q_online in [None, Some(&given[..])] {
@@ -160,12 +159,11 @@ fn sac_advantage_is_q_minus_the_soft_value_at_a_policy_sample() {
         assert_eq!(adv.len(), 3);
         for (i, s) in obs.iter().enumerate() {
             let eps: f32 = hand_rng.sample(StandardNormal);
-            let a_tilde = (mu + sigma * eps).clamp(-1.0, 1.0);
-            let log_pi = -0.5 * eps * eps - 0.5 - HALF_LOG_2PI;
-            let v = mean_q(*s, a_tilde) - 0.2 * log_pi;
-            let q = q_online.map_or(mean_q(*s, action[i]), |q| q[i]);
+            let u = 0.3 + sigma * eps;
+            let v = mean_q(*s, u.tanh()) - 0.2 * log_pi_hand(eps, sigma, u);
+            let q = q_online.map_or(mean_q(*s, action[i]), |q| q[i] as f64);
             assert!(
-                (adv[i] - (q - v)).abs() < 1e-4,
+                (adv[i] as f64 - (q - v)).abs() < 1e-4,
                 "row {i}: {} vs {}",
                 adv[i],
                 q - v
@@ -257,7 +255,6 @@ fn sac_keeps_its_config_and_sets_only_a_valid_temperature() {
     let cfg = SacConfig {
         init_alpha: 0.3,
         use_min_target: true,
-        action_bound: Some(2.0),
         ..SacConfig::default()
     };
     let mut sac = Sac::new(cfg.clone(), 1, 3e-4).unwrap();
@@ -308,6 +305,7 @@ fn small_net(ensemble: usize) -> NetworkConfig {
         hidden: vec![32, 32],
         critic_ensemble: ensemble,
         lr: 1e-3,
+        actor: ActorKind::Squashed,
         ..NetworkConfig::default()
     }
 }
@@ -716,20 +714,21 @@ fn reparameterized_step_moves_the_actor_and_leaves_the_critics() {
     let before = ac.clone();
     let obs: Vec<f32> = (0..5 * OBS_DIM).map(|i| (i as f32 * 0.37).sin()).collect();
     let (loss, log_prob) = ac
-        .reparameterized_step(&obs, &[0.2; 5], 0.1, Some(1.0), false)
+        .reparameterized_step(&obs, &[0.2; 5], 0.1, false)
         .unwrap();
     assert!(loss.is_finite() && log_prob.len() == 5);
     let params = |m: &ipl::core::nn::Mlp| m.params().iter().map(|p| p.as_vec()).collect::<Vec<_>>();
     assert_eq!(params(&before.critic), params(&ac.critic), "critic stepped");
     assert_eq!(params(&before.target_critic), params(&ac.target_critic));
-    for (i, (a, b)) in params(&before.actor.mean)
+    for (i, (a, b)) in before
+        .actor
+        .params()
         .iter()
-        .zip(params(&ac.actor.mean))
+        .zip(ac.actor.params())
         .enumerate()
     {
-        assert_ne!(a, &b, "actor param {i} did not move");
+        assert_ne!(a.as_vec(), b.as_vec(), "actor param {i} did not move");
     }
-    assert_ne!(before.actor.log_std.as_vec(), ac.actor.log_std.as_vec());
     assert_eq!(ac.actor_opt.steps(), 1);
     assert_eq!(ac.critic_opt.steps(), 0);
 }
@@ -765,4 +764,59 @@ fn pebble_steps_critics_first_and_its_targets_every_second_update() {
         moved.push(targets(&agent) != before);
     }
     assert_eq!(moved, [true, false, true, false]);
+}
+
+#[test]
+fn a_learner_refuses_an_actor_its_backend_cannot_train() {
+    // SAC on the offline tanh-mean actor (the saturating setting, docs/algorithm.md §3.4)
+    let mut tanh_mean = small_net(3);
+    tanh_mean.actor = ActorKind::TanhMean;
+    let init = AgentInit {
+        obs_dim: OBS_DIM,
+        act_dim: ACT_DIM,
+        seed: 0,
+    };
+    let cfg = IplConfig {
+        network: tanh_mean.clone(),
+        ..IplConfig::default()
+    };
+    let err = ipl_sac(cfg, SacConfig::default(), None, init)
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("network.actor") && err.contains("\"squashed\""),
+        "{err}"
+    );
+    let err = pebble(
+        TdConfig::pebble(tanh_mean),
+        SacConfig::pebble(),
+        RewardEnsembleConfig::default(),
+        init,
+    )
+    .map(|_| ())
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("network.actor"), "{err}");
+    // weighted likelihood (IQL) on the squashed actor
+    let cfg = IplConfig {
+        network: small_net(2),
+        ..IplConfig::default()
+    };
+    let err =
+        ipl::algos::methods::ipl_iql(cfg, ipl::algos::config::IqlConfig::default(), None, init)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+    assert!(
+        err.contains("network.actor") && err.contains("\"tanh_mean\""),
+        "{err}"
+    );
+    // dropout only acts in the weighted-likelihood step
+    let dropout = NetworkConfig {
+        actor_dropout: 0.1,
+        ..small_net(2)
+    };
+    let err = dropout.validate().unwrap_err().to_string();
+    assert!(err.contains("network.actor_dropout"), "{err}");
 }

@@ -6,6 +6,7 @@ mod common;
 
 use common::tomls;
 use ipl::algos::LearnerConfig;
+use ipl::core::nn::ActorKind;
 use ipl::core::AgentInit;
 use ipl::experiment::config::{self, DataConfig, RunConfig};
 use std::path::{Path, PathBuf};
@@ -237,6 +238,29 @@ fn online_metaworld_presets_follow_the_papers_online_setting() {
         assert_eq!(cfg.method.learner.network().hidden, vec![256; 3], "{p}");
         assert_eq!(cfg.method.backend.typetag_name(), "sac", "{p}");
         assert_eq!(backend_f32(&cfg, "init_alpha"), Some(0.1), "{p}");
+        // the authors' online actor: squashed, state-dependent σ (docs/algorithm.md §3.4)
+        assert_eq!(
+            cfg.method.learner.network().actor,
+            ActorKind::Squashed,
+            "{p}"
+        );
+        // [256]³ networks on MetaWorld's 39/4: the actor 39·256+256 + 2·(256·256+256) + 256·8+8
+        // = 143 880 (μ and ℓ from one head); a critic 43·256+256 + 2·65 792 + 257 = 143 105,
+        // three for IPL-SAC, two for PEBBLE plus a 3-member reward ensemble of the critic's
+        // shape; and log α
+        let agent = cfg
+            .method
+            .build(AgentInit {
+                obs_dim: 39,
+                act_dim: 4,
+                seed: 0,
+            })
+            .unwrap();
+        let want = match cfg.method.learner {
+            LearnerConfig::Ipl { .. } => 143_880 + 3 * 143_105 + 1,
+            _ => 143_880 + 2 * 143_105 + 3 * 143_105 + 1,
+        };
+        assert_eq!(agent.num_params(), want, "{p}");
         checked += 1;
     }
     // IPL-SAC and PEBBLE on button-press and drawer-open

@@ -1,13 +1,13 @@
 //! The networks and optimisers every learner owns: twin critics, their Polyak targets and the
-//! Gaussian actor, with the pieces of an update that do not depend on the algorithm.
+//! actor, with the pieces of an update that do not depend on the algorithm.
 
 use crate::config::NetworkConfig;
 use dfdx::prelude::*;
 use ipl_core::nn::{
-    backend_err, polyak, Adam, CheckpointReader, CheckpointWriter, Cpu, GaussianActor, GradTape,
+    backend_err, polyak, Actor, ActorKind, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape,
     Mlp, OutputActivation, Rng, T2,
 };
-use ipl_core::{reduce_ensemble, IplError, Nets, Reduction, Result};
+use ipl_core::{reduce_ensemble, IplError, Nets, PolicyObjective, Reduction, Result};
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
 
@@ -21,7 +21,7 @@ pub struct ActorCritic {
     /// Target critics `Q̄_e(s, a)` (Polyak averages of `critic`).
     pub target_critic: Mlp,
     /// The policy.
-    pub actor: GaussianActor,
+    pub actor: Actor,
     /// Adam of the critics.
     pub critic_opt: Adam,
     /// Adam of the actor.
@@ -50,7 +50,7 @@ impl ActorCritic {
         }
         let dev = Cpu::default();
         let mut rng = Rng::seed_from_u64(seed);
-        let actor = GaussianActor::new(&dev, obs_dim, &cfg.hidden, act_dim, &mut rng)?;
+        let actor = Actor::new(cfg.actor, &dev, obs_dim, &cfg.hidden, act_dim, &mut rng)?;
         let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
             .chain(cfg.hidden.iter().copied())
             .chain(std::iter::once(1))
@@ -63,9 +63,7 @@ impl ActorCritic {
             &mut rng,
         )?;
         let critic_opt = Adam::new(&dev, cfg.lr, &critic.params().iter().collect::<Vec<_>>())?;
-        let mut actor_params: Vec<_> = actor.mean.params().iter().collect();
-        actor_params.push(&actor.log_std);
-        let actor_opt = Adam::new(&dev, cfg.lr, &actor_params)?;
+        let actor_opt = Adam::new(&dev, cfg.lr, &actor.params())?;
         Ok(Self {
             target_critic: critic.clone(),
             dev,
@@ -78,6 +76,32 @@ impl ActorCritic {
             obs_dim,
             actor_dropout: cfg.actor_dropout,
         })
+    }
+
+    /// Refuses a backend whose policy objective the actor cannot serve: SAC's reparameterised
+    /// objective needs the squashed actor, weighted likelihood the tanh-mean one
+    /// (docs/algorithm.md §3.4). Learners call it once, at construction.
+    pub fn check_objective(&self, objective: &PolicyObjective, backend: &str) -> Result<()> {
+        let want = match objective {
+            PolicyObjective::WeightedLikelihood => ActorKind::TanhMean,
+            PolicyObjective::Reparameterized { .. } => ActorKind::Squashed,
+        };
+        let got = self.actor.kind();
+        if got == want {
+            return Ok(());
+        }
+        Err(IplError::config(
+            "network.actor",
+            format!(
+                "backend \"{backend}\" extracts its policy by {} and needs actor = \"{}\", got \"{}\"",
+                match objective {
+                    PolicyObjective::WeightedLikelihood => "weighted likelihood",
+                    PolicyObjective::Reparameterized { .. } => "the reparameterised objective",
+                },
+                want.name(),
+                got.name()
+            ),
+        ))
     }
 
     /// Observation width.
@@ -163,32 +187,32 @@ impl ActorCritic {
         Ok(value)
     }
 
-    /// One Adam step of the actor on SAC's reparameterised loss
-    /// `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` with `ã = μ(s) + σ·ε`, ε drawn from
-    /// the learner's RNG (row-major, one per action entry). The critics receive gradients but
-    /// are not stepped; with `action_bound` they see `clamp(ã, −b, b)`. Returns the loss and
-    /// `log π(ã_i|s_i)`.
+    /// One Adam step of the squashed actor on SAC's reparameterised loss
+    /// `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` with `ã = tanh(μ(s) + σ(s)·ε)`, ε
+    /// drawn from the learner's RNG (row-major, one per action entry). The critics receive
+    /// gradients but are not stepped. Returns the loss and `log π(ã_i|s_i)`.
     pub fn reparameterized_step(
         &mut self,
         obs: &[f32],
         coeffs: &[f32],
         alpha: f32,
-        action_bound: Option<f32>,
         min_over_critics: bool,
     ) -> Result<(f64, Vec<f32>)> {
         let eps: Vec<f32> = (0..coeffs.len() * self.act_dim())
             .map(|_| self.rng.sample(StandardNormal))
             .collect();
-        let (loss, log_prob) = self.actor.reparameterized_loss(
-            &self.dev,
-            obs,
-            &eps,
-            &self.critic,
-            alpha,
-            action_bound,
-            min_over_critics,
-            coeffs,
-        )?;
+        let (loss, log_prob) = self
+            .actor
+            .squashed("the reparameterised objective")?
+            .reparameterized_loss(
+                &self.dev,
+                obs,
+                &eps,
+                &self.critic,
+                alpha,
+                min_over_critics,
+                coeffs,
+            )?;
         let value = loss.array() as f64;
         let mut grads = loss.backward();
         self.actor_opt.update(self.actor.params_mut(), &mut grads)?;
@@ -233,8 +257,7 @@ impl ActorCritic {
     pub fn save(&self, w: &mut CheckpointWriter) {
         w.mlp("critic", &self.critic);
         w.mlp("critic_target", &self.target_critic);
-        w.mlp("actor.mean", &self.actor.mean);
-        w.param("actor.log_std", &self.actor.log_std);
+        self.actor.save(w);
         w.adam("optim.critic", &self.critic_opt);
         w.adam("optim.actor", &self.actor_opt);
         w.rng("rng", &self.rng);
@@ -245,8 +268,7 @@ impl ActorCritic {
     pub fn load(&mut self, r: &CheckpointReader) -> Result<()> {
         r.mlp("critic", &mut self.critic)?;
         r.mlp("critic_target", &mut self.target_critic)?;
-        r.mlp("actor.mean", &mut self.actor.mean)?;
-        r.param("actor.log_std", &mut self.actor.log_std)?;
+        self.actor.load(r)?;
         r.adam("optim.critic", &mut self.critic_opt)?;
         r.adam("optim.actor", &mut self.actor_opt)?;
         self.rng = r.rng("rng")?;

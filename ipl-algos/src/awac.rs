@@ -111,7 +111,7 @@ mod tests {
     //! Q(s, a_data) − Q(s, a_π) (sign and which action), with the pre-step critic values when
     //! the learner passes them; and weights exp(β·A) clipped above.
     use super::*;
-    use ipl_core::nn::{Cpu, GaussianActor, OutputActivation};
+    use ipl_core::nn::{Actor, ActorKind, Cpu, OutputActivation};
     use ipl_core::Layout;
     use rand::SeedableRng;
 
@@ -123,7 +123,7 @@ mod tests {
         dev: Cpu,
         critic: Mlp,
         target: Mlp,
-        actor: GaussianActor,
+        actor: Actor,
         obs: Vec<f32>,
         action: Vec<f32>,
         next_obs: Vec<f32>,
@@ -135,7 +135,7 @@ mod tests {
         let dims = [OBS + ACT, 8, 1];
         let critic = Mlp::new(&dev, 2, &dims, OutputActivation::Identity, &mut rng).unwrap();
         let target = Mlp::new(&dev, 2, &dims, OutputActivation::Identity, &mut rng).unwrap();
-        let actor = GaussianActor::new(&dev, OBS, &[8], ACT, &mut rng).unwrap();
+        let actor = Actor::new(ActorKind::TanhMean, &dev, OBS, &[8], ACT, &mut rng).unwrap();
         let row = |k: usize, scale: f32| -> Vec<f32> {
             (0..k)
                 .map(|i| ((i * 7 % 11) as f32 - 5.0) * scale)

@@ -1,6 +1,7 @@
 //! Hyper-parameters as plain, validated data. Defaults and presets follow the paper's tables
 //! (docs/algorithm.md D7); every constructor validates before building anything.
 
+use ipl_core::nn::ActorKind;
 use ipl_core::{IplError, Result};
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +20,10 @@ pub struct NetworkConfig {
     /// Dropout probability after every hidden layer of the actor during its training step
     /// (robomimic: 0.1, the authors' config); never at action selection.
     pub actor_dropout: f32,
+    /// The policy: `tanh_mean` (every offline config, weighted-likelihood extraction) or
+    /// `squashed` (SAC; docs/algorithm.md §3.4). A learner refuses a backend whose policy
+    /// objective does not match.
+    pub actor: ActorKind,
 }
 
 impl Default for NetworkConfig {
@@ -29,6 +34,7 @@ impl Default for NetworkConfig {
             lr: 3e-4,
             tau: 0.005,
             actor_dropout: 0.0,
+            actor: ActorKind::TanhMean,
         }
     }
 }
@@ -52,7 +58,8 @@ pub(crate) fn check_weight(w: Option<f32>, field: &str) -> Result<()> {
 
 impl NetworkConfig {
     /// Rejects empty or zero widths, an empty ensemble, a non-positive learning rate, a Polyak
-    /// rate outside (0, 1] and a dropout probability outside [0, 1).
+    /// rate outside (0, 1], a dropout probability outside [0, 1) and dropout on the squashed
+    /// actor.
     pub fn validate(&self) -> Result<()> {
         check(
             !self.hidden.is_empty() && !self.hidden.contains(&0),
@@ -72,6 +79,17 @@ impl NetworkConfig {
             (0.0..1.0).contains(&self.actor_dropout),
             "network.actor_dropout",
             || format!("must be in [0, 1), got {}", self.actor_dropout),
+        )?;
+        // dropout acts in the weighted-likelihood step, which the squashed actor never takes
+        check(
+            self.actor_dropout == 0.0 || self.actor == ActorKind::TanhMean,
+            "network.actor_dropout",
+            || {
+                format!(
+                    "applies to the tanh_mean actor only, got {} with actor = \"squashed\"",
+                    self.actor_dropout
+                )
+            },
         )
     }
 }
@@ -365,15 +383,10 @@ pub struct SacConfig {
     /// Subtract `α·log π(a'|s')` in `V_targ(s')` (the soft value of the formula); the
     /// reference's online config turned it off.
     pub use_soft_target: bool,
-    /// The critics see policy samples clamped to `±action_bound` (in `V_targ` and in the actor
-    /// loss): the action an environment with that bound executes. `None` feeds the raw
-    /// Gaussian samples, as the reference's unsquashed actor does.
-    pub action_bound: Option<f32>,
 }
 
 impl Default for SacConfig {
-    /// α 0.1, learned, target entropy −|A|, mean over targets, soft target, actions clamped
-    /// to ±1 for the critics.
+    /// α 0.1, learned, target entropy −|A|, mean over targets, soft target.
     fn default() -> Self {
         Self {
             init_alpha: 0.1,
@@ -382,7 +395,6 @@ impl Default for SacConfig {
             use_min_target: false,
             use_min_actor: false,
             use_soft_target: true,
-            action_bound: Some(1.0),
         }
     }
 }
@@ -409,16 +421,6 @@ impl SacConfig {
             self.target_entropy.is_none_or(f32::is_finite),
             "sac.target_entropy",
             || format!("must be finite when set, got {:?}", self.target_entropy),
-        )?;
-        check(
-            self.action_bound.is_none_or(|b| b > 0.0 && b.is_finite()),
-            "sac.action_bound",
-            || {
-                format!(
-                    "must be positive and finite when set, got {:?}",
-                    self.action_bound
-                )
-            },
         )
     }
 }

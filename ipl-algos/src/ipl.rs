@@ -38,6 +38,7 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
         cfg.validate()?;
         let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
         let backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
+        ac.check_objective(&backend.policy_objective(), backend.name())?;
         Ok(Self {
             cfg,
             ac,
@@ -212,11 +213,10 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
         }
         PolicyObjective::Reparameterized {
             alpha,
-            action_bound,
             min_over_critics,
         } => {
             let (loss, log_prob) =
-                ac.reparameterized_step(&flat.obs, &u, alpha, action_bound, min_over_critics)?;
+                ac.reparameterized_step(&flat.obs, &u, alpha, min_over_critics)?;
             (loss, backend.update_temperature(&log_prob)?)
         }
     };

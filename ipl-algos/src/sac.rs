@@ -3,8 +3,9 @@
 //! policy sample `a' ~ π(s')`, policy extraction by the reparameterised objective, and a learned
 //! entropy temperature α (docs/algorithm.md §3.4).
 //!
-//! The policy is the reference's plain Gaussian `N(tanh(MLP(s)), σ)` (not tanh-squashed, docs/algorithm.md §1.1),
-//! so `log π` is that Gaussian's log-density.
+//! The policy is the squashed actor of the authors' online configs, `a = tanh(u)` with
+//! `u ~ N(μ(s), σ(s))` (docs/algorithm.md §3.4), so `log π` carries the tanh correction and every
+//! sample the critics see lies in `(−1, 1)`.
 
 use crate::config::SacConfig;
 use crate::flatten::concat_rows;
@@ -90,10 +91,10 @@ impl Sac {
         rng: &mut Rng,
     ) -> Result<Vec<f32>> {
         let obs_dim = obs.len() / n;
-        let (mut a, log_prob) = nets.actor.sample_with_log_prob(nets.dev, obs, n, rng)?;
-        if let Some(b) = self.cfg.action_bound {
-            a.iter_mut().for_each(|v| *v = v.clamp(-b, b));
-        }
+        let (a, log_prob) = nets
+            .actor
+            .squashed("the SAC backend's soft value")?
+            .sample_with_log_prob(nets.dev, obs, n, rng)?;
         let sa = concat_rows(obs, obs_dim, &a, nets.actor.act_dim());
         let q = reduce(net, nets.dev, &sa, n, self.cfg.use_min_target)?;
         if !self.cfg.use_soft_target {
@@ -127,8 +128,7 @@ impl ValueUpdate for Sac {
         Ok(ValueStep::default())
     }
 
-    /// `mean_e Q̄_e(s', a') − α·log π(a'|s')` with one sample `a' ~ π(s')` (the critics see it
-    /// clamped to the action bound when one is set; `log π` is of the raw sample).
+    /// `mean_e Q̄_e(s', a') − α·log π(a'|s')` with one sample `a' ~ π(s')`.
     fn target_value(
         &mut self,
         step: &StepData<'_>,
@@ -180,7 +180,6 @@ impl ValueUpdate for Sac {
     fn policy_objective(&self) -> PolicyObjective {
         PolicyObjective::Reparameterized {
             alpha: self.alpha(),
-            action_bound: self.cfg.action_bound,
             min_over_critics: self.cfg.use_min_actor,
         }
     }

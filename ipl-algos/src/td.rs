@@ -37,6 +37,7 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         cfg.validate()?;
         let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
         let backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
+        ac.check_objective(&backend.policy_objective(), backend.name())?;
         let reward = make_reward(&mut ac.rng)?;
         Ok(Self {
             cfg,
@@ -109,17 +110,12 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
             }
             PolicyObjective::Reparameterized {
                 alpha,
-                action_bound,
                 min_over_critics,
             } => {
                 let coeffs = vec![1.0 / n as f32; n];
-                let (loss, log_prob) = self.ac.reparameterized_step(
-                    &flat.obs,
-                    &coeffs,
-                    alpha,
-                    action_bound,
-                    min_over_critics,
-                )?;
+                let (loss, log_prob) =
+                    self.ac
+                        .reparameterized_step(&flat.obs, &coeffs, alpha, min_over_critics)?;
                 (loss, self.backend.update_temperature(&log_prob)?)
             }
         };

@@ -268,7 +268,7 @@ mod tests {
     //! evaluates, and that it gives what two separate passes give.
     use super::*;
     use crate::config::{IqlConfig, XqlConfig};
-    use ipl_core::nn::{GaussianActor, OutputActivation};
+    use ipl_core::nn::{Actor, ActorKind, OutputActivation};
     use ipl_core::Layout;
     use rand::SeedableRng;
 
@@ -316,7 +316,7 @@ mod tests {
             &mut rng,
         );
         let critic = critic.unwrap();
-        let actor = GaussianActor::new(&dev, OBS, &[8], 1, &mut rng).unwrap();
+        let actor = Actor::new(ActorKind::TanhMean, &dev, OBS, &[8], 1, &mut rng).unwrap();
         let nets = Nets {
             dev: &dev,
             critic: &critic,

@@ -4,7 +4,7 @@
 use crate::batch::{Batch, PreferenceBatch};
 use crate::error::{IplError, Result};
 use crate::layout::Layout;
-use crate::nn::{CheckpointReader, CheckpointWriter, Cpu, GaussianActor, Mlp, Rng};
+use crate::nn::{Actor, CheckpointReader, CheckpointWriter, Cpu, Mlp, Rng};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -136,7 +136,7 @@ pub struct Nets<'a> {
     /// The Polyak-averaged target critics `Q̄_e(s, a)`.
     pub target_critic: &'a Mlp,
     /// The policy.
-    pub actor: &'a GaussianActor,
+    pub actor: &'a Actor,
 }
 
 /// How a value is taken over the members of a critic ensemble.
@@ -168,7 +168,7 @@ pub fn reduce_ensemble(values: &[f32], n: usize, how: Reduction) -> Vec<f32> {
 impl Nets<'_> {
     /// The policy's mean action `μ(s)` for observation rows `obs` (`[N, obs_dim]`).
     pub fn policy_mean(&self, obs: &[f32]) -> Result<Vec<f32>> {
-        let n = rows(obs, self.actor.mean.in_dim(), "policy_mean obs")?;
+        let n = rows(obs, self.actor.obs_dim(), "policy_mean obs")?;
         self.actor.mean_action(self.dev, obs, n)
     }
 
@@ -177,7 +177,7 @@ impl Nets<'_> {
         q_at(
             self.dev,
             self.target_critic,
-            self.actor.mean.in_dim(),
+            self.actor.obs_dim(),
             obs,
             actions,
             Reduction::Mean,
@@ -189,7 +189,7 @@ impl Nets<'_> {
         q_at(
             self.dev,
             self.target_critic,
-            self.actor.mean.in_dim(),
+            self.actor.obs_dim(),
             obs,
             actions,
             Reduction::Min,
@@ -201,7 +201,7 @@ impl Nets<'_> {
         q_at(
             self.dev,
             self.critic,
-            self.actor.mean.in_dim(),
+            self.actor.obs_dim(),
             obs,
             actions,
             Reduction::Mean,
@@ -301,16 +301,13 @@ pub enum PolicyObjective {
     /// backend's [`ValueUpdate::policy_weights`] (IQL, XQL, AWAC).
     WeightedLikelihood,
     /// SAC's reparameterised objective `Σ_i c_i·[α·log π(ã_i|s_i) − mean_e Q_e(s_i, ã_i)]` (or
-    /// `min_e`, see `min_over_critics`) with
-    /// `ã = μ(s) + σ·ε` (one sample per state, ε from the learner's RNG). The gradient reaches
-    /// the actor only: the critics are not stepped. The learner then hands `log π(ã)` to
-    /// [`ValueUpdate::update_temperature`].
+    /// `min_e`, see `min_over_critics`) with `ã = tanh(μ(s) + σ(s)·ε)` from the squashed actor
+    /// (one sample per state, ε from the learner's RNG; a learner refuses this objective with
+    /// any other actor). The gradient reaches the actor only: the critics are not stepped. The
+    /// learner then hands `log π(ã)` to [`ValueUpdate::update_temperature`].
     Reparameterized {
         /// The entropy temperature α of this step.
         alpha: f32,
-        /// When set, the critics see `clamp(ã, −b, b)` (the action an environment with that
-        /// bound executes), so no gradient comes from actions outside the action space.
-        action_bound: Option<f32>,
         /// The critic term is `min_e Q_e(s, ã)` instead of `mean_e` (PEBBLE as its authors ran
         /// it; online IPL-SAC takes the mean).
         min_over_critics: bool,

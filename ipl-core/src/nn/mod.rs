@@ -1,7 +1,8 @@
 //! The neural-network layer: the only module of ipl that touches dfdx.
 //!
 //! Everything the algorithms need from a deep-learning library sits behind this narrow interface:
-//! runtime-sized ensemble MLPs ([`Mlp`]), the Gaussian actor ([`GaussianActor`]), Adam
+//! runtime-sized ensemble MLPs ([`Mlp`]), the two actors ([`Actor`]: the offline
+//! [`GaussianActor`] and SAC's [`SquashedActor`]), Adam
 //! ([`Adam`]), Polyak averaging ([`polyak`]), orthogonal initialisation and safetensors
 //! checkpoints ([`CheckpointWriter`], [`CheckpointReader`]). Ensembles are a leading dimension, so
 //! the twin critics run as one batched matmul. A faster kernel source can replace dfdx here
@@ -14,7 +15,9 @@ mod fused;
 mod gemm;
 mod init;
 mod mlp;
+mod policy;
 mod scratch;
+mod squashed;
 mod tensor;
 mod wide;
 
@@ -24,6 +27,8 @@ pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
 pub use gemm::{matmul_flops, sgemm, MatRef};
 pub use init::orthogonal;
 pub use mlp::{HiddenActivation, Mlp, OutputActivation};
+pub use policy::{Actor, ActorKind};
+pub use squashed::SquashedActor;
 pub use tensor::*;
 
 /// Exponential moving average `target ← (1 − τ)·target + τ·online`, parameter by parameter.
@@ -33,6 +38,8 @@ pub fn polyak(target: &mut Mlp, online: &Mlp, tau: f64) {
     }
 }
 
+#[cfg(test)]
+mod squashed_tests;
 #[cfg(test)]
 mod tests;
 
