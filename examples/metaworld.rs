@@ -6,7 +6,8 @@
 //! ```text
 //! scripts/setup-python.sh && source .sim/env.sh
 //! cargo run --release --features metaworld --example metaworld [-- --task drawer-open
-//!     --episodes 20] [-- --generate data/metaworld --episodes-per-kind 100 --pairs 10000]
+//!     --episodes 20] [-- --generate data/metaworld --episodes-per-kind 100 --pairs 10000
+//!     --end-after-successes 25 (none: full 500-step episodes)]
 //! ```
 
 use anyhow::{bail, Context, Result};
@@ -26,6 +27,12 @@ fn main() -> Result<()> {
             "--generate" => out = Some(std::path::PathBuf::from(value)),
             "--episodes-per-kind" => data.episodes_per_kind = value.parse().context("count")?,
             "--pairs" => data.pairs = value.parse().context("--pairs")?,
+            "--end-after-successes" => {
+                data.end_after_successes = match value.as_str() {
+                    "none" => None,
+                    v => Some(v.parse().context("--end-after-successes")?),
+                }
+            }
             _ => bail!("unknown flag {flag}"),
         }
     }

@@ -21,7 +21,8 @@ import numpy as np
 
 # Actions are clipped to +-(1 - 1e-5) after the noise, as the reference's datasets are.
 ACTION_EPS = 1e-5
-# docs/algorithm.md §5.5: an episode ends after its 25th step with info["success"].
+# docs/algorithm.md §5.5: an episode ends after its 25th step with info["success"] (the authors'
+# script); MetaWorldCollector's `end_after_successes=None` runs every episode to its 500 steps.
 SUCCESS_STEPS_TO_END = 25
 
 
@@ -198,9 +199,10 @@ class MetaWorldCollector:
       * "cross_env": the scripted policy of a uniformly chosen *other* v3 task acts in its own
         goal-observable env (new goal each episode); the same noisy action drives the data env.
       * "random": uniform actions in [-1, 1]^4.
-    Actions are clipped to ±(1 − 1e-5) after the noise. An episode ends at the 25th step with
-    success, at step 500 (the twin's limit too) or when the env says done; done marks that last
-    step, and discount = 1 at the time limit, else 1 − done.
+    Actions are clipped to ±(1 − 1e-5) after the noise. An episode ends at the
+    `end_after_successes`-th step with success (25, the authors' script; None: never), at step 500
+    (the twin's limit too) or when the env says done; done marks that last step, and discount = 1
+    at the time limit, else 1 − done.
 
     All randomness (noise, random actions, shifts, the other task and its goals) comes from one
     numpy Generator seeded with `seed`, and the data env's goals from its own seeded stream: the
@@ -209,11 +211,12 @@ class MetaWorldCollector:
 
     KINDS = ("expert", "wrong_goal", "cross_env", "random", "within_env")
 
-    def __init__(self, task, seed=0, epsilon=1.0):
+    def __init__(self, task, seed=0, epsilon=1.0, end_after_successes=SUCCESS_STEPS_TO_END):
         from metaworld.policies import ENV_POLICY_MAP
 
         self.task = _mw_name(task)
         self.epsilon = float(epsilon)
+        self.end_after_successes = end_after_successes
         self.env = _mw_env(task, False, seed)
         self.twin = _mw_env(task, True, seed + 1)
         self.policy = expert_policy(task)
@@ -269,7 +272,8 @@ class MetaWorldCollector:
                 actor_obs = actor.step(action)[0]
             success = bool(info["success"])
             n_success += success
-            done = terminated or truncated or n_success >= SUCCESS_STEPS_TO_END
+            ended = self.end_after_successes is not None and n_success >= self.end_after_successes
+            done = terminated or truncated or ended
             for key, value in (("obs", obs), ("action", action), ("reward", reward),
                                ("done", done), ("discount", 1.0 if truncated else 1.0 - done),
                                ("success", success)):

@@ -88,6 +88,10 @@ pub struct DatasetConfig {
     pub segment_len: usize,
     /// Discount of the labeller's segment returns.
     pub discount: f32,
+    /// An episode ends at its n-th successful step (`Some(25)`, the authors' script); `None`
+    /// runs every episode to MetaWorld's 500 steps, as the paper's appendix describes its data
+    /// (400 episodes, 200,000 steps). docs/RESULTS.md §2 compares the two.
+    pub end_after_successes: Option<usize>,
 }
 
 impl Default for DatasetConfig {
@@ -98,13 +102,21 @@ impl Default for DatasetConfig {
             pairs: 10_000,
             segment_len: 25,
             discount: 0.99,
+            end_after_successes: Some(25),
         }
     }
 }
 
 impl DatasetConfig {
-    /// Rejects zero counts, a segment shorter than 2 and non-finite or negative noise.
+    /// Rejects zero counts, a segment shorter than 2, non-finite or negative noise, a discount
+    /// outside [0, 1] and an episode end at 0 successes.
     pub fn validate(&self) -> Result<()> {
+        if self.end_after_successes == Some(0) {
+            return Err(IplError::config(
+                "metaworld.dataset.end_after_successes",
+                "must be at least 1 when set (None: full 500-step episodes)",
+            ));
+        }
         if self.episodes_per_kind == 0 || self.pairs == 0 || self.segment_len < 2 {
             return Err(IplError::config(
                 "metaworld.dataset",
@@ -202,9 +214,12 @@ pub fn generate_episodes(
 ) -> Result<(Vec<Episode>, Vec<KindStats>)> {
     cfg.validate()?;
     call_shim(&format!("metaworld {task}"), |_, shim| {
-        let collector = shim
-            .getattr("MetaWorldCollector")?
-            .call1((task, seed, cfg.epsilon))?;
+        let collector = shim.getattr("MetaWorldCollector")?.call1((
+            task,
+            seed,
+            cfg.epsilon,
+            cfg.end_after_successes,
+        ))?;
         let mut all = Vec::new();
         let mut rows = Vec::new();
         for kind in DataKind::ALL {

@@ -65,3 +65,36 @@ fn generator_writes_labelled_pairs_and_is_deterministic() {
     assert!(a.iter().all(|e| e.action.iter().all(|v| v.abs() < 1.0)));
     assert_eq!(DataKind::ALL.map(DataKind::name)[1], "wrong_goal");
 }
+
+#[test]
+fn the_generator_ends_episodes_at_the_configured_success_count_or_runs_them_full() {
+    if common::venv("IPL_SIM_VENV", "generator_episode_end").is_none() {
+        return;
+    }
+    // low noise, so the expert succeeds
+    let cfg = |end| DatasetConfig {
+        episodes_per_kind: 1,
+        epsilon: 0.1,
+        end_after_successes: end,
+        ..DatasetConfig::default()
+    };
+    let (full, _) = metaworld::generate_episodes("button-press", &cfg(None), 3).unwrap();
+    assert!(
+        full.iter().all(|e| e.len() == 500),
+        "every episode runs to 500 steps"
+    );
+    let (early, _) = metaworld::generate_episodes("button-press", &cfg(Some(1)), 3).unwrap();
+    assert!(early[0].success, "the expert (first kind) succeeds");
+    for e in &early {
+        // a success ends the episode at once
+        assert_eq!(e.len() < 500, e.success, "length {}", e.len());
+    }
+    // the first episode draws the same noise in both runs, up to where it ends
+    let n = early[0].len();
+    assert_eq!(
+        early[0].action,
+        full[0].action.slice(ndarray::s![..n, ..]).to_owned()
+    );
+    let err = metaworld::generate_episodes("button-press", &cfg(Some(0)), 3).unwrap_err();
+    assert!(err.to_string().contains("end_after_successes"), "{err}");
+}
