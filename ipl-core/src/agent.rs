@@ -166,7 +166,8 @@ pub fn reduce_ensemble(values: &[f32], n: usize, how: Reduction) -> Vec<f32> {
 }
 
 impl Nets<'_> {
-    /// The policy's mean action `μ(s)` for observation rows `obs` (`[N, obs_dim]`).
+    /// The policy's deterministic action (its tanh mean) for observation rows `obs`
+    /// (`[N, obs_dim]`).
     pub fn policy_mean(&self, obs: &[f32]) -> Result<Vec<f32>> {
         let n = rows(obs, self.actor.obs_dim(), "policy_mean obs")?;
         self.actor.mean_action(self.dev, obs, n)

@@ -174,6 +174,47 @@ fn squashed_reparameterized_loss_with_min_over_critics_matches_its_formula_and_f
 }
 
 #[test]
+fn the_taped_loss_splits_the_heads_right_for_every_action_width() {
+    // The case above has |A| = 2, where 2·|A| = 2 + |A|; 1 and 3 tell the two apart.
+    let dev = Cpu::default();
+    for a_dim in [1, 3] {
+        let mut actor = SquashedActor::new(&dev, 3, &[4], a_dim, &mut rng()).unwrap();
+        let mut critic = Mlp::new(
+            &dev,
+            2,
+            &[3 + a_dim, 5, 1],
+            OutputActivation::Identity,
+            &mut rng(),
+        )
+        .unwrap();
+        fill(&mut actor.net, 2);
+        fill(&mut critic, 3);
+        let b = 3;
+        let obs: Vec<f32> = (0..b * 3).map(|i| (i as f32 * 0.43).sin()).collect();
+        let eps: Vec<f32> = (0..b * a_dim).map(|i| (i as f32 * 0.61).cos()).collect();
+        let (_, log_prob) = actor
+            .reparameterized_loss(&dev, &obs, &eps, &critic, 0.3, false, &[0.5; 3])
+            .unwrap();
+        let (mu, log_std) = actor.heads(&dev, &obs, b).unwrap();
+        for (i, lp) in log_prob.iter().enumerate() {
+            let want: f64 = (0..a_dim)
+                .map(|j| {
+                    let k = i * a_dim + j;
+                    let (e, ls) = (eps[k] as f64, log_std[k] as f64);
+                    let u = mu[k] as f64 + ls.exp() * e;
+                    -0.5 * e * e - ls - 0.5 * (2.0 * std::f64::consts::PI).ln()
+                        + 2.0 * u.cosh().ln()
+                })
+                .sum();
+            assert!(
+                (*lp as f64 - want).abs() < 1e-5 * (1.0 + want.abs()),
+                "|A| {a_dim}, row {i}: {lp} vs {want}"
+            );
+        }
+    }
+}
+
+#[test]
 fn samples_lie_in_the_open_box_and_carry_the_density_of_their_pre_squash_values() {
     let c = case();
     let (r1, r2) = (rng(), rng());
