@@ -100,13 +100,7 @@ impl GaussianActor {
         batch: usize,
     ) -> Result<Vec<f32>> {
         let a_dim = self.act_dim();
-        if actions.len() != batch * a_dim {
-            return Err(IplError::shape(
-                "log_prob actions",
-                format!("[{batch}, {a_dim}]"),
-                actions.len(),
-            ));
-        }
+        check_action_rows(actions, batch, a_dim)?;
         let mu = self.mean_action(dev, obs, batch)?;
         let log_std: Vec<f32> = self
             .log_std
@@ -171,8 +165,20 @@ impl GaussianActor {
 }
 
 /// `½ log 2π`, the constant of the Gaussian log-density.
-fn half_log_2pi() -> f32 {
+pub(super) fn half_log_2pi() -> f32 {
     0.5 * (2.0 * std::f32::consts::PI).ln()
+}
+
+/// The shape check of either actor's `log_prob`: `actions` must be `[batch, a_dim]`.
+pub(super) fn check_action_rows(actions: &[f32], batch: usize, a_dim: usize) -> Result<()> {
+    if actions.len() == batch * a_dim {
+        return Ok(());
+    }
+    Err(IplError::shape(
+        "log_prob actions",
+        format!("[{batch}, {a_dim}]"),
+        actions.len(),
+    ))
 }
 
 /// `Σ_i c_i · (−Σ_j log N(a_ij; μ_ij, σ_j))` with `σ = exp(clamp(log_std, LOG_STD_MIN,

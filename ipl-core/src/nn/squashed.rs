@@ -9,7 +9,7 @@
 //! `log(1 − tanh² u) = 2·(log 2 − |u| − log(1 + e^{−2|u|}))`, a form that neither overflows nor
 //! loses the correction where `tanh u` rounds to ±1.
 
-use super::actor::{LOG_STD_MAX, LOG_STD_MIN};
+use super::actor::{check_action_rows, half_log_2pi, LOG_STD_MAX, LOG_STD_MIN};
 use super::mlp::{Mlp, OutputActivation};
 use super::tensor::{backend_err, t1, t2, Cpu, GradTape, T0, T1, T2};
 use crate::error::{IplError, Result};
@@ -22,11 +22,6 @@ use rand_distr::StandardNormal;
 pub struct SquashedActor {
     /// The network `s → [μ(s), ℓ(s)]` (ensemble 1, `2·act_dim` outputs, identity output).
     pub net: Mlp,
-}
-
-/// `½ log 2π`, the constant of the Gaussian log-density.
-fn half_log_2pi() -> f32 {
-    0.5 * (2.0 * std::f32::consts::PI).ln()
 }
 
 /// Half the width of the log-σ range: `log σ = LOG_STD_MIN + HALF_RANGE·(tanh ℓ + 1)`.
@@ -138,13 +133,7 @@ impl SquashedActor {
         batch: usize,
     ) -> Result<Vec<f32>> {
         let a = self.act_dim();
-        if actions.len() != batch * a {
-            return Err(IplError::shape(
-                "log_prob actions",
-                format!("[{batch}, {a}]"),
-                actions.len(),
-            ));
-        }
+        check_action_rows(actions, batch, a)?;
         // NaN is outside too
         if let Some(i) = actions.iter().position(|v| v.is_nan() || v.abs() >= 1.0) {
             return Err(IplError::InvalidValue {
