@@ -31,8 +31,8 @@ parser.add_argument("out")
 parser.add_argument("--episodes", type=int, default=100, help="per kind")
 args = parser.parse_args()
 
-ipl_sim.SUCCESS_STEPS_TO_END = sys.maxsize  # the collector reads it at every step
-collector = ipl_sim.MetaWorldCollector(args.task, seed=0, epsilon=1.0)
+# no early end: every episode runs to MetaWorld's 500 steps
+collector = ipl_sim.MetaWorldCollector(args.task, seed=0, epsilon=1.0, end_after_successes=None)
 episodes, start = [], time.time()
 for kind in ("expert", "wrong_goal", "cross_env", "random"):
     batch = [collector.episode(kind) for _ in range(args.episodes)]
