@@ -30,6 +30,9 @@ declare -A scope=(
   [ipl-core/src/nn/mlp.rs]="ipl-core,ipl|--lib --test golden_update --test ipl_learner"
   [ipl-core/src/nn/actor.rs]="ipl-core,ipl|--lib --test loss_fixtures --test golden_update --test ipl_learner"
   [ipl-core/src/nn/adam.rs]="ipl-core,ipl|--lib --test golden_update --test ipl_learner"
+  [ipl-core/src/nn/squashed.rs]="ipl-core|--lib"
+  # the `Nets` helpers that read `Actor::obs_dim` serve plugin backends: the plugin example tests them
+  [ipl-core/src/nn/policy.rs]="ipl-core,ipl,ipl-plugin-example|--lib --test online_sac --test conformance --test golden_update --test ipl_learner --test loss_fixtures --test plugin"
   [ipl-algos/src/ipl.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance --test rankings --test dpo_special_case"
   [ipl-algos/src/td.rs]="ipl-algos,ipl|--lib --test ipl_learner --test conformance --test online_sac"
   [ipl-algos/src/value_net.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance"
@@ -41,7 +44,7 @@ declare -A scope=(
 files=(
   ipl-core/src/losses.rs ipl-core/src/preference.rs ipl-core/src/regularizer.rs
   ipl-core/src/ranking.rs ipl-core/src/layout.rs ipl-core/src/nn/mlp.rs ipl-core/src/nn/actor.rs
-  ipl-core/src/nn/adam.rs ipl-algos/src/ipl.rs ipl-algos/src/td.rs ipl-algos/src/value_net.rs
+  ipl-core/src/nn/adam.rs ipl-core/src/nn/squashed.rs ipl-core/src/nn/policy.rs ipl-algos/src/ipl.rs ipl-algos/src/td.rs ipl-algos/src/value_net.rs
   ipl-algos/src/awac.rs ipl-algos/src/sac.rs ipl-algos/src/reward.rs ipl-algos/src/actor_critic.rs
 )
 
