@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """What a disagreement round of an online IPL-SAC run scores, recomputed from its checkpoint.
 
-    $IPL_PYTHON scripts/online_disagreement.py runs/metaworld_online_short/ipl_sac_drawer-open/seed=1/last.safetensors
+    $IPL_PYTHON scripts/online_disagreement.py runs/metaworld_online_short/ipl_sac_drawer-open/seed=2/last.safetensors
+
+The checkpoint must be one taken while the run runs (its `last.safetensors` until it ends): the
+one written at the end holds no replay buffer.
 
 Draws uniform candidate pairs of whole segments from the checkpoint's replay buffer, as a round
 does (docs/algorithm.md §4.3), and scores them as `OfflineRL::preference_logits` does for IPL
@@ -56,6 +59,11 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     w = load(a.checkpoint)
+    if "online.replay.obs" not in w:
+        raise SystemExit(
+            f"{a.checkpoint}: no replay buffer (online.replay.*): only the checkpoints an online"
+            " run takes while it runs hold one, not the one written when it ends"
+        )
     rng = np.random.default_rng(a.seed)
     obs, act, ep, rew = (w["online.replay." + k] for k in ("obs", "action", "episode", "reward"))
     L, g, E = a.segment_len, a.discount, w["critic.0"].shape[0]
