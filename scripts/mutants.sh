@@ -44,7 +44,8 @@ declare -A scope=(
 files=(
   ipl-core/src/losses.rs ipl-core/src/preference.rs ipl-core/src/regularizer.rs
   ipl-core/src/ranking.rs ipl-core/src/layout.rs ipl-core/src/nn/mlp.rs ipl-core/src/nn/actor.rs
-  ipl-core/src/nn/adam.rs ipl-core/src/nn/squashed.rs ipl-core/src/nn/policy.rs ipl-algos/src/ipl.rs ipl-algos/src/td.rs ipl-algos/src/value_net.rs
+  ipl-core/src/nn/adam.rs ipl-core/src/nn/squashed.rs ipl-core/src/nn/policy.rs
+  ipl-algos/src/ipl.rs ipl-algos/src/td.rs ipl-algos/src/value_net.rs
   ipl-algos/src/awac.rs ipl-algos/src/sac.rs ipl-algos/src/reward.rs ipl-algos/src/actor_critic.rs
 )
 
