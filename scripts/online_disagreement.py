@@ -13,7 +13,7 @@ with SAC and `use_soft_target = false` (§3.4): each critic's implicit rewards
 `V(s') = mean_e Q̄_e(s', a')`, `a' = tanh(μ + σ·ε)` and target clipping at `1/(λ(1 − γ))`; the
 logit `Σ r_e(σ²) − Σ r_e(σ¹)`; the score, the population std over critics of `sigmoid(logit)`.
 It prints how large the logits are, how many candidates the critics split on, how many score at
-the ceiling `√2/3` of three members, and how often the ensemble mean agrees with the teacher
+the ceiling (`√2/3` for three members), and how often the ensemble mean agrees with the teacher
 (undiscounted segment returns) on split and unsplit candidates. Its random draws are its own
 (numpy, seeded), not the run's. The defaults are the online MetaWorld preset's; needs numpy.
 """
@@ -80,6 +80,9 @@ def main():
         sigma = np.exp(-5 + 3.5 * (np.tanh(ell) + 1))
         return np.tanh(mu + sigma * rng.standard_normal(mu.shape))
 
+    def true_returns(starts):
+        return rew[starts[:, None] + np.arange(L)[None]].sum(1)
+
     def implicit_returns(starts):
         idx = starts[:, None] + np.arange(L)[None]
         s, u = obs[idx[:, :-1]].reshape(-1, obs.shape[1]), act[idx[:, :-1]].reshape(-1, act_dim)
@@ -88,17 +91,17 @@ def main():
         r = critics("critic", s, u) - g * v[None]
         return r.reshape(E, len(starts), L - 1).sum(-1), r
 
-    whole = np.array([i for i in range(len(ep) - L + 1) if ep[i] == ep[i + L - 1]])
+    # starts of segments inside one episode, as `ReplayBuffer::segment_starts`
+    whole = np.flatnonzero(ep[: len(ep) - L + 1] == ep[L - 1 :])
     pairs = rng.choice(whole, size=(a.candidates, 2))
     ret1, r = implicit_returns(pairs[:, 0])
     ret2, _ = implicit_returns(pairs[:, 1])
     logit = ret2 - ret1
     p = 1 / (1 + np.exp(-logit))
     score = p.std(0)
-    ceiling = np.sqrt(2) / 3 if E == 3 else 0.5
-    truth = np.array([rew[s : s + L].sum() for s in pairs[:, 1]]) - np.array(
-        [rew[s : s + L].sum() for s in pairs[:, 0]]
-    )
+    # the largest population std of E values in [0, 1]: ⌊E/2⌋ of them at 0, the rest at 1
+    ceiling = np.sqrt((E // 2) * (E - E // 2)) / E
+    truth = true_returns(pairs[:, 1]) - true_returns(pairs[:, 0])
     split = (np.sign(logit) != np.sign(logit[0])).any(0)
     order = np.argsort(-score, kind="stable")
     agree = np.sign(logit.mean(0)) == np.sign(truth)
