@@ -7,7 +7,7 @@
 //! cargo run --release --example backends [-- --steps N]
 //! ```
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use ipl::algos::config::{
     AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig, XqlConfig,
 };
@@ -18,10 +18,18 @@ use ipl::data::SamplerConfig;
 use std::time::Instant;
 
 fn main() -> Result<()> {
-    let steps: u64 = match std::env::args().skip_while(|a| a != "--steps").nth(1) {
-        Some(s) => s.parse().context("--steps")?,
-        None => 4000,
-    };
+    let mut steps: u64 = 4000;
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        match (flag.as_str(), it.next()) {
+            ("--steps", Some(v)) => steps = v.parse().context("--steps")?,
+            ("--help" | "-h", _) => {
+                println!("usage: backends [--steps N (4000)]");
+                return Ok(());
+            }
+            _ => bail!("unknown flag or missing value: {flag} (usage: backends [--steps N])"),
+        }
+    }
     let recipe = BuiltinData::default();
     let data = recipe.generate(0)?;
     let (o, a) = (data.transitions.obs_dim(), data.transitions.act_dim());

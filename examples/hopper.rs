@@ -29,11 +29,19 @@ fn row(name: &str, task: LocomotionTask, s: &EvalStats) {
     );
 }
 
+const USAGE: &str =
+    "usage: hopper [--task hopper|walker2d|halfcheetah (hopper)] [--episodes N (10)] \
+                     [--checkpoint agent.safetensors --method method.toml]";
+
 fn main() -> Result<()> {
     let (mut task, mut episodes, mut checkpoint, mut method) =
         (LocomotionTask::Hopper, 10usize, None, None);
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
+        if flag == "--help" || flag == "-h" {
+            println!("{USAGE}");
+            return Ok(());
+        }
         let value = it.next().with_context(|| format!("{flag} needs a value"))?;
         match flag.as_str() {
             "--task" => {
@@ -47,7 +55,7 @@ fn main() -> Result<()> {
             "--episodes" => episodes = value.parse().context("--episodes")?,
             "--checkpoint" => checkpoint = Some(value),
             "--method" => method = Some(value),
-            _ => bail!("unknown flag {flag} (known: --task --episodes --checkpoint --method)"),
+            _ => bail!("unknown flag {flag}\n{USAGE}"),
         }
     }
     let mut env = Locomotion::new(task)?;

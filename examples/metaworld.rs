@@ -15,11 +15,20 @@ use ipl::envs::metaworld::{self, DatasetConfig, ExpertPolicy, PAPER_TASKS};
 use ipl::envs::{evaluate, Env};
 use rand::SeedableRng;
 
+const USAGE: &str =
+    "usage: metaworld [--task NAME (drawer-open)] [--episodes N (20)] | --generate DIR \
+                     [--episodes-per-kind N (100)] [--pairs N (10000)] \
+                     [--end-after-successes N (25) | none]";
+
 fn main() -> Result<()> {
     let (mut task, mut episodes, mut out) = ("drawer-open".to_string(), 20usize, None);
     let mut data = DatasetConfig::default();
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
+        if flag == "--help" || flag == "-h" {
+            println!("{USAGE}");
+            return Ok(());
+        }
         let value = it.next().with_context(|| format!("{flag} needs a value"))?;
         match flag.as_str() {
             "--task" => task = value,
@@ -33,7 +42,7 @@ fn main() -> Result<()> {
                     v => Some(v.parse().context("--end-after-successes")?),
                 }
             }
-            _ => bail!("unknown flag {flag}"),
+            _ => bail!("unknown flag {flag}\n{USAGE}"),
         }
     }
     if let Some(dir) = out {

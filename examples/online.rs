@@ -4,12 +4,7 @@
 //! (docs/algorithm.md §3.4, §4). Evaluated deterministically over 50 episodes next to the scripted expert.
 //!
 //! ```text
-//! cargo run --release --example online [-- --seeds 0,1,2,3,4 --steps N --budget Q
-//!     --per-round K --every F --random-steps N --hidden W --critics E --lambda λ --lr LR
-//!     --segment L --subsample S (0: none) --pref-batch B --query-window N (none: whole buffer)
-//!     --updates-per-step U --discount γ --chi2-replay-weight W (none: no split)
-//!     --methods ipl,pebble,oracle --min-target B --soft-target B
-//!     --init-alpha A --learn-alpha B --target-entropy H (none: −|A|)]
+//! cargo run --release --example online [-- FLAGS]     # `-- --help` lists the flags (USAGE)
 //! ```
 //!
 //! The defaults are the recipe of the README's table: the reference's online IPL-SAC config
@@ -44,6 +39,14 @@ use ipl::online::{ipl_sac, pebble, run_online, OnlineRun};
 use rand::SeedableRng;
 use std::path::PathBuf;
 use std::time::Instant;
+
+const USAGE: &str = "usage: online [--seeds 0,1,2,3,4] [--seed S] [--steps N] [--budget Q]
+    [--per-round K] [--every F] [--random-steps N] [--hidden W] [--critics E] [--lambda λ]
+    [--lr LR] [--segment L] [--subsample S (0: none)] [--pref-batch B]
+    [--query-window N (none: whole buffer)] [--updates-per-step U] [--discount γ]
+    [--chi2-replay-weight W (none: no split)] [--methods ipl,pebble,oracle]
+    [--min-target B] [--soft-target B] [--init-alpha A] [--learn-alpha B]
+    [--target-entropy H (none: −|A|)]";
 
 struct Args {
     seeds: Vec<u64>,
@@ -90,6 +93,10 @@ fn parse_args() -> Result<Args> {
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
+        if flag == "--help" || flag == "-h" {
+            println!("{USAGE}");
+            std::process::exit(0);
+        }
         let value = it.next().with_context(|| format!("{flag} needs a value"))?;
         let o = &mut a.online;
         let ctx = || flag.clone();
@@ -141,7 +148,7 @@ fn parse_args() -> Result<Args> {
                     v => Some(v.parse().with_context(ctx)?),
                 }
             }
-            _ => bail!("unknown flag {flag} (the flags are listed in examples/online.rs)"),
+            _ => bail!("unknown flag {flag}\n{USAGE}"),
         }
     }
     if a.seeds.is_empty() {

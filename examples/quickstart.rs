@@ -3,7 +3,7 @@
 //! with the same data, seed and number of updates.
 //!
 //! ```text
-//! cargo run --release --example quickstart [-- --steps N --seed S --hidden W]
+//! cargo run --release --example quickstart [-- --steps N --seed S --hidden W --eval-episodes N]
 //! ```
 
 use anyhow::{bail, Context, Result};
@@ -15,6 +15,9 @@ use ipl::core::{AgentInit, OfflineRL};
 use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, expert_action, observed_goal, EvalStats, PointReach};
 use std::time::Instant;
+
+const USAGE: &str = "usage: quickstart [--steps N (4000)] [--seed S (0)] [--hidden W (128)] \
+                     [--eval-episodes N (50)]";
 
 /// Command-line knobs; everything else is the fixed recipe below.
 struct Args {
@@ -33,13 +36,17 @@ fn parse_args() -> Result<Args> {
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
+        if flag == "--help" || flag == "-h" {
+            println!("{USAGE}");
+            std::process::exit(0);
+        }
         let value = it.next().with_context(|| format!("{flag} needs a value"))?;
         match flag.as_str() {
             "--steps" => a.steps = value.parse().context("--steps")?,
             "--seed" => a.seed = value.parse().context("--seed")?,
             "--hidden" => a.hidden = value.parse().context("--hidden")?,
             "--eval-episodes" => a.eval_episodes = value.parse().context("--eval-episodes")?,
-            _ => bail!("unknown flag {flag} (known: --steps --seed --hidden --eval-episodes)"),
+            _ => bail!("unknown flag {flag}\n{USAGE}"),
         }
     }
     Ok(a)
