@@ -17,17 +17,20 @@ use ipl::core::{AgentInit, BradleyTerry};
 use ipl::data::SamplerConfig;
 use std::time::Instant;
 
+const USAGE: &str = "usage: backends [--steps N (4000)]";
+
 fn main() -> Result<()> {
     let mut steps: u64 = 4000;
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        match (flag.as_str(), it.next()) {
-            ("--steps", Some(v)) => steps = v.parse().context("--steps")?,
-            ("--help" | "-h", _) => {
-                println!("usage: backends [--steps N (4000)]");
-                return Ok(());
-            }
-            _ => bail!("unknown flag or missing value: {flag} (usage: backends [--steps N])"),
+        if flag == "--help" || flag == "-h" {
+            println!("{USAGE}");
+            return Ok(());
+        }
+        let value = it.next().with_context(|| format!("{flag} needs a value"))?;
+        match flag.as_str() {
+            "--steps" => steps = value.parse().context("--steps")?,
+            _ => bail!("unknown flag {flag}\n{USAGE}"),
         }
     }
     let recipe = BuiltinData::default();
