@@ -105,6 +105,18 @@ fn plot_writes_a_png_and_an_svg() {
         "{}",
         &s[..200.min(s.len())]
     );
+    // --out below a regular file: the error names the folder and the file in the way
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let err = format!(
+        "{:#}",
+        plot(&dirs, &file.join("sub/curves"), "t").unwrap_err()
+    );
+    assert!(
+        err.contains(&file.join("sub").display().to_string())
+            && err.contains(&format!("{} is a file, not a folder", file.display())),
+        "{err}"
+    );
 }
 
 #[test]

@@ -6,6 +6,7 @@ mod common;
 
 use common::tomls;
 use ipl::experiment::config;
+use ipl::experiment::lock::WriterLock;
 use ipl::experiment::run::{self, TrainOptions};
 use ipl::experiment::sweep::{expand, Manifest};
 use std::path::{Path, PathBuf};
@@ -60,10 +61,12 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
             );
         }
     }
-    // 3 built-in + 16 D4RL + 14 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
+    // 3 built-in + 19 D4RL + 14 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
     // 2 built-in + 4 MetaWorld online ones.
-    assert_eq!(presets, 99);
-    assert_eq!(sweeps, 8);
+    assert_eq!(presets, 102);
+    assert_eq!(sweeps, 9);
+    let ablations = Path::new("configs/sweeps/ablations_hopper_labels.toml");
+    assert_eq!(expand(ablations, None).unwrap().runs.len(), 3 * 3);
     let lambda = expand(Path::new("configs/sweeps/lambda_robomimic.toml"), None).unwrap();
     assert_eq!(lambda.runs.len(), 2 * 3 * 4);
     assert_eq!(
@@ -240,6 +243,27 @@ fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
         assert!(text.contains(want), "{text}");
     };
     local("ran 1 runs, skipped 2 finished ones");
+    local("ran 0 runs, skipped 3 finished ones");
+    // One local sweep per manifest: while another process (this test) holds the manifest's
+    // lock, a second `sweep --local` is refused at once, naming the holder.
+    let held = WriterLock::file(&manifest.with_extension("lock"), "the test's").unwrap();
+    let o = Command::new(bin)
+        .args(["sweep"])
+        .arg(&s)
+        .arg("--out")
+        .arg(&out)
+        .arg("--local")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    let holder = format!(
+        "sweep manifest {} is in use by process {}",
+        manifest.display(),
+        std::process::id()
+    );
+    assert!(err.contains(&holder), "{err}");
+    drop(held);
     local("ran 0 runs, skipped 3 finished ones");
     let o = Command::new(bin)
         .args(["sweep", "run-index"])

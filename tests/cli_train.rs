@@ -574,3 +574,139 @@ fn seeds_trained_together_are_bit_identical_to_their_single_seed_runs() {
     );
     assert!(none.contains("--jobs: at least 1"), "{none}");
 }
+
+#[test]
+fn a_second_writer_is_refused_naming_the_holder_and_a_killed_one_leaves_no_stale_lock() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_ipl");
+    let out = tmp.path().join("run");
+    // A run long enough to still be going while the second process tries.
+    let train = |extra: &[&str]| {
+        let mut c = Command::new(bin);
+        c.args(["train", PRESET, "--quiet", "--resume", "--out"])
+            .arg(&out)
+            .args(extra);
+        for s in tiny(&["train.steps=100000000"]) {
+            c.args(["--set", &s]);
+        }
+        c
+    };
+    let mut first = train(&[]).spawn().unwrap();
+    let lock = out.join(ipl::experiment::lock::LOCK_FILE);
+    let pid = first.id().to_string();
+    let start = std::time::Instant::now();
+    // The holder writes its pid into the lock file once it holds the lock, and a checkpoint
+    // at its first evaluation (step 0).
+    while std::fs::read_to_string(&lock).map_or(true, |s| s.trim() != pid)
+        || !out.join("last.safetensors").exists()
+    {
+        assert!(
+            first.try_wait().unwrap().is_none(),
+            "the first run ended early"
+        );
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "the first run never took the lock"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second = train(&[]).output().unwrap();
+    assert!(!second.status.success());
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(
+        err.contains(&format!(
+            "run directory {} is in use by process {pid}",
+            out.display()
+        )),
+        "{err}"
+    );
+    assert!(
+        first.try_wait().unwrap().is_none(),
+        "the refused process stopped the first"
+    );
+    // kill -9: the OS drops the lock with the process, so a resume takes it at once.
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let third = train(&["--stop-after", "1"]).output().unwrap();
+    assert!(
+        third.status.success(),
+        "{}",
+        String::from_utf8_lossy(&third.stderr)
+    );
+}
+
+#[test]
+fn a_resume_refuses_emptied_logs_and_names_an_empty_or_cut_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let stopped = |name: &str| {
+        let out = tmp.path().join(name);
+        let s = run::train(
+            &cfg,
+            &TrainOptions {
+                stop_after: Some(25),
+                ..opts(&out)
+            },
+        )
+        .unwrap();
+        assert!(!s.finished);
+        out
+    };
+    let resume = |out: &Path| {
+        run::train(
+            &cfg,
+            &TrainOptions {
+                resume: true,
+                ..opts(out)
+            },
+        )
+        .map_err(|e| format!("{e:#}"))
+    };
+    // eval.csv emptied (header kept, or nothing at all) and metrics.csv cut short
+    let cases = [
+        ("eval.csv", None),
+        ("eval.csv", Some("")),
+        ("metrics.csv", Some("step,x\n")),
+    ];
+    for (k, (file, text)) in cases.into_iter().enumerate() {
+        let out = stopped(&format!("logs{k}"));
+        let path = out.join(file);
+        let kept = match text {
+            None => std::fs::read_to_string(&path)
+                .unwrap()
+                .lines()
+                .next()
+                .unwrap()
+                .to_string(),
+            Some(t) => t.to_string(),
+        };
+        std::fs::write(&path, kept).unwrap();
+        let err = resume(&out).unwrap_err();
+        assert!(
+            err.contains(&format!("{}: holds 0 rows", path.display())) && err.contains("history"),
+            "{err}"
+        );
+        // nothing was lost on the refusal: the checkpoint and the other log are untouched
+        assert!(out.join("last.safetensors").exists());
+    }
+    // config.toml empty, or cut in the middle of a table
+    let out = stopped("config");
+    let path = out.join(run::CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, "").unwrap();
+    let err = resume(&out).unwrap_err();
+    assert!(
+        err.contains(&format!("{} is empty", path.display())) && err.contains("remove"),
+        "{err}"
+    );
+    std::fs::write(&path, &text[..text.len() / 2]).unwrap();
+    let err = resume(&out).unwrap_err();
+    assert!(
+        err.contains("cannot be read as a run config") && err.contains("cut short"),
+        "{err}"
+    );
+    // the recovery the message gives: remove it and resume; the run finishes from its checkpoint
+    std::fs::remove_file(&path).unwrap();
+    let s = resume(&out).unwrap();
+    assert!(s.finished);
+}

@@ -77,3 +77,49 @@ fn the_checkpoint_seed_is_the_fuzz_agents_own_file() {
         "fuzz/corpus/checkpoint/seed-agent is not what the fuzz agent saves: regenerate it"
     );
 }
+
+/// The online checkpoint corpus starts from the fuzz run's own checkpoint after 60 steps (two
+/// feedback rounds, a round's sampler, a replay buffer), so mutations reach past the format
+/// checks. Its tensors come from training, whose last bits depend on the CPU's matmul kernel,
+/// so the seed is checked for restoring, not for its bits. With `IPL_FUZZ_SEEDS=fuzz/corpus`
+/// this test writes it (fuzz/README.md).
+#[test]
+fn the_online_checkpoint_seed_restores_into_the_fuzz_run() {
+    use ipl::core::nn::CheckpointReader;
+    use ipl::experiment::run::save_checkpoint_with;
+    use ipl::testing::fuzz::fuzz_online;
+    let (mut agent, mut run) = fuzz_online();
+    while run.steps() < 60 || !run.at_episode_boundary() {
+        run.step(agent.as_mut()).unwrap();
+    }
+    assert!(
+        run.queries().len() >= 8,
+        "two feedback rounds before the checkpoint"
+    );
+    if let Some(corpus) = std::env::var_os("IPL_FUZZ_SEEDS") {
+        let target = Path::new(&corpus).join("online_checkpoint");
+        std::fs::create_dir_all(&target).unwrap();
+        let path = target.join("seed-online");
+        save_checkpoint_with(agent.as_ref(), &path, &[], |w| run.save(w)).unwrap();
+    }
+    let seed = corpus_root().join("online_checkpoint/seed-online");
+    let (mut agent, mut run) = fuzz_online();
+    agent
+        .load(&seed)
+        .expect("fuzz/corpus/online_checkpoint/seed-online loads into the fuzz agent");
+    run.restore(&CheckpointReader::open(&seed).unwrap())
+        .expect("fuzz/corpus/online_checkpoint/seed-online restores into the fuzz run");
+    assert!(run.steps() >= 60 && run.queries().len() >= 8);
+    // the seed with a labelled query edited to name a segment past the buffer's end (a panic
+    // on the first round after the restore before) is refused, naming the query
+    let edited = corpus_root().join("online_checkpoint/seed-query-segment-past-buffer-end");
+    let (_, mut run) = fuzz_online();
+    let err = run
+        .restore(&CheckpointReader::open(&edited).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("query 3 names a segment of 10 steps at replay index 97"),
+        "{err}"
+    );
+}

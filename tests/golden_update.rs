@@ -165,6 +165,11 @@ fn matches_numpy(case: &str) {
     let mut agent = learner(&f, case);
     let metrics = agent.update(&batch(&f["batch"])).expect("update");
     let want = f[case]["metrics"].as_object().expect("metrics");
+    // Tolerances are set by the learner's f32 arithmetic, not by the fixture's last digits:
+    // a metric is a chain of at most ~100 f32 operations on O(1) values (f32 ε ≈ 1.2e-7, so
+    // ≲ 6e-6 relative whatever summation order the CPU's matmul kernel takes), while the
+    // fixture's float64 central differences agree across CPUs to ~1e-9
+    // (tests/fixtures/make_update_fixture.py, `same`).
     for (name, want) in want {
         let (got, want) = (metrics[name.as_str()], num(want));
         assert!(

@@ -37,6 +37,9 @@ fn weight(v: &Value) -> Option<f32> {
     v.as_f64().map(|w| w as f32)
 }
 
+/// f32 against float64: each formula here is a chain of at most ~100 f32 operations on O(1)
+/// values (f32 ε ≈ 1.2e-7, so ≲ 6e-6 relative in any summation order the CPU's kernels take);
+/// the fixture's own values have the same bits on every CPU (tests/fixtures/fixture_math.py).
 fn close(got: f32, want: f32, what: &str) {
     assert!(
         (got - want).abs() <= 1e-5 * (1.0 + want.abs()),

@@ -10,7 +10,12 @@ use std::path::{Path, PathBuf};
 /// A preset shrunk to seconds: 400 environment steps, rounds every 100, evaluations at steps
 /// that are not episode ends (170, 340), so checkpoints wait for the next episode boundary.
 fn tiny(preset: &str, learner_net: &str) -> config::RunConfig {
-    let sets: Vec<String> = [
+    config::load(Path::new(preset), &tiny_sets(learner_net)).unwrap()
+}
+
+/// The `--set` values of [`tiny`].
+fn tiny_sets(learner_net: &str) -> Vec<String> {
+    [
         &format!("method.learner.{learner_net}.network.hidden=[16, 16]"),
         "data.online.random_steps=100",
         "data.online.feedback_every=100",
@@ -25,8 +30,7 @@ fn tiny(preset: &str, learner_net: &str) -> config::RunConfig {
     ]
     .iter()
     .map(|s| s.to_string())
-    .collect();
-    config::load(Path::new(preset), &sets).unwrap()
+    .collect()
 }
 
 fn opts(out: PathBuf) -> TrainOptions {
@@ -64,7 +68,8 @@ fn stopped_and_resumed_equals_uninterrupted(cfg: &config::RunConfig) {
         "{}: final agent after a resume",
         cfg.label()
     );
-    for file in [run::EVAL_FILE, run::METRICS_FILE] {
+    // the labelled queries too (their true returns round-trip through the checkpoint's JSON)
+    for file in [run::EVAL_FILE, run::METRICS_FILE, run::FEEDBACK_FILE] {
         assert_eq!(
             read(&whole, file),
             read(&split, file),
@@ -122,4 +127,74 @@ fn an_online_config_with_a_bad_schedule_is_refused_naming_the_field() {
     .unwrap_err();
     let msg = format!("{err:#}");
     assert!(msg.contains("feedback_every"), "{msg}");
+}
+
+/// The online soak of scripts/soak-resume.sh in short: `ipl train` processes killed with
+/// SIGKILL as soon as their logs reach given rows (an evaluation row is followed by the
+/// checkpoint at the next episode end, so kills land around the replay buffer's, the labelled
+/// queries' and PEBBLE's reward ensemble's checkpoint), each resumed, end where the
+/// uninterrupted run ends: final agent, logs and labelled queries.
+#[test]
+fn online_runs_killed_at_their_checkpoints_resume_to_the_uninterrupted_run() {
+    let bin = env!("CARGO_BIN_EXE_ipl");
+    let tmp = tempfile::tempdir().unwrap();
+    for (preset, net) in [("ipl_sac", "ipl"), ("pebble", "td")] {
+        let train = |out: &Path, resume: bool| {
+            let mut c = std::process::Command::new(bin);
+            c.args([
+                "train",
+                &format!("configs/builtin/online/{preset}.toml"),
+                "--quiet",
+            ])
+            .arg("--out")
+            .arg(out)
+            .args(resume.then_some("--resume"));
+            for s in tiny_sets(net) {
+                c.args(["--set", &s]);
+            }
+            c.stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null());
+            c
+        };
+        let (whole, cut) = (
+            tmp.path().join(format!("{preset}-whole")),
+            tmp.path().join(preset),
+        );
+        assert!(train(&whole, false).status().unwrap().success());
+        let rows =
+            |file: &str| std::fs::read_to_string(cut.join(file)).map_or(0, |t| t.lines().count());
+        let mut kills = 0;
+        // (log, rows with the header): kill as soon as the log has that many lines
+        for (file, want) in [
+            (run::EVAL_FILE, 2),
+            (run::METRICS_FILE, 3),
+            (run::EVAL_FILE, 3),
+            (run::METRICS_FILE, 7),
+        ] {
+            let mut child = train(&cut, cut.join(run::CONFIG_FILE).exists())
+                .spawn()
+                .unwrap();
+            while rows(file) < want && child.try_wait().unwrap().is_none() {
+                std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+            if child.try_wait().unwrap().is_none() {
+                child.kill().unwrap();
+                kills += 1;
+            }
+            child.wait().unwrap();
+        }
+        assert!(
+            kills >= 3,
+            "{preset}: only {kills} of the runs were still going when killed"
+        );
+        assert!(train(&cut, true).status().unwrap().success());
+        assert_eq!(
+            checkpoint_file(&whole.join(run::LAST_CKPT)),
+            checkpoint_file(&cut.join(run::LAST_CKPT)),
+            "{preset}: final agent"
+        );
+        for file in [run::EVAL_FILE, run::METRICS_FILE, run::FEEDBACK_FILE] {
+            assert_eq!(read(&whole, file), read(&cut, file), "{preset}: {file}");
+        }
+    }
 }

@@ -9,9 +9,9 @@ use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, GradTape, Rng, T0, T2};
 use ipl_core::{
-    label_accuracy, reduce_ensemble, AgentInit, Batch, IplError, Layout, Metrics, OfflineRL,
-    PolicyObjective, PreferenceBatch, PreferenceModel, RankingBatch, Reduction, Regularizer,
-    Result, StepData, Transitions, ValueUpdate,
+    bce_by_label_kind, label_accuracy, reduce_ensemble, AgentInit, Batch, IplError, Layout,
+    Metrics, OfflineRL, PolicyObjective, PreferenceBatch, PreferenceModel, RankingBatch, Reduction,
+    Regularizer, Result, StepData, Transitions, ValueUpdate,
 };
 use std::path::Path;
 
@@ -232,15 +232,25 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     m.insert("chi2_loss".into(), reg_value);
     m.insert("actor_loss".into(), actor_loss);
     m.insert("q".into(), q_mean);
+    m.insert("q_abs".into(), mean_abs(&q_values));
     m.insert(
         "reward".into(),
         r_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64,
     );
+    // the implicit rewards' spread 0.5·E[r²], the quantity λ bounds (the paper's reason for it)
+    let r_sq = r_values.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>();
+    m.insert("reward_sq_half".into(), 0.5 * r_sq / (e * n) as f64);
     if let Some(c) = replay_reward_correlation(&r_values, e, n, flat) {
         m.insert("reward_correlation".into(), c);
     }
     check_finite(&m, ac.steps)?;
     Ok(m)
+}
+
+/// The mean of |x| in f64 (0 for no values).
+fn mean_abs(values: &[f32]) -> f64 {
+    let sum: f64 = values.iter().map(|v| f64::from(v.abs())).sum();
+    sum / values.len().max(1) as f64
 }
 
 impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
@@ -266,6 +276,13 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             if let Some(a) = label_accuracy(&logits, &label) {
                 m.insert("pref_accuracy".into(), a);
             }
+            // the Bradley-Terry loss's parts from decided pairs and from ties (whatever the
+            // model's own loss) and the logits' size: what tells a drift on ties from wrong
+            // preferences
+            let (decided, ties) = bce_by_label_kind(&logits, &label);
+            m.insert("bt_loss_from_decided".into(), decided);
+            m.insert("bt_loss_from_ties".into(), ties);
+            m.insert("logit_abs".into(), mean_abs(&logits));
             Ok((loss, m))
         };
         train_step(

@@ -33,9 +33,51 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -
     written
 }
 
+/// [`std::fs::create_dir_all`] whose error names the folder and, when a file stands where one
+/// of its folders must be, that file (the system only says "File exists").
+pub fn create_dir_all(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path).map_err(|e| {
+        let blocking = path
+            .ancestors()
+            .find(|a| std::fs::metadata(a).is_ok_and(|m| !m.is_dir()));
+        let source = match blocking {
+            Some(file) => std::io::Error::new(
+                e.kind(),
+                format!(
+                    "cannot create this folder: {} is a file, not a folder ({e})",
+                    file.display()
+                ),
+            ),
+            None => e,
+        };
+        io_error(path, source)
+    })
+}
+
 fn io_error(path: &Path, source: std::io::Error) -> IplError {
     IplError::Io {
         path: path.to_path_buf(),
         source,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_where_a_folder_must_be_is_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let file = tmp.path().join("runs");
+        std::fs::write(&file, "not a folder").unwrap();
+        let want = file.join("a/b");
+        let err = create_dir_all(&want).unwrap_err().to_string();
+        assert!(
+            err.starts_with(&want.display().to_string())
+                && err.contains(&format!("{} is a file, not a folder", file.display())),
+            "{err}"
+        );
+        create_dir_all(&tmp.path().join("x/y")).unwrap();
+        assert!(tmp.path().join("x/y").is_dir());
     }
 }

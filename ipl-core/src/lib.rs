@@ -31,6 +31,6 @@ pub use env::{BoxSpace, Env, Step};
 pub use error::{IplError, Result};
 pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
-pub use preference::{label_accuracy, BradleyTerry, PreferenceModel};
+pub use preference::{bce_by_label_kind, label_accuracy, BradleyTerry, PreferenceModel};
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

@@ -92,6 +92,26 @@ pub fn label_accuracy(logits: &[f32], labels: &[f32]) -> Option<f64> {
     (decided > 0).then(|| correct as f64 / decided as f64)
 }
 
+/// The BCE-with-logits loss of `logits` (`[E·B]`, row-major, as [`label_accuracy`] takes
+/// them) against `labels`, in f64 for metrics, as the part that decided pairs (label ≠ 0.5)
+/// and the part that ties (label = 0.5) contribute: `(decided, ties)`, each the group's sum
+/// over all `E·B` entries, so the two add up to the mean loss (0 for a group the batch lacks;
+/// a run's log averages them over batches without bias). A tie's loss, ln 2 at logit 0, grows
+/// with |logit| even while every decided pair is right.
+pub fn bce_by_label_kind(logits: &[f32], labels: &[f32]) -> (f64, f64) {
+    let b = labels.len();
+    if b == 0 || logits.is_empty() {
+        return (0.0, 0.0);
+    }
+    let mut sums = [0f64; 2];
+    for (i, l) in logits.iter().enumerate() {
+        let (x, y) = (f64::from(*l), f64::from(labels[i % b]));
+        sums[usize::from(y == 0.5)] += x.max(0.0) - x * y + (-x.abs()).exp().ln_1p();
+    }
+    let n = logits.len() as f64;
+    (sums[0] / n, sums[1] / n)
+}
+
 /// Bradley-Terry over undiscounted segment sums: `logit = Σ_t r(seg2) − Σ_t r(seg1)`, BCE with
 /// logits on soft labels, averaged over critics and pairs (docs/algorithm.md §2.4).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -145,7 +165,23 @@ impl PreferenceModel for BradleyTerry {
 
 #[cfg(test)]
 mod tests {
-    use super::label_accuracy;
+    use super::{bce_by_label_kind, label_accuracy};
+
+    #[test]
+    fn bce_splits_decided_pairs_from_ties() {
+        // two rows over a decided pair (y = 1) and a tie: row 0 logits 0, 2; row 1 logits -1, 0
+        let (decided, ties) = bce_by_label_kind(&[0.0, 2.0, -1.0, 0.0], &[1.0, 0.5]);
+        let ln2 = std::f64::consts::LN_2;
+        // decided: −log σ(0) = ln 2 and −log σ(−1) = ln(1 + e), over all 4 entries
+        let want_decided = (ln2 + (1.0 + 1f64.exp()).ln()) / 4.0;
+        // ties: ln 2 at 0; at 2: log(1 + e^2) − 2·0.5 = ln(1 + e²) − 1
+        let want_ties = (ln2 + (1.0 + 2f64.exp()).ln() - 1.0) / 4.0;
+        assert!((decided - want_decided).abs() < 1e-12);
+        assert!((ties - want_ties).abs() < 1e-12);
+        assert_eq!(bce_by_label_kind(&[1.0], &[0.0]).1, 0.0);
+        assert_eq!(bce_by_label_kind(&[1.0], &[0.5]).0, 0.0);
+        assert_eq!(bce_by_label_kind(&[], &[]), (0.0, 0.0));
+    }
 
     #[test]
     fn label_accuracy_counts_decided_pairs_of_every_row() {

@@ -129,18 +129,30 @@ pub fn detect_format(path: impl AsRef<Path>) -> Result<DataFormat> {
             )),
         };
     }
-    if !path.exists() {
+    if let Err(e) = std::fs::metadata(path) {
+        let io = |source| IplError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let not_found = |what: String| io(std::io::Error::new(std::io::ErrorKind::NotFound, what));
+        if e.kind() != std::io::ErrorKind::NotFound {
+            // a symbolic link that loops (ELOOP: "Too many levels of symbolic links"), a
+            // folder on the way that may not be read, …: the system's own words say which
+            return Err(io(e));
+        }
+        if let Ok(target) = std::fs::read_link(path) {
+            return Err(not_found(format!(
+                "a symbolic link to {}, which does not exist",
+                target.display()
+            )));
+        }
         #[cfg(feature = "hdf5")]
         if crate::h5::minari::minari_data_file(path).is_ok() {
             return Ok(DataFormat::Minari);
         }
-        return Err(IplError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                "no such file, folder or Minari dataset ID",
-            ),
-        });
+        return Err(not_found(
+            "no such file, folder or Minari dataset ID".to_string(),
+        ));
     }
     if starts_with(path, &HDF5_MAGIC) {
         return detect_hdf5(path);

@@ -276,3 +276,47 @@ fn python_written_d4rl_file_reads_with_bool_flags_and_ignored_infos() {
         vec!["infos".to_string(), "metadata".to_string()]
     );
 }
+
+#[test]
+fn a_soft_link_that_loops_or_an_external_link_to_a_missing_file_is_named_as_a_link() {
+    let _children = common::hdf5_io();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("links.hdf5");
+    arrays(false).write(&path).unwrap();
+    {
+        let f = hdf5::File::open_rw(&path).unwrap();
+        // observations → itself; actions → an object of a file that is not there
+        f.unlink("observations").unwrap();
+        f.link_soft("/observations", "observations").unwrap();
+        f.unlink("actions").unwrap();
+        f.link_external("gone.hdf5", "/actions", "actions").unwrap();
+    }
+    let err = read_d4rl_episodes(&path, &D4rlOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("observations")
+            && err.contains("a soft link to `/observations` that cannot be followed")
+            && err.contains("points to itself"),
+        "{err}"
+    );
+    assert!(!err.contains("missing dataset"), "{err}");
+    // the same file with observations restored: the external link is named with its file
+    {
+        let f = hdf5::File::open_rw(&path).unwrap();
+        f.unlink("observations").unwrap();
+        f.new_dataset_builder()
+            .with_data(&Array2::<f32>::zeros((10, 2)))
+            .create("observations")
+            .unwrap();
+    }
+    let err = read_d4rl_episodes(&path, &D4rlOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("actions")
+            && err.contains("an external link to `/actions` in the file gone.hdf5")
+            && err.contains("does not exist"),
+        "{err}"
+    );
+}

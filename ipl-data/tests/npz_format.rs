@@ -322,6 +322,28 @@ fn missing_file_is_an_io_error_naming_it() {
     assert!(err.to_string().contains("absent.npz"));
 }
 
+#[cfg(unix)]
+#[test]
+fn a_symlink_loop_or_a_dangling_link_is_named_as_what_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    let looped = dir.path().join("loop.npz");
+    std::os::unix::fs::symlink(&looped, &looped).unwrap();
+    let err = ipl_data::detect_format(&looped).unwrap_err().to_string();
+    assert!(
+        err.starts_with(&looped.display().to_string())
+            && err.contains("Too many levels of symbolic links"),
+        "{err}"
+    );
+    assert!(!err.contains("no such file"), "{err}");
+    let dangling = dir.path().join("dangling.npz");
+    std::os::unix::fs::symlink(dir.path().join("gone.npz"), &dangling).unwrap();
+    let err = ipl_data::detect_format(&dangling).unwrap_err().to_string();
+    assert!(
+        err.contains("a symbolic link to") && err.contains("gone.npz, which does not exist"),
+        "{err}"
+    );
+}
+
 /// An `.npy` stream whose header declares `shape` of f8 elements, followed by `data` bytes.
 fn npy_declaring(shape: &str, data: usize) -> Vec<u8> {
     let mut dict = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}");

@@ -9,6 +9,8 @@ pub mod command;
 pub mod config;
 #[cfg(all(unix, feature = "hdf5"))]
 pub mod isolate;
+pub mod lock;
+mod log_check;
 mod metrics_csv;
 mod online;
 #[cfg(feature = "cli")]

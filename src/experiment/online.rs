@@ -5,10 +5,12 @@
 //! continues bit-identically from there.
 
 use super::config::{DataConfig, RunConfig};
+use super::log_check::{check_rows, rows_meta};
 use super::run::{
     checkpoint_meta, clear_outputs, finish, log_eval, open_run, save_checkpoint,
-    save_checkpoint_with, truncate_csv, write_run_files, EvalRow, Evaluator, MetricsWindow,
-    RunSummary, TrainOptions, BEST_CKPT, EVAL_FILE, EVAL_SEED, LAST_CKPT, METRICS_FILE,
+    save_checkpoint_with, truncate_csv, write_atomic, write_run_files, EvalRow, Evaluator,
+    MetricsWindow, RunSummary, TrainOptions, BEST_CKPT, EVAL_FILE, EVAL_SEED, FEEDBACK_FILE,
+    LAST_CKPT, METRICS_FILE,
 };
 use super::tensorboard::EventWriter;
 use crate::online::OnlineLoop;
@@ -32,7 +34,7 @@ pub(super) fn train_online(
         .online(EVAL_SEED)
         .ok_or_else(|| anyhow!("not an online run"))?;
     let last_path = dir.join(LAST_CKPT);
-    let (resolved, resuming) = open_run(cfg, opts)?;
+    let (resolved, resuming, _lock) = open_run(cfg, opts)?;
     let train_env = EvalTask::parse(env, cfg.eval.horizon)?
         .make(seed)
         .with_context(|| format!("data.env {env:?}"))?;
@@ -79,6 +81,9 @@ pub(super) fn train_online(
     // rows logged after the checkpoint are made again
     truncate_csv(&dir.join(METRICS_FILE), run.steps() + 1)?;
     truncate_csv(&dir.join(EVAL_FILE), run.steps() + 1)?;
+    if resuming {
+        check_rows(dir, &checkpoint_meta(&last_path)?, &last_path)?;
+    }
     let mut tb = EventWriter::create(&dir.join("tb"))?;
     let mut last_eval: Option<EvalRow> = None;
     let mut scored = Scored {
@@ -94,7 +99,8 @@ pub(super) fn train_online(
     loop {
         if due && run.at_episode_boundary() {
             tb.flush()?;
-            let m = loop_meta(&window, *scored.best, &run);
+            let mut m = loop_meta(&window, *scored.best, &run);
+            m.extend(rows_meta(dir)?);
             save_checkpoint_with(agent.as_ref(), &last_path, &m, |w| run.save(w))?;
             due = false;
             if opts.stop_after.is_some_and(|k| run.steps() >= k) {
@@ -122,9 +128,20 @@ pub(super) fn train_online(
     }
     tb.flush()?;
     let best = *scored.best;
+    // before the final checkpoint: a resume after that checkpoint finds the run over
+    write_feedback(dir, &run)?;
     // the final agent, for `ipl eval` (the loop may stand mid-episode: the run is over)
     save_checkpoint(agent.as_ref(), &last_path, &loop_meta(&window, best, &run))?;
     finish(dir, run.updates(), true, last_eval, best)
+}
+
+/// `feedback.json` of a finished online run: every feedback round and labelled query (the
+/// replay indices of both segments, their true returns and the teacher's label), in order.
+fn write_feedback(dir: &std::path::Path, run: &OnlineLoop<Box<dyn Env>>) -> Result<()> {
+    let feedback = serde_json::json!({ "rounds": run.rounds(), "queries": run.queries() });
+    let text = serde_json::to_string_pretty(&feedback)?;
+    write_atomic(&dir.join(FEEDBACK_FILE), format!("{text}\n").as_bytes())?;
+    Ok(())
 }
 
 /// The `run.*` metadata of an online checkpoint: the metrics window, the best score, and the

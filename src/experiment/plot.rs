@@ -150,7 +150,7 @@ pub fn plot(dirs: &[PathBuf], out: &Path, title: &str) -> Result<(PathBuf, PathB
     let aggs = aggregate(&curves);
     let (png, svg) = (out.with_extension("png"), out.with_extension("svg"));
     if let Some(p) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(p)?;
+        ipl_core::fs::create_dir_all(p)?;
     }
     draw(
         BitMapBackend::new(&png, (800, 500)).into_drawing_area(),

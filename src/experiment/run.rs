@@ -2,6 +2,8 @@
 //! logs, evaluation, `last`/`best` checkpoints, exact resume and divergence handling.
 
 use super::config::{DataConfig, RunConfig};
+use super::lock::WriterLock;
+use super::log_check::{check_rows, rows_meta};
 use super::tensorboard::EventWriter;
 use crate::builtin;
 use anyhow::{anyhow, bail, Context, Result};
@@ -30,6 +32,8 @@ pub const LAST_CKPT: &str = "last.safetensors";
 pub const BEST_CKPT: &str = "best.safetensors";
 /// Written when a run has finished all its steps (sweeps skip such runs).
 pub const DONE_FILE: &str = "done.json";
+/// An online run's feedback rounds and labelled queries, written when it finishes.
+pub const FEEDBACK_FILE: &str = "feedback.json";
 /// The header of [`EVAL_FILE`].
 pub const EVAL_HEADER: &str =
     "step,updates,return_mean,return_std,success_rate,length_mean,score_mean,score_std,metric";
@@ -394,7 +398,7 @@ pub fn train_with(
     let dir = &opts.out;
     let last_path = dir.join(LAST_CKPT);
     let best_path = dir.join(BEST_CKPT);
-    let (resolved, resuming) = open_run(cfg, opts)?;
+    let (resolved, resuming, _lock) = open_run(cfg, opts)?;
     let mut prep = prepare(cfg, seed)?;
     let mut evaluator = prep
         .eval_task
@@ -454,6 +458,9 @@ pub fn train_with(
     }
     truncate_csv(&dir.join(METRICS_FILE), start)?;
     truncate_csv(&dir.join(EVAL_FILE), start)?;
+    if resuming {
+        check_rows(dir, &checkpoint_meta(&last_path)?, &last_path)?;
+    }
     if start >= t.steps {
         return finish(dir, start, start >= t.steps, None, best);
     }
@@ -532,11 +539,9 @@ pub fn train_with(
                 last_eval = Some(e);
             }
             tb.flush()?;
-            save_checkpoint(
-                agent.as_ref(),
-                &last_path,
-                &meta(updates, &prep, best, &window),
-            )?;
+            let mut m = meta(updates, &prep, best, &window);
+            m.extend(rows_meta(dir)?);
+            save_checkpoint(agent.as_ref(), &last_path, &m)?;
             last_ckpt = updates;
             if opts.stop_after.is_some_and(|k| updates >= k) && updates < t.steps {
                 bar.abandon();
@@ -636,12 +641,14 @@ impl MetricsWindow {
     }
 }
 
-/// Checks `opts.out` against `cfg`: a directory of another run is refused, and one of the
-/// same run only with `--resume`. Returns the resolved config text and whether a checkpoint
-/// is resumed.
-pub(super) fn open_run(cfg: &RunConfig, opts: &TrainOptions) -> Result<(String, bool)> {
+/// Locks `opts.out` for this process (a second writer is refused, naming the holder) and
+/// checks it against `cfg`: a directory of another run is refused, and one of the same run
+/// only with `--resume`. Returns the resolved config text, whether a checkpoint is resumed,
+/// and the lock, to hold until the run is done.
+pub(super) fn open_run(cfg: &RunConfig, opts: &TrainOptions) -> Result<(String, bool, WriterLock)> {
     let dir = &opts.out;
     let resolved = cfg.to_toml()?;
+    let lock = WriterLock::run_dir(dir)?;
     if dir.join(CONFIG_FILE).exists() {
         let path = dir.join(CONFIG_FILE);
         let old = std::fs::read_to_string(&path)
@@ -652,8 +659,29 @@ pub(super) fn open_run(cfg: &RunConfig, opts: &TrainOptions) -> Result<(String, 
                 dir.display()
             );
         }
+        // What to do when the recorded config cannot be read: the checkpoint still holds the
+        // run, and a resume with the same config and --set values writes the config anew.
+        let recover = format!(
+            "if the run's checkpoint is intact, remove {} and resume with the same command              (same config, --set values and --resume), which writes it again",
+            path.display()
+        );
+        if old.trim().is_empty() {
+            bail!(
+                "{} is empty: the run's config was lost (a crash while it was written, or an                  edit); {recover}",
+                path.display()
+            );
+        }
+        let recorded = super::config::parse(&old, &[]);
+        if let Err(e) = &recorded {
+            if old != resolved {
+                bail!(
+                    "{} cannot be read as a run config ({e}): it is cut short or damaged;                      {recover}",
+                    path.display()
+                );
+            }
+        }
         // The same run even if a newer ipl writes its config with more (defaulted) fields.
-        let same = old == resolved || super::config::parse(&old, &[]).is_ok_and(|o| &o == cfg);
+        let same = old == resolved || recorded.is_ok_and(|o| &o == cfg);
         if !same {
             bail!(
                 "{} holds a run of a different config; resume with the same config and --set",
@@ -661,12 +689,12 @@ pub(super) fn open_run(cfg: &RunConfig, opts: &TrainOptions) -> Result<(String, 
             );
         }
     }
-    Ok((resolved, opts.resume && dir.join(LAST_CKPT).exists()))
+    Ok((resolved, opts.resume && dir.join(LAST_CKPT).exists(), lock))
 }
 
 /// Creates the run directory with its config and git revision.
 pub(super) fn write_run_files(dir: &Path, resolved: &str) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    ipl_core::fs::create_dir_all(dir)?;
     write_atomic(&dir.join(CONFIG_FILE), resolved.as_bytes())?;
     write_atomic(&dir.join(GIT_FILE), (git_revision() + "\n").as_bytes())?;
     Ok(())
@@ -674,7 +702,14 @@ pub(super) fn write_run_files(dir: &Path, resolved: &str) -> Result<()> {
 
 /// Removes what an earlier run of a directory left (a fresh start).
 pub(super) fn clear_outputs(dir: &Path) {
-    for f in [METRICS_FILE, EVAL_FILE, DONE_FILE, LAST_CKPT, BEST_CKPT] {
+    for f in [
+        METRICS_FILE,
+        EVAL_FILE,
+        DONE_FILE,
+        LAST_CKPT,
+        BEST_CKPT,
+        FEEDBACK_FILE,
+    ] {
         let _ = std::fs::remove_file(dir.join(f));
     }
 }

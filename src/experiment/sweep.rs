@@ -15,6 +15,7 @@
 //! "data.replay" = ["a_replay.npz", "b_replay.npz"]
 //! ```
 
+use super::lock::WriterLock;
 use super::run::{self, TrainOptions, DONE_FILE};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -263,8 +264,13 @@ pub fn run_index(manifest: &Manifest, index: usize, progress: bool) -> Result<bo
 }
 
 /// Runs every pending run of the manifest at `path` with at most `jobs` child processes of `exe`
-/// (`exe sweep run-index MANIFEST I`); returns (ran, skipped).
+/// (`exe sweep run-index MANIFEST I`); returns (ran, skipped). One local sweep per manifest at
+/// a time: a second is refused naming the first's pid (each run also locks its directory).
 pub fn run_local(exe: &Path, path: &Path, jobs: usize) -> Result<(usize, usize)> {
+    let _lock = WriterLock::file(
+        &path.with_extension("lock"),
+        &format!("sweep manifest {}", path.display()),
+    )?;
     let m = Manifest::read(path)?;
     let pending = m.pending();
     let skipped = m.runs.len() - pending.len();

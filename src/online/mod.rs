@@ -212,6 +212,11 @@ impl<E: Env> OnlineLoop<E> {
         &self.queries
     }
 
+    /// Feedback rounds run so far.
+    pub fn rounds(&self) -> &[FeedbackRound] {
+        &self.rounds
+    }
+
     /// Between training episodes: the state is whole in a checkpoint.
     pub fn at_episode_boundary(&self) -> bool {
         self.obs.is_none()
@@ -349,6 +354,29 @@ impl<E: Env> OnlineLoop<E> {
                 replay.len(),
                 p.step
             )));
+        }
+        // every labelled query names two segments of this buffer, each inside one episode
+        let len = self.cfg.segment_len;
+        let starts: std::collections::HashSet<usize> =
+            replay.segment_starts(len).into_iter().collect();
+        for (i, q) in p.queries.iter().enumerate() {
+            for start in [q.start_1, q.start_2] {
+                if !starts.contains(&start) {
+                    return Err(bad(format!(
+                        "query {i} names a segment of {len} steps at replay index {start}, which \
+                         is not inside one episode of the {} stored transitions",
+                        replay.len()
+                    )));
+                }
+            }
+            if !(0.0..=1.0).contains(&q.label) || q.round >= p.rounds.len() {
+                return Err(bad(format!(
+                    "query {i} has label {} (expected in [0, 1]) and round {} ({} rounds)",
+                    q.label,
+                    q.round,
+                    p.rounds.len()
+                )));
+            }
         }
         let mut rngs = [
             stream(self.seed, ENV_STREAM),

@@ -9,8 +9,11 @@
 
 use crate::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use crate::algos::methods::ipl_iql;
-use crate::core::{AgentInit, OfflineRL};
+use crate::core::nn::CheckpointReader;
+use crate::core::{AgentInit, Env, OfflineRL};
 use crate::data;
+use crate::envs::EvalTask;
+use crate::online::OnlineLoop;
 use std::path::{Path, PathBuf};
 
 /// What a target does with one input.
@@ -22,6 +25,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("pickle", pickle),
     ("checkpoint", checkpoint),
     ("run_config", run_config),
+    ("online_checkpoint", online_checkpoint),
     #[cfg(feature = "hdf5")]
     ("d4rl", d4rl),
     #[cfg(feature = "hdf5")]
@@ -117,6 +121,70 @@ pub fn fuzz_agent() -> Box<dyn OfflineRL> {
         seed: 0,
     };
     Box::new(ipl_iql(cfg, IqlConfig::default(), Some(0.5), init).expect("a valid config"))
+}
+
+/// An online run's checkpoint (the agent and the loop: replay buffer, labelled queries,
+/// feedback rounds, RNG positions, the round's sampler) restored into the small online IPL-SAC
+/// run of [`fuzz_online`]; when both load, the loop must go on stepping (updates, queries)
+/// with finite actions, or stop with an error.
+pub fn online_checkpoint(bytes: &[u8]) {
+    let (mut agent, mut run) = fuzz_online();
+    as_file(bytes, "safetensors", |path| {
+        let Ok(reader) = CheckpointReader::open(path) else {
+            return;
+        };
+        if agent.load(path).is_err() || run.restore(&reader).is_err() {
+            return;
+        }
+        for _ in 0..FUZZ_ONLINE_STEPS {
+            if run.finished() || run.step(agent.as_mut()).is_err() {
+                break;
+            }
+        }
+        if let Ok(a) = agent.act(&[0.0; 2], true) {
+            assert!(all_finite(&a));
+        }
+    });
+}
+
+/// Steps [`online_checkpoint`] makes after a restore: past the next feedback round of
+/// [`fuzz_online`]'s schedule from any checkpoint of it.
+const FUZZ_ONLINE_STEPS: usize = 40;
+
+/// The online run the `online_checkpoint` target restores into: the built-in online IPL-SAC
+/// preset shrunk (hidden layers of 8, a feedback round every 20 steps, 120 steps), with its
+/// agent; the corpus seed is its own checkpoint after 60 steps.
+pub fn fuzz_online() -> (Box<dyn OfflineRL + Send>, OnlineLoop<Box<dyn Env>>) {
+    let sets: Vec<String> = [
+        "method.learner.ipl.network.hidden=[8]",
+        "data.online.random_steps=20",
+        "data.online.feedback_every=20",
+        "data.online.queries_per_round=4",
+        "data.online.max_feedback=12",
+        "sampler.replay_batch=8",
+        "sampler.pref_batch=2",
+        "train.steps=120",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let preset = include_str!("../../configs/builtin/online/ipl_sac.toml");
+    let cfg = crate::experiment::config::parse(preset, &sets).expect("a valid preset");
+    let online = cfg.online(0).expect("an online preset");
+    let env = EvalTask::parse("builtin", None)
+        .and_then(|t| t.make(0))
+        .expect("the built-in task");
+    let dims = (env.obs_dim(), env.act_dim());
+    let agent = cfg
+        .method
+        .build(AgentInit {
+            obs_dim: dims.0,
+            act_dim: dims.1,
+            seed: 0,
+        })
+        .expect("a valid method");
+    let run = OnlineLoop::new(env, dims, &online, 0).expect("a valid schedule");
+    (agent, run)
 }
 
 /// A run configuration (`ipl train`'s TOML): parsed and validated; one that parses writes

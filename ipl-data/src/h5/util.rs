@@ -70,23 +70,130 @@ pub(crate) fn kind(group: &Group, name: &str) -> Option<LocationType> {
     group.loc_type_by_name(name).ok()
 }
 
+/// Why a link that exists in `group` cannot be followed, naming where it points: a soft link
+/// (to a path that is missing or loops back) or an external link (to a file or object that
+/// cannot be opened). `None` for a hard link or a link HDF5 cannot describe.
+fn unresolved_link(group: &Group, path: &Path, name: &str) -> Option<String> {
+    let info = group
+        .links(hdf5::IndexType::Name, hdf5::IterationOrder::Native)
+        .ok()?
+        .into_iter()
+        .find(|(n, _)| n == name)?
+        .1;
+    let value = link_value(group, name)?;
+    match info.link_type {
+        hdf5::LinkType::Hard => None,
+        hdf5::LinkType::Soft => {
+            let target = c_text(&value);
+            let own = join_path(group, name);
+            let why = if target.trim_start_matches('/') == own || target == name {
+                "it points to itself"
+            } else {
+                "its target is missing, or a chain of soft links loops"
+            };
+            Some(format!(
+                "a soft link to `{target}` that cannot be followed: {why}"
+            ))
+        }
+        hdf5::LinkType::External => {
+            let (file, object) = external_target(&value)?;
+            let beside = path.parent().unwrap_or(Path::new("")).join(&file);
+            let why = if beside.exists() || Path::new(&file).exists() {
+                format!("`{object}` cannot be opened in it")
+            } else {
+                "that file does not exist".to_string()
+            };
+            Some(format!(
+                "an external link to `{object}` in the file {file}: {why}"
+            ))
+        }
+    }
+}
+
+/// The path of member `name` of `group` inside the file, without the leading `/`.
+fn join_path(group: &Group, name: &str) -> String {
+    join(group.name().trim_start_matches('/'), name)
+}
+
+/// The text before the first NUL of `bytes`.
+fn c_text(bytes: &[u8]) -> String {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+/// The stored value of the soft or external link `name` (the target path; for an external
+/// link, its packed file and object names), at most 4 KiB of it.
+fn link_value(group: &Group, name: &str) -> Option<Vec<u8>> {
+    let cname = std::ffi::CString::new(name).ok()?;
+    let mut buf = vec![0u8; 4096];
+    // SAFETY: `group.id()` is an open group of this process, `cname` a NUL-terminated string,
+    // and H5Lget_val writes at most `buf.len()` bytes into `buf`; HDF5's global lock is held
+    // as for every call of the hdf5 crate.
+    let status = hdf5::sync::sync(|| unsafe {
+        hdf5_sys::h5l::H5Lget_val(
+            group.id(),
+            cname.as_ptr(),
+            buf.as_mut_ptr().cast(),
+            buf.len(),
+            hdf5_sys::h5p::H5P_DEFAULT,
+        )
+    });
+    (status >= 0).then_some(buf)
+}
+
+/// The file and object names of an external link's stored value.
+fn external_target(value: &[u8]) -> Option<(String, String)> {
+    let (mut flags, mut file, mut object) = (0u32, std::ptr::null(), std::ptr::null());
+    // SAFETY: `value` is the link value H5Lget_val returned (NUL-padded to its length);
+    // H5Lunpack_elink_val only reads it and points `file` and `object` into it.
+    let status = hdf5::sync::sync(|| unsafe {
+        hdf5_sys::h5l::H5Lunpack_elink_val(
+            value.as_ptr().cast(),
+            value.len(),
+            &mut flags,
+            &mut file,
+            &mut object,
+        )
+    });
+    if status < 0 || file.is_null() || object.is_null() {
+        return None;
+    }
+    // SAFETY: both point to NUL-terminated strings inside `value`, which outlives them here.
+    let text = |p| {
+        unsafe { std::ffi::CStr::from_ptr(p) }
+            .to_string_lossy()
+            .into_owned()
+    };
+    Some((text(file), text(object)))
+}
+
+/// The error for member `name` of `group` that is absent, or present as a link that cannot
+/// be followed; `what` is "dataset" or "group".
+fn missing(group: &Group, path: &Path, prefix: &str, name: &str, what: &str) -> IplError {
+    let field = join(prefix, name);
+    if group.link_exists(name) {
+        if let Some(why) = unresolved_link(group, path, name) {
+            return format_err(path, &field, format!("expected a {what}, found {why}"));
+        }
+    }
+    let found = members(group, path, prefix).unwrap_or_default();
+    let place = if prefix.is_empty() {
+        "the file".to_string()
+    } else {
+        format!("`{prefix}`")
+    };
+    format_err(
+        path,
+        &field,
+        format!("missing {what}; {place} holds {found:?}"),
+    )
+}
+
 /// Opens the dataset `name` in `group` (whose path in the file is `prefix`).
 pub(crate) fn dataset(group: &Group, path: &Path, prefix: &str, name: &str) -> Result<Dataset> {
     let field = join(prefix, name);
     match kind(group, name) {
-        None => {
-            let found = members(group, path, prefix).unwrap_or_default();
-            let place = if prefix.is_empty() {
-                "the file".to_string()
-            } else {
-                format!("`{prefix}`")
-            };
-            Err(format_err(
-                path,
-                &field,
-                format!("missing dataset; {place} holds {found:?}"),
-            ))
-        }
+        None => Err(missing(group, path, prefix, name, "dataset")),
         Some(LocationType::Dataset) => group
             .dataset(name)
             .map_err(|e| format_err(path, &field, format!("cannot open the dataset: {e}"))),
@@ -102,19 +209,7 @@ pub(crate) fn dataset(group: &Group, path: &Path, prefix: &str, name: &str) -> R
 pub(crate) fn group(parent: &Group, path: &Path, prefix: &str, name: &str) -> Result<Group> {
     let field = join(prefix, name);
     match kind(parent, name) {
-        None => {
-            let found = members(parent, path, prefix).unwrap_or_default();
-            let place = if prefix.is_empty() {
-                "the file".to_string()
-            } else {
-                format!("`{prefix}`")
-            };
-            Err(format_err(
-                path,
-                &field,
-                format!("missing group; {place} holds {found:?}"),
-            ))
-        }
+        None => Err(missing(parent, path, prefix, name, "group")),
         Some(LocationType::Group) => parent
             .group(name)
             .map_err(|e| format_err(path, &field, format!("cannot open the group: {e}"))),
