@@ -85,10 +85,13 @@ fn every_paper_preset_has_the_papers_parameter_count() {
     let mut checked = 0;
     for (path, cfg) in presets() {
         let Some(env) = data_env(&cfg) else { continue };
-        // The labels-only variants (D_o = D_p) have the networks of their full preset.
+        // The labels-only variants (D_o = D_p) and the ablations (no augmentation, λ = 0)
+        // have the networks of their full preset.
         let file = path.file_name().unwrap().to_str().unwrap();
         let file = &file
             .replace("_labels_only", "")
+            .replace("_no_aug", "")
+            .replace("_lambda0", "")
             .replace("ipl_xql", "ipl_iql");
         let (obs, act) = dims(env);
         let agent = cfg
@@ -107,9 +110,9 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         );
         checked += 1;
     }
-    // 12 D4RL (+ 2 labels-only, 2 IPL-XQL) + 12 robomimic (+ 2 IPL-XQL) + 40 MetaWorld + 20
-    // parameter-efficiency presets.
-    assert_eq!(checked, 90);
+    // 12 D4RL (+ 2 labels-only, 2 IPL-XQL, 3 labels-only ablations) + 12 robomimic (+ 2
+    // labels-only, 2 IPL-XQL) + 40 MetaWorld + 20 parameter-efficiency presets.
+    assert_eq!(checked, 95);
 }
 
 /// A field of the backend's table, as written in the config (`name`, `beta`, …).
@@ -181,6 +184,11 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
             path.display()
         );
         if let LearnerConfig::Ipl { ipl, .. } = &cfg.method.learner {
+            // The paper's λ = 0 ablation: no regulariser and no clipping (its bound is infinite).
+            if path.to_string_lossy().ends_with("_lambda0.toml") {
+                assert_eq!((ipl.lambda, ipl.target_clipping), (0.0, false));
+                continue;
+            }
             // Target clipping: on for locomotion and robomimic, off for MetaWorld, and never for
             // AWAC (the authors' AWAC does not clip; docs/algorithm.md D7, D11b).
             let want_clip = !awac && !env.starts_with("metaworld");
