@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 /// The lock file a run directory holds while a process trains into it.
 pub const LOCK_FILE: &str = "ipl.lock";
@@ -19,8 +20,8 @@ pub struct WriterLock {
 }
 
 impl WriterLock {
-    /// Locks `dir/ipl.lock` for a run (creating `dir`), or fails at once naming the directory
-    /// and the pid of the process that holds it.
+    /// Locks `dir/ipl.lock` for a run (creating `dir`), or fails within a second naming the
+    /// directory and the pid of the process that holds it.
     pub fn run_dir(dir: &Path) -> Result<Self> {
         ipl_core::fs::create_dir_all(dir)?;
         Self::file(
@@ -38,7 +39,7 @@ impl WriterLock {
             .truncate(false)
             .open(path)
             .with_context(|| format!("opening the lock file {}", path.display()))?;
-        match file.try_lock() {
+        match try_lock_briefly(&file) {
             Ok(()) => {}
             Err(TryLockError::WouldBlock) => {
                 let mut holder = String::new();
@@ -72,6 +73,25 @@ impl WriterLock {
     /// The lock file.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+/// How long a lock that is taken is retried before the holder is named.
+const RETRY_FOR: Duration = Duration::from_secs(1);
+
+/// `file.try_lock()`, retried for up to [`RETRY_FOR`]: a child process that another thread of
+/// this process is starting holds a copy of every open file until it runs its program (the
+/// lock file is opened close-on-exec), so a lock just released can look taken for that long.
+/// A real second writer holds it for its whole run.
+fn try_lock_briefly(file: &File) -> Result<(), TryLockError> {
+    let start = Instant::now();
+    loop {
+        match file.try_lock() {
+            Err(TryLockError::WouldBlock) if start.elapsed() < RETRY_FOR => {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            other => return other,
+        }
     }
 }
 
