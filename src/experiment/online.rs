@@ -55,9 +55,13 @@ pub(super) fn train_online(
     write_run_files(dir, &resolved)?;
 
     let (mut best, mut window) = (None, MetricsWindow::default());
+    // the checkpoint's run metadata (none on a fresh start, where the log check below passes)
+    let meta = match resuming {
+        true => checkpoint_meta(&last_path)?,
+        false => std::collections::HashMap::new(),
+    };
     if resuming {
         agent.load(&last_path)?;
-        let meta = checkpoint_meta(&last_path)?;
         best = meta.get("best_score").and_then(|s| s.parse().ok());
         window = MetricsWindow::read(&meta)?;
         let steps = meta
@@ -81,9 +85,7 @@ pub(super) fn train_online(
     // rows logged after the checkpoint are made again
     truncate_csv(&dir.join(METRICS_FILE), run.steps() + 1)?;
     truncate_csv(&dir.join(EVAL_FILE), run.steps() + 1)?;
-    if resuming {
-        check_rows(dir, &checkpoint_meta(&last_path)?, &last_path)?;
-    }
+    check_rows(dir, &meta, &last_path)?;
     let mut tb = EventWriter::create(&dir.join("tb"))?;
     let mut last_eval: Option<EvalRow> = None;
     let mut scored = Scored {

@@ -427,11 +427,16 @@ pub fn train_with(
     let mut start = 0u64;
     let mut best: Option<f64> = None;
     let mut window = MetricsWindow::default();
+    // the checkpoint's run metadata (none on a fresh start, where the log check below passes)
+    let ckpt_meta = match resuming {
+        true => checkpoint_meta(&last_path)?,
+        false => HashMap::new(),
+    };
     if resuming {
         agent.load(&last_path)?;
-        let meta = checkpoint_meta(&last_path)?;
         let get = |k: &str| {
-            meta.get(k)
+            ckpt_meta
+                .get(k)
                 .ok_or_else(|| anyhow!("{}: missing run.{k}", last_path.display()))
         };
         let updates = get("updates")?;
@@ -444,8 +449,8 @@ pub fn train_with(
         let st: SamplerState = serde_json::from_str(get("sampler")?)
             .with_context(|| format!("{}: run.sampler", last_path.display()))?;
         prep.sampler.restore(&st)?;
-        best = meta.get("best_score").and_then(|s| s.parse().ok());
-        window = MetricsWindow::read(&meta)?;
+        best = ckpt_meta.get("best_score").and_then(|s| s.parse().ok());
+        window = MetricsWindow::read(&ckpt_meta)?;
         if agent.steps() != start {
             bail!(
                 "{}: agent has {} updates, the run {start}",
@@ -458,9 +463,7 @@ pub fn train_with(
     }
     truncate_csv(&dir.join(METRICS_FILE), start)?;
     truncate_csv(&dir.join(EVAL_FILE), start)?;
-    if resuming {
-        check_rows(dir, &checkpoint_meta(&last_path)?, &last_path)?;
-    }
+    check_rows(dir, &ckpt_meta, &last_path)?;
     if start >= t.steps {
         return finish(dir, start, start >= t.steps, None, best);
     }
