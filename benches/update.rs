@@ -11,7 +11,6 @@ use ipl::core::nn::dfdx::prelude::*;
 use ipl::core::nn::{matmul_flops, t3, Cpu, GradTape, Mlp, OutputActivation, Rng, T3};
 use ipl::core::{evaluate, AgentInit};
 use ipl::data::{PreferenceDataset, Sampler, SamplerConfig, TransitionDataset};
-use ipl::envs::EvalTask;
 use ndarray::{Array1, Array2, Array3};
 use std::hint::black_box;
 use std::time::Duration;
@@ -133,7 +132,7 @@ fn evaluation(c: &mut Criterion) {
         names.push("hopper-v5");
     }
     for name in names {
-        let task = EvalTask::parse(name, None).expect("task");
+        let task = ipl::envs::parse_task(name, None).expect("task");
         let mut env = task.make(0).expect("env");
         let (o, a) = (env.obs_dim(), env.act_dim());
         let text = include_str!("../configs/builtin/ipl_iql.toml");

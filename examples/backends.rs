@@ -13,7 +13,7 @@ use ipl::algos::config::{
 };
 use ipl::algos::{BackendSpec, LearnerConfig, MethodConfig, Plugin};
 use ipl::builtin::{evaluate_agent, sampler, train, BuiltinData};
-use ipl::core::{AgentInit, BradleyTerry};
+use ipl::core::{AgentInit, BradleyTerry, L2};
 use ipl::data::SamplerConfig;
 use std::time::Instant;
 
@@ -51,9 +51,10 @@ fn main() -> Result<()> {
                 network,
                 ..IplConfig::default()
             },
-            chi2_replay_weight: Some(0.5),
-            preference: BradleyTerry.into(),
-            regularizer: None,
+            preference: Plugin::of(BradleyTerry),
+            regularizer: Plugin::of(L2 {
+                replay_weight: Some(0.5),
+            }),
         },
         LearnerConfig::Mr {
             td: td.clone(),
@@ -65,9 +66,9 @@ fn main() -> Result<()> {
         LearnerConfig::Oracle { td },
     ];
     let backends: [fn() -> Plugin<dyn BackendSpec>; 3] = [
-        || IqlConfig::default().into(),
-        || XqlConfig::default().into(),
-        || AwacConfig::default().into(),
+        || Plugin::of(IqlConfig::default()),
+        || Plugin::of(XqlConfig::default()),
+        || Plugin::of(AwacConfig::default()),
     ];
     let batches = SamplerConfig {
         pref_batch: 16,

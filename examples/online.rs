@@ -25,17 +25,16 @@
 //! every 2 000 steps and the final one; the paper's Table 2 statistic, docs/algorithm.md D9).
 
 use anyhow::{bail, Context, Result};
-use ipl::algos::config::{
-    IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
-};
+use ipl::algos::config::{IplConfig, NetworkConfig, RewardEnsembleConfig, SacConfig, TdConfig};
 use ipl::algos::{OracleReward, Sac, TwoPhase};
 use ipl::core::nn::ActorKind;
-use ipl::core::{AgentInit, OfflineRL};
+use ipl::core::{AgentInit, OfflineRL, L2};
+use ipl::data::SamplerConfig;
 use ipl::envs::{
     evaluate, expert_action, observed_goal, BoxSpace, EvalStats, PointReach, PointReachConfig,
 };
 use ipl::experiment::report::{aggregate, mean_std, Curve};
-use ipl::online::{ipl_sac, pebble, run_online, OnlineRun};
+use ipl::online::{ipl_sac, pebble, run_online, OnlineConfig, OnlineRun, OnlineSchedule};
 use rand::SeedableRng;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -57,8 +56,8 @@ struct Args {
     sac: SacConfig,
     lambda: f32,
     lr: f64,
-    /// Weight of D_o in IPL's χ² average (`None`: one average over all transitions).
-    chi2_replay_weight: Option<f32>,
+    /// IPL's regulariser (its D_o weight `None`: one average over all transitions).
+    regularizer: L2,
 }
 
 fn parse_args() -> Result<Args> {
@@ -66,19 +65,23 @@ fn parse_args() -> Result<Args> {
         seeds: vec![0, 1, 2, 3, 4],
         online: OnlineConfig {
             total_steps: 20_000,
-            random_steps: 1_000,
-            feedback_every: 1_000,
-            queries_per_round: 250,
-            max_feedback: 4_000,
-            segment_len: 10,
-            subsample: None,
-            uniform_rounds: 1,
-            candidate_multiplier: 10,
-            query_window: None,
-            updates_per_step: 1,
-            replay_batch: 256,
-            pref_batch: 32,
-            discount: 0.9,
+            schedule: OnlineSchedule {
+                random_steps: 1_000,
+                feedback_every: 1_000,
+                queries_per_round: 250,
+                max_feedback: 4_000,
+                segment_len: 10,
+                uniform_rounds: 1,
+                candidate_multiplier: 10,
+                query_window: None,
+                updates_per_step: 1,
+            },
+            sampler: SamplerConfig {
+                replay_batch: 256,
+                pref_batch: 32,
+                subsample: None,
+                discount: 0.9,
+            },
             eval_every: Some(2_000),
             eval_episodes: 50,
             eval_seed: 1_000_000,
@@ -89,7 +92,9 @@ fn parse_args() -> Result<Args> {
         sac: SacConfig::default(),
         lambda: 0.03,
         lr: 3e-4,
-        chi2_replay_weight: Some(0.0),
+        regularizer: L2 {
+            replay_weight: Some(0.0),
+        },
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -110,19 +115,21 @@ fn parse_args() -> Result<Args> {
                     .with_context(ctx)?
             }
             "--steps" => o.total_steps = value.parse().with_context(ctx)?,
-            "--random-steps" => o.random_steps = value.parse().with_context(ctx)?,
-            "--budget" => o.max_feedback = value.parse().with_context(ctx)?,
-            "--per-round" => o.queries_per_round = value.parse().with_context(ctx)?,
-            "--every" => o.feedback_every = value.parse().with_context(ctx)?,
-            "--segment" => o.segment_len = value.parse().with_context(ctx)?,
+            "--random-steps" => o.schedule.random_steps = value.parse().with_context(ctx)?,
+            "--budget" => o.schedule.max_feedback = value.parse().with_context(ctx)?,
+            "--per-round" => o.schedule.queries_per_round = value.parse().with_context(ctx)?,
+            "--every" => o.schedule.feedback_every = value.parse().with_context(ctx)?,
+            "--segment" => o.schedule.segment_len = value.parse().with_context(ctx)?,
             "--subsample" => {
-                o.subsample = Some(value.parse().with_context(ctx)?).filter(|s| *s > 0)
+                o.sampler.subsample = Some(value.parse().with_context(ctx)?).filter(|s| *s > 0)
             }
-            "--pref-batch" => o.pref_batch = value.parse().with_context(ctx)?,
-            "--updates-per-step" => o.updates_per_step = value.parse().with_context(ctx)?,
-            "--discount" => o.discount = value.parse().with_context(ctx)?,
+            "--pref-batch" => o.sampler.pref_batch = value.parse().with_context(ctx)?,
+            "--updates-per-step" => {
+                o.schedule.updates_per_step = value.parse().with_context(ctx)?
+            }
+            "--discount" => o.sampler.discount = value.parse().with_context(ctx)?,
             "--query-window" => {
-                o.query_window = match value.as_str() {
+                o.schedule.query_window = match value.as_str() {
                     "none" => None,
                     v => Some(v.parse().with_context(ctx)?),
                 }
@@ -132,7 +139,7 @@ fn parse_args() -> Result<Args> {
             "--lambda" => a.lambda = value.parse().with_context(ctx)?,
             "--lr" => a.lr = value.parse().with_context(ctx)?,
             "--chi2-replay-weight" => {
-                a.chi2_replay_weight = match value.as_str() {
+                a.regularizer.replay_weight = match value.as_str() {
                     "none" => None,
                     v => Some(v.parse().with_context(ctx)?),
                 }
@@ -291,7 +298,7 @@ fn main() -> Result<()> {
             let mut agent = ipl_sac(
                 cfg.clone(),
                 args.sac.clone(),
-                args.chi2_replay_weight,
+                args.regularizer,
                 AgentInit {
                     obs_dim,
                     act_dim,
@@ -349,17 +356,18 @@ fn main() -> Result<()> {
          hidden [{}, {}], γ {}, IPL λ {} (D_o weight {}), {} deterministic eval episodes\n",
         args.seeds,
         o.total_steps,
-        o.random_steps,
-        o.max_feedback,
-        o.queries_per_round,
-        o.feedback_every,
-        o.segment_len,
-        o.candidate_multiplier,
+        o.schedule.random_steps,
+        o.schedule.max_feedback,
+        o.schedule.queries_per_round,
+        o.schedule.feedback_every,
+        o.schedule.segment_len,
+        o.schedule.candidate_multiplier,
         args.hidden,
         args.hidden,
-        o.discount,
+        o.sampler.discount,
         args.lambda,
-        args.chi2_replay_weight
+        args.regularizer
+            .replay_weight
             .map_or("none: one average".to_string(), |w| w.to_string()),
         o.eval_episodes,
     );

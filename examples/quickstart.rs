@@ -84,8 +84,8 @@ fn run(
     train(agent, &mut s, args.steps, |step, m| {
         bar.inc(1);
         if step % 100 == 0 {
-            let loss = m.get("q_loss").copied().unwrap_or(f64::NAN);
-            bar.set_message(format!("q_loss {loss:.4}"));
+            let loss = m.get("preference_loss").copied().unwrap_or(f64::NAN);
+            bar.set_message(format!("preference_loss {loss:.4}"));
         }
     })?;
     let seconds = start.elapsed().as_secs_f64();
@@ -139,7 +139,9 @@ fn main() -> Result<()> {
             ..IplConfig::default()
         },
         iql.clone(),
-        Some(0.5),
+        ipl::core::L2 {
+            replay_weight: Some(0.5),
+        },
         init,
     )?;
     rows.push(run("IPL-IQL", &mut agent, &data, &args, &recipe.env)?);

@@ -212,9 +212,11 @@ fn a_second_update_on_the_same_batch_has_a_lower_critic_loss(method: &MethodConf
     let label = method.label();
     let mut agent = build(&method, 11);
     let batch = random_batch(&mut rand_chacha::ChaCha8Rng::seed_from_u64(12), 8, 6, 64);
-    // `q_loss` is the critic's loss on the batch before the update's step.
-    let first = agent.update(&batch).expect("update")["q_loss"];
-    let second = agent.update(&batch).expect("update")["q_loss"];
+    // The critic's loss on the batch before the update's step: IPL's preference loss, or TD.
+    let critic_loss =
+        |m: crate::core::Metrics| m.get("preference_loss").or(m.get("td_loss")).copied();
+    let first = critic_loss(agent.update(&batch).expect("update")).expect("a critic loss");
+    let second = critic_loss(agent.update(&batch).expect("update")).expect("a critic loss");
     assert!(
         second < first,
         "{label}: one small step did not lower the critic loss on its own batch ({first} → {second})"
@@ -383,8 +385,8 @@ fn preference_logits_score_pairs_without_training(method: &MethodConfig) {
 /// The loss a module's step descends, as the update reports it: the metrics whose sum it is.
 fn reported_loss(module: &str) -> Option<&'static [&'static str]> {
     match module {
-        // IPL: the preference loss plus λ·ψ(r); TD learners report no `chi2_loss`
-        "critic" => Some(&["q_loss", "chi2_loss"]),
+        // IPL: the preference loss plus λ·ψ(r); TD learners: the TD loss
+        "critic" => Some(&["preference_loss", "regularizer", "td_loss"]),
         "actor" => Some(&["actor_loss"]),
         "reward" => Some(&["reward_loss"]),
         m if m.ends_with(".value") => Some(&["value_loss"]),
@@ -510,7 +512,14 @@ pub fn steps_follow_the_gradient_of_their_reported_losses(method: &MethodConfig)
                 // objectives have their own gradient tests (ipl-core's nn tests: the weighted
                 // likelihood and the reparameterised loss against central differences).
                 let others = |m: &crate::core::Metrics| {
-                    ["q_loss", "chi2_loss", "value_loss", "reward"].map(|k| m.get(k).copied())
+                    [
+                        "preference_loss",
+                        "regularizer",
+                        "td_loss",
+                        "value_loss",
+                        "reward",
+                    ]
+                    .map(|k| m.get(k).copied())
                 };
                 if module == "actor" && others(&plus) != others(&metrics) {
                     reads_actor = true;

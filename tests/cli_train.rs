@@ -168,7 +168,9 @@ fn a_run_writes_config_git_logs_evals_and_checkpoints() {
         .unwrap();
     let tb_first = scalars.iter().find(|s| s.0 == "eval/return").unwrap().2;
     assert_eq!(tb_first, first_eval as f32);
-    assert!(scalars.iter().any(|s| s.0 == "train/q_loss" && s.1 == 9));
+    assert!(scalars
+        .iter()
+        .any(|s| s.0 == "train/preference_loss" && s.1 == 9));
     // The best checkpoint holds the best return.
     let best = run::checkpoint_meta(&out.join("best.safetensors")).unwrap();
     let max = eval
@@ -491,7 +493,12 @@ fn an_agent_built_in_code_gets_the_run_directory_machinery() {
             },
             ..IplConfig::default()
         };
-        let agent = ipl::algos::methods::ipl_iql(ipl, IqlConfig::default(), None, init)?;
+        let agent = ipl::algos::methods::ipl_iql(
+            ipl,
+            IqlConfig::default(),
+            ipl::core::L2::default(),
+            init,
+        )?;
         Ok(Box::new(agent) as Box<dyn ipl::core::OfflineRL + Send>)
     };
     let done = ipl::experiment::train_with(&cfg, &opts(&out), built).unwrap();
@@ -503,7 +510,7 @@ fn an_agent_built_in_code_gets_the_run_directory_machinery() {
         let agent = ipl::algos::methods::ipl_iql(
             IplConfig::default(),
             IqlConfig::default(),
-            None,
+            ipl::core::L2::default(),
             AgentInit {
                 obs_dim: 99,
                 ..init

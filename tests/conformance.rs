@@ -29,10 +29,10 @@ fn network(width: usize) -> NetworkConfig {
 /// Every learner × backend, small networks.
 fn methods(width: usize) -> Vec<MethodConfig> {
     let backends: [fn() -> Plugin<dyn BackendSpec>; 4] = [
-        || IqlConfig::default().into(),
-        || XqlConfig::default().into(),
-        || AwacConfig::default().into(),
-        || SacConfig::default().into(),
+        || Plugin::of(IqlConfig::default()),
+        || Plugin::of(XqlConfig::default()),
+        || Plugin::of(AwacConfig::default()),
+        || Plugin::of(SacConfig::default()),
     ];
     let td = TdConfig {
         network: network(width),
@@ -45,23 +45,20 @@ fn methods(width: usize) -> Vec<MethodConfig> {
                 network: network(width),
                 ..IplConfig::default()
             },
-            chi2_replay_weight: Some(0.5),
-            preference: BradleyTerry.into(),
-            regularizer: None,
+            preference: Plugin::of(BradleyTerry),
+            regularizer: Plugin::of(L2 {
+                replay_weight: Some(0.5),
+            }),
         },
         LearnerConfig::Ipl {
             ipl: IplConfig {
                 network: network(width),
                 ..IplConfig::default()
             },
-            chi2_replay_weight: None,
-            preference: PlackettLuce.into(),
-            regularizer: Some(
-                L2 {
-                    replay_weight: Some(0.5),
-                }
-                .into(),
-            ),
+            preference: Plugin::of(PlackettLuce),
+            regularizer: Plugin::of(L2 {
+                replay_weight: Some(0.5),
+            }),
         },
         LearnerConfig::Mr {
             td: td.clone(),

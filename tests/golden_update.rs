@@ -10,7 +10,9 @@ use ipl::algos::config::{
 };
 use ipl::algos::{LearnerConfig, MethodConfig};
 use ipl::core::nn::{ActorKind, CheckpointReader, CheckpointWriter};
-use ipl::core::{AgentInit, Batch, BradleyTerry, OfflineRL, PreferenceBatch, Transitions};
+use ipl::core::{
+    AgentInit, Batch, BradleyTerry, OfflineRL, Plugin, PreferenceBatch, Transitions, L2,
+};
 use ipl::testing::checkpoint_tensors;
 use ndarray::{Array1, Array2, Array3};
 use serde_json::Value;
@@ -106,18 +108,19 @@ fn learner(f: &Value, case: &str) -> Box<dyn OfflineRL + Send> {
             target_clipping: c["target_clipping"].as_bool().expect("a flag"),
             policy_replay_weight: Some(num(&c["policy_replay_weight"]) as f32),
         },
-        chi2_replay_weight: Some(num(&c["chi2_replay_weight"]) as f32),
-        preference: BradleyTerry.into(),
-        regularizer: None,
+        preference: Plugin::of(BradleyTerry),
+        regularizer: Plugin::of(L2 {
+            replay_weight: Some(num(&c["chi2_replay_weight"]) as f32),
+        }),
     };
     let method = match case {
         "ipl_iql" => MethodConfig {
             learner: ipl,
-            backend: iql.into(),
+            backend: Plugin::of(iql),
         },
         "ipl_xql" => MethodConfig {
             learner: ipl,
-            backend: xql.into(),
+            backend: Plugin::of(xql),
         },
         "mr_iql" => MethodConfig {
             learner: LearnerConfig::Mr {
@@ -131,7 +134,7 @@ fn learner(f: &Value, case: &str) -> Box<dyn OfflineRL + Send> {
                     ..RewardModelConfig::default()
                 },
             },
-            backend: iql.into(),
+            backend: Plugin::of(iql),
         },
         other => panic!("no case {other}"),
     };

@@ -6,7 +6,10 @@ use ipl::algos::flatten::{concat_rows, flatten};
 use ipl::algos::methods::{ipl_iql, mr_iql, IplIql};
 use ipl::core::nn::dfdx::shapes::HasShape;
 use ipl::core::nn::Mlp;
-use ipl::core::{AgentInit, Batch, IplError, OfflineRL, StepData, ValueUpdate};
+use ipl::core::{
+    AdvantageWeighted, AgentInit, Batch, IplError, Known, OfflineRL, PolicyExtraction, StepData,
+    ValueUpdate, L2,
+};
 use ipl::testing::random_batch_shaped;
 use rand::{Rng, SeedableRng};
 
@@ -25,7 +28,9 @@ fn ipl_with(hidden: Vec<usize>, obs: usize, act: usize, seed: u64) -> IplIql {
     ipl_iql(
         cfg,
         IqlConfig::default(),
-        Some(0.5),
+        ipl::core::L2 {
+            replay_weight: Some(0.5),
+        },
         AgentInit {
             obs_dim: obs,
             act_dim: act,
@@ -128,12 +133,12 @@ fn preference_loss_at_initialisation_on_ties_is_ln2() {
         .update(&batch(&mut rng, 5, 2, 8, 10, 32, Some(0.5)))
         .unwrap();
     assert!(
-        (m["q_loss"] - std::f64::consts::LN_2).abs() < 1e-4,
-        "q_loss {}",
-        m["q_loss"]
+        (m["preference_loss"] - std::f64::consts::LN_2).abs() < 1e-4,
+        "preference_loss {}",
+        m["preference_loss"]
     );
     assert!(
-        m["chi2_loss"].abs() < 1e-12,
+        m["regularizer"].abs() < 1e-12,
         "zero critics and V give zero implicit rewards"
     );
 }
@@ -188,9 +193,9 @@ fn preference_loss_at_initialisation_on_asymmetric_labels_is_the_hand_computed_o
     }
     let m = agent.update(&b).unwrap();
     assert!(
-        (m["q_loss"] - want).abs() < 1e-4 * want,
-        "q_loss {} vs {want}",
-        m["q_loss"]
+        (m["preference_loss"] - want).abs() < 1e-4 * want,
+        "preference_loss {} vs {want}",
+        m["preference_loss"]
     );
     assert!(
         (flipped - want).abs() > 0.1,
@@ -251,7 +256,6 @@ fn one_update_moves_what_it_should_and_nothing_else() {
         discount: &flat.discount,
         layout: flat.layout,
         q_target: &q_target,
-        q_online: None,
     };
     let mut rng2 = old.rng.clone();
     iql.update_value(&step, &old.nets(), &mut rng2).unwrap();
@@ -383,7 +387,7 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
         lambda: -0.1,
         ..IplConfig::default()
     };
-    let err = ipl_iql(bad_lambda, IqlConfig::default(), None, SMALL)
+    let err = ipl_iql(bad_lambda, IqlConfig::default(), L2::default(), SMALL)
         .unwrap_err()
         .to_string();
     assert!(err.contains("ipl.lambda"), "{err}");
@@ -392,7 +396,7 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
             expectile: tau,
             ..IqlConfig::default()
         };
-        let err = ipl_iql(IplConfig::default(), iql, None, SMALL)
+        let err = ipl_iql(IplConfig::default(), iql, L2::default(), SMALL)
             .unwrap_err()
             .to_string();
         assert!(err.contains("iql.expectile"), "{err}");
@@ -402,20 +406,28 @@ fn invalid_hyper_parameters_are_rejected_before_training() {
         target_clipping: true,
         ..IplConfig::default()
     };
-    assert!(ipl_iql(clip_without_lambda, IqlConfig::default(), None, SMALL).is_err());
+    assert!(ipl_iql(
+        clip_without_lambda,
+        IqlConfig::default(),
+        L2::default(),
+        SMALL
+    )
+    .is_err());
     let no_layers = IplConfig {
         network: net(vec![]),
         ..IplConfig::default()
     };
-    assert!(ipl_iql(no_layers, IqlConfig::default(), None, SMALL)
-        .unwrap_err()
-        .to_string()
-        .contains("network.hidden"));
+    assert!(
+        ipl_iql(no_layers, IqlConfig::default(), L2::default(), SMALL)
+            .unwrap_err()
+            .to_string()
+            .contains("network.hidden")
+    );
     let bad_weight = IplConfig {
         policy_replay_weight: Some(1.5),
         ..IplConfig::default()
     };
-    assert!(ipl_iql(bad_weight, IqlConfig::default(), None, SMALL).is_err());
+    assert!(ipl_iql(bad_weight, IqlConfig::default(), L2::default(), SMALL).is_err());
     let unknown = serde_json::from_str::<IplConfig>(r#"{"lambda": 0.5, "lamda": 1.0}"#);
     assert!(unknown.unwrap_err().to_string().contains("lamda"));
 }
@@ -456,22 +468,28 @@ impl ValueUpdate for AdvantageSpy {
             .collect())
     }
 
+    fn policy(&mut self) -> PolicyExtraction<'_> {
+        PolicyExtraction::WeightedLikelihood(self)
+    }
+}
+
+impl AdvantageWeighted for AdvantageSpy {
     fn advantage(
         &mut self,
         step: &StepData<'_>,
         _: &ipl::core::Nets<'_>,
-        _: Option<&[f32]>,
+        known: Known<'_>,
         _: &mut ipl::core::nn::Rng,
     ) -> ipl::core::Result<Vec<f32>> {
         self.seen = Some(Seen {
             obs: step.obs.to_vec(),
             action: step.action.to_vec(),
-            q_online: step.q_online.map(<[f32]>::to_vec),
+            q_online: known.q.map(<[f32]>::to_vec),
         });
         Ok(vec![0.0; step.len()])
     }
 
-    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+    fn weights(&self, advantages: &[f32]) -> Vec<f32> {
         vec![1.0; advantages.len()]
     }
 }

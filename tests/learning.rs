@@ -49,7 +49,9 @@ fn ipl_learns_point_reach_from_preferences() {
         let mut agent = ipl_iql(
             ipl_cfg.clone(),
             IqlConfig::default(),
-            Some(0.5),
+            ipl::core::L2 {
+                replay_weight: Some(0.5),
+            },
             AgentInit {
                 obs_dim: o,
                 act_dim: a,

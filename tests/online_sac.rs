@@ -4,14 +4,17 @@
 //! beats random actions. (The reparameterised loss's gradient is checked against finite
 //! differences in `ipl-core`'s nn tests.)
 
-use ipl::algos::config::{
-    IplConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig, SacConfig, TdConfig,
-};
+use ipl::algos::config::{IplConfig, NetworkConfig, RewardEnsembleConfig, SacConfig, TdConfig};
 use ipl::algos::{ActorCritic, Sac};
 use ipl::core::nn::{ActorKind, Rng, LOG_STD_MAX, LOG_STD_MIN};
-use ipl::core::{AgentInit, Layout, OfflineRL, PolicyObjective, StepData, ValueUpdate};
+use ipl::core::{
+    AgentInit, Layout, OfflineRL, PolicyExtraction, Reparameterized, StepData, ValueUpdate,
+};
+use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
-use ipl::online::{ipl_sac, pebble, run_online, IplSac, OnlineRun, Pebble, QueryMode};
+use ipl::online::{
+    ipl_sac, pebble, run_online, IplSac, OnlineConfig, OnlineRun, OnlineSchedule, Pebble, QueryMode,
+};
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
 
@@ -78,7 +81,6 @@ fn sac_soft_value_target_matches_hand_computation() {
             ..Layout::default()
         },
         q_target: &zeros,
-        q_online: None,
     };
     // σ = e^0.5 ≈ 1.65: samples spread over most of (−1, 1), the tanh correction matters
     let (ac, sigma) = hand_nets(0.5);
@@ -115,77 +117,16 @@ fn sac_soft_value_target_matches_hand_computation() {
                 v[i]
             );
         }
-        assert_eq!(
-            sac.policy_objective(),
-            PolicyObjective::Reparameterized {
-                alpha: sac.alpha(),
-                min_over_critics: false,
+        // SAC extracts its policy by the reparameterised objective at its own α, with the
+        // critics' mean (PEBBLE's min is `use_min_actor`)
+        let alpha = sac.alpha();
+        match sac.policy() {
+            PolicyExtraction::Reparameterized(p) => {
+                assert_eq!((p.alpha(), p.min_over_critics()), (alpha, false));
             }
-        );
-    }
-}
-
-#[test]
-fn sac_advantage_is_q_minus_the_soft_value_at_a_policy_sample() {
-    let (mut ac, sigma) = hand_nets(0.5);
-    ac.critic = ac.target_critic.clone();
-    let (obs, action) = ([0.4f32, -1.2, 2.0], [0.1f32, -0.6, 0.9]);
-    let zeros = [0.0f32; 3];
-    let step = StepData {
-        obs: &obs,
-        action: &action,
-        next_obs: &zeros,
-        discount: &[0.99; 3],
-        layout: Layout {
-            replay: 3,
-            ..Layout::default()
-        },
-        q_target: &zeros,
-        q_online: None,
-    };
-    let cfg = SacConfig {
-        init_alpha: 0.2,
-        ..SacConfig::default()
-    };
-    let mut sac = Sac::new(cfg, 1, 3e-4).unwrap();
-    let mean_q = |s: f32, a: f32| 0.5 * (q_hand(0, s, a) + q_hand(1, s, a)) as f64;
-    let given = [10.0f32, 20.0, 30.0];
-    // Q(s, a) from the critics, then the one the learner passes in
-    for q_online in [None, Some(&given[..])] {
-        let mut rng = Rng::seed_from_u64(5);
-        let mut hand_rng = rng.clone();
-        let step = StepData { q_online, ..step };
-        let adv = sac.advantage(&step, &ac.nets(), None, &mut rng).unwrap();
-        assert_eq!(adv.len(), 3);
-        for (i, s) in obs.iter().enumerate() {
-            let eps: f32 = hand_rng.sample(StandardNormal);
-            let u = 0.3 + sigma * eps;
-            let v = mean_q(*s, u.tanh()) - 0.2 * log_pi_hand(eps, sigma, u);
-            let q = q_online.map_or(mean_q(*s, action[i]), |q| q[i] as f64);
-            assert!(
-                (adv[i] as f64 - (q - v)).abs() < 1e-4,
-                "row {i}: {} vs {}",
-                adv[i],
-                q - v
-            );
+            PolicyExtraction::WeightedLikelihood(_) => panic!("SAC extracts by reparameterisation"),
         }
     }
-    let empty = StepData {
-        obs: &[],
-        action: &[],
-        next_obs: &[],
-        discount: &[],
-        layout: Layout::default(),
-        q_target: &[],
-        q_online: None,
-    };
-    let mut rng = Rng::seed_from_u64(5);
-    assert!(sac
-        .advantage(&empty, &ac.nets(), None, &mut rng)
-        .unwrap()
-        .is_empty());
-    // SAC's weighted-likelihood fallback is behaviour cloning
-    assert_eq!(sac.policy_weights(&[-3.0, 0.0, 2.0]), vec![1.0; 3]);
 }
 
 #[test]
@@ -319,7 +260,9 @@ fn ipl_agent(seed: u64) -> IplSac {
     ipl_sac(
         cfg,
         SacConfig::default(),
-        Some(0.5),
+        ipl::core::L2 {
+            replay_weight: Some(0.5),
+        },
         AgentInit {
             obs_dim: OBS_DIM,
             act_dim: ACT_DIM,
@@ -354,19 +297,23 @@ fn pebble_agent(seed: u64) -> Pebble {
 fn schedule_config() -> OnlineConfig {
     OnlineConfig {
         total_steps: 600,
-        random_steps: 100,
-        feedback_every: 100,
-        queries_per_round: 7,
-        max_feedback: 30,
-        segment_len: 10,
-        subsample: Some(6),
-        uniform_rounds: 2,
-        candidate_multiplier: 4,
-        query_window: None,
-        updates_per_step: 1,
-        replay_batch: 32,
-        pref_batch: 4,
-        discount: 0.99,
+        schedule: OnlineSchedule {
+            random_steps: 100,
+            feedback_every: 100,
+            queries_per_round: 7,
+            max_feedback: 30,
+            segment_len: 10,
+            uniform_rounds: 2,
+            candidate_multiplier: 4,
+            query_window: None,
+            updates_per_step: 1,
+        },
+        sampler: SamplerConfig {
+            replay_batch: 32,
+            pref_batch: 4,
+            subsample: Some(6),
+            discount: 0.99,
+        },
         eval_every: Some(300),
         eval_episodes: 3,
         eval_seed: 1_000_000,
@@ -378,7 +325,7 @@ fn env() -> PointReach {
 }
 
 fn short_run<A: OfflineRL>(mut agent: A, seed: u64, cfg: OnlineConfig) -> (OnlineRun, A) {
-    let budget = cfg.max_feedback;
+    let budget = cfg.schedule.max_feedback;
     let mut seen_steps = 0;
     let run = run_online(&mut agent, &env(), &cfg, seed, |p| {
         seen_steps += 1;
@@ -411,7 +358,7 @@ fn check_schedule(run: &OnlineRun, cfg: &OnlineConfig) {
                 assert!(r.min_selected_score.is_none());
             }
             QueryMode::Disagreement => {
-                assert_eq!(r.candidates, r.queries * cfg.candidate_multiplier);
+                assert_eq!(r.candidates, r.queries * cfg.schedule.candidate_multiplier);
                 let (lo, hi) = (r.min_selected_score.unwrap(), r.max_rejected_score.unwrap());
                 assert!(
                     lo >= hi,
@@ -431,7 +378,7 @@ fn check_schedule(run: &OnlineRun, cfg: &OnlineConfig) {
     );
     assert_eq!(
         run.updates,
-        (cfg.total_steps - cfg.random_steps) * cfg.updates_per_step as u64
+        (cfg.total_steps - cfg.schedule.random_steps) * cfg.schedule.updates_per_step as u64
     );
     assert_eq!(run.evals.iter().map(|e| e.0).collect::<Vec<_>>(), vec![300]);
 }
@@ -470,10 +417,12 @@ fn ipl_sac_query_schedule_budget_and_teacher_labels() {
     let cfg = schedule_config();
     let (run, _) = short_run(ipl_agent(1), 1, cfg.clone());
     check_schedule(&run, &cfg);
-    check_labels(&run, cfg.segment_len);
+    check_labels(&run, cfg.schedule.segment_len);
     // IPL's rounds report nothing of their own; the learner reports its temperature
     assert!(run.rounds.iter().all(|r| r.metrics.is_empty()));
-    assert!(run.last_metrics.contains_key("alpha") && run.last_metrics.contains_key("q_loss"));
+    assert!(
+        run.last_metrics.contains_key("alpha") && run.last_metrics.contains_key("preference_loss")
+    );
 }
 
 #[test]
@@ -481,7 +430,7 @@ fn pebble_query_schedule_budget_teacher_labels_and_reward_training() {
     let cfg = schedule_config();
     let (run, agent) = short_run(pebble_agent(2), 2, cfg.clone());
     check_schedule(&run, &cfg);
-    check_labels(&run, cfg.segment_len);
+    check_labels(&run, cfg.schedule.segment_len);
     for r in &run.rounds {
         let epochs = r.metrics["reward_epochs"];
         assert!((1.0..=5.0).contains(&epochs), "reward epochs {epochs}");
@@ -497,18 +446,16 @@ fn pebble_query_schedule_budget_teacher_labels_and_reward_training() {
 #[test]
 fn a_query_window_keeps_candidates_among_the_newest_transitions() {
     // rounds at steps 100..500 (= replay length then); a window of 60 is 6 segments of 10
-    let cfg = OnlineConfig {
-        query_window: Some(60),
-        ..schedule_config()
-    };
+    let mut cfg = schedule_config();
+    cfg.schedule.query_window = Some(60);
     let (run, _) = short_run(ipl_agent(3), 3, cfg.clone());
     check_schedule(&run, &cfg);
-    check_labels(&run, cfg.segment_len);
+    check_labels(&run, cfg.schedule.segment_len);
     for q in &run.queries {
         let newest = run.rounds[q.round].step as usize;
         for s in [q.start_1, q.start_2] {
             assert!(
-                s >= newest - 60 && s + cfg.segment_len <= newest,
+                s >= newest - 60 && s + cfg.schedule.segment_len <= newest,
                 "round {} at step {newest} queried a segment at {s}",
                 q.round
             );
@@ -524,17 +471,15 @@ fn a_query_window_keeps_candidates_among_the_newest_transitions() {
 
 #[test]
 fn several_updates_per_step_keep_the_schedule_and_change_the_run() {
-    let cfg = OnlineConfig {
-        updates_per_step: 3,
-        ..schedule_config()
-    };
+    let mut cfg = schedule_config();
+    cfg.schedule.updates_per_step = 3;
     let (run, _) = short_run(ipl_agent(6), 6, cfg.clone());
     // the query schedule, the labels and the update count (3 per step) hold
     check_schedule(&run, &cfg);
-    check_labels(&run, cfg.segment_len);
+    check_labels(&run, cfg.schedule.segment_len);
     // the environment is the same but the policy has been trained harder: its actions differ
     let (one, _) = short_run(ipl_agent(6), 6, schedule_config());
-    let random_phase = cfg.random_steps as usize * ACT_DIM;
+    let random_phase = cfg.schedule.random_steps as usize * ACT_DIM;
     assert_eq!(
         run.replay.actions()[..random_phase],
         one.replay.actions()[..random_phase],
@@ -575,19 +520,23 @@ fn online_runs_are_deterministic_from_the_seed() {
 fn online_ipl_sac_beats_random_actions_on_point_reach() {
     let cfg = OnlineConfig {
         total_steps: 6_000,
-        random_steps: 1_000,
-        feedback_every: 1_000,
-        queries_per_round: 25,
-        max_feedback: 125,
-        segment_len: 25,
-        subsample: Some(13),
-        uniform_rounds: 1,
-        candidate_multiplier: 10,
-        query_window: None,
-        updates_per_step: 1,
-        replay_batch: 128,
-        pref_batch: 8,
-        discount: 0.99,
+        schedule: OnlineSchedule {
+            random_steps: 1_000,
+            feedback_every: 1_000,
+            queries_per_round: 25,
+            max_feedback: 125,
+            segment_len: 25,
+            uniform_rounds: 1,
+            candidate_multiplier: 10,
+            query_window: None,
+            updates_per_step: 1,
+        },
+        sampler: SamplerConfig {
+            replay_batch: 128,
+            pref_batch: 8,
+            subsample: Some(13),
+            discount: 0.99,
+        },
         eval_every: None,
         eval_episodes: 30,
         eval_seed: 1_000_000,
@@ -625,36 +574,20 @@ fn online_ipl_sac_beats_random_actions_on_point_reach() {
 fn online_config_rejects_bad_values() {
     let ok = schedule_config();
     ok.validate().unwrap();
-    let bad = [
-        OnlineConfig {
-            random_steps: 5,
-            ..ok.clone()
-        },
-        OnlineConfig {
-            total_steps: 100,
-            ..ok.clone()
-        },
-        OnlineConfig {
-            subsample: Some(11),
-            ..ok.clone()
-        },
-        OnlineConfig {
-            max_feedback: 0,
-            ..ok.clone()
-        },
-        OnlineConfig {
-            discount: 1.5,
-            ..ok.clone()
-        },
-        OnlineConfig {
-            query_window: Some(9),
-            ..ok.clone()
-        },
-        OnlineConfig {
-            updates_per_step: 0,
-            ..ok.clone()
-        },
+    let edits: [fn(&mut OnlineConfig); 7] = [
+        |c| c.schedule.random_steps = 5,
+        |c| c.total_steps = 100,
+        |c| c.sampler.subsample = Some(11),
+        |c| c.schedule.max_feedback = 0,
+        |c| c.sampler.discount = 1.5,
+        |c| c.schedule.query_window = Some(9),
+        |c| c.schedule.updates_per_step = 0,
     ];
+    let bad = edits.map(|edit| {
+        let mut c = ok.clone();
+        edit(&mut c);
+        c
+    });
     for cfg in bad {
         assert!(cfg.validate().is_err(), "{cfg:?} was accepted");
         let mut agent = ipl_agent(0);
@@ -780,7 +713,7 @@ fn a_learner_refuses_an_actor_its_backend_cannot_train() {
         network: tanh_mean.clone(),
         ..IplConfig::default()
     };
-    let err = ipl_sac(cfg, SacConfig::default(), None, init)
+    let err = ipl_sac(cfg, SacConfig::default(), ipl::core::L2::default(), init)
         .map(|_| ())
         .unwrap_err()
         .to_string();
@@ -803,11 +736,15 @@ fn a_learner_refuses_an_actor_its_backend_cannot_train() {
         network: small_net(2),
         ..IplConfig::default()
     };
-    let err =
-        ipl::algos::methods::ipl_iql(cfg, ipl::algos::config::IqlConfig::default(), None, init)
-            .map(|_| ())
-            .unwrap_err()
-            .to_string();
+    let err = ipl::algos::methods::ipl_iql(
+        cfg,
+        ipl::algos::config::IqlConfig::default(),
+        ipl::core::L2::default(),
+        init,
+    )
+    .map(|_| ())
+    .unwrap_err()
+    .to_string();
     assert!(
         err.contains("network.actor") && err.contains("\"tanh_mean\""),
         "{err}"

@@ -216,7 +216,7 @@ fn online_metaworld_presets_follow_the_papers_online_setting() {
         let DataConfig::Online { env, .. } = &cfg.data else {
             continue;
         };
-        if !env.starts_with("metaworld/") {
+        if !env.as_deref().is_some_and(|e| e.starts_with("metaworld/")) {
             continue;
         }
         // docs/algorithm.md §7.3: feedback every 5,000 steps, 20,000 queries in all
@@ -225,19 +225,28 @@ fn online_metaworld_presets_follow_the_papers_online_setting() {
         assert_eq!(
             (
                 o.total_steps,
-                o.random_steps,
-                o.feedback_every,
-                o.max_feedback
+                o.schedule.random_steps,
+                o.schedule.feedback_every,
+                o.schedule.max_feedback
             ),
             (1_000_000, 10_000, 5_000, 20_000),
             "{p}"
         );
         assert_eq!(
-            (o.segment_len, o.subsample, o.replay_batch, o.pref_batch),
+            (
+                o.schedule.segment_len,
+                o.sampler.subsample,
+                o.sampler.replay_batch,
+                o.sampler.pref_batch
+            ),
             (25, Some(13), 256, 32),
             "{p}"
         );
-        assert_eq!((o.discount, o.updates_per_step), (0.99, 1), "{p}");
+        assert_eq!(
+            (o.sampler.discount, o.schedule.updates_per_step),
+            (0.99, 1),
+            "{p}"
+        );
         assert_eq!(
             (cfg.train.eval_every, cfg.train.eval_episodes),
             (10_000, 25),

@@ -117,7 +117,7 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
             .update_rankings(&ranking, Some(&transitions))
             .unwrap();
         assert!(
-            (mp["q_loss"] - mr["q_loss"]).abs() < 1e-5,
+            (mp["preference_loss"] - mr["preference_loss"]).abs() < 1e-5,
             "step {step}: {mp:?} vs {mr:?}"
         );
     }
@@ -140,7 +140,7 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
         .update_rankings(&ranking, Some(&transitions))
         .unwrap();
     let mf = other.update_rankings(&flipped, Some(&transitions)).unwrap();
-    assert!((mf["q_loss"] - first["q_loss"]).abs() > 1e-4);
+    assert!((mf["preference_loss"] - first["preference_loss"]).abs() > 1e-4);
     // replay rows wider than the segments are a shape error, not a panic or a silent mix
     let mut wide = transitions.clone();
     wide.obs = Array2::zeros((replay, obs + 1));
@@ -313,7 +313,7 @@ fn plackett_luce_is_selectable_in_a_config_and_equals_bradley_terry_on_hard_labe
     for _ in 0..3 {
         let (ma, mb) = (a.update(&batch).unwrap(), b.update(&batch).unwrap());
         assert!(
-            (ma["q_loss"] - mb["q_loss"]).abs() < 1e-5,
+            (ma["preference_loss"] - mb["preference_loss"]).abs() < 1e-5,
             "{ma:?} vs {mb:?}"
         );
     }

@@ -4,10 +4,12 @@
 use crate::config::NetworkConfig;
 use dfdx::prelude::*;
 use ipl_core::nn::{
-    backend_err, polyak, Actor, ActorKind, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape,
-    Mlp, OutputActivation, Rng, T2,
+    backend_err, polyak, Actor, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp,
+    OutputActivation, Rng, T2,
 };
-use ipl_core::{reduce_ensemble, IplError, Nets, PolicyObjective, Reduction, Result};
+use ipl_core::{
+    reduce_ensemble, IplError, Known, Metrics, Nets, PolicyExtraction, Reduction, Result, StepData,
+};
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
 
@@ -78,15 +80,11 @@ impl ActorCritic {
         })
     }
 
-    /// Refuses a backend whose policy objective the actor cannot serve: SAC's reparameterised
+    /// Refuses a backend whose policy extraction the actor cannot serve: SAC's reparameterised
     /// objective needs the squashed actor, weighted likelihood the tanh-mean one
     /// (docs/algorithm.md §3.4). Learners call it once, at construction.
-    pub fn check_objective(&self, objective: &PolicyObjective, backend: &str) -> Result<()> {
-        let want = match objective {
-            PolicyObjective::WeightedLikelihood => ActorKind::TanhMean,
-            PolicyObjective::Reparameterized { .. } => ActorKind::Squashed,
-        };
-        let got = self.actor.kind();
+    pub fn check_policy(&self, policy: &PolicyExtraction<'_>, backend: &str) -> Result<()> {
+        let (want, got) = (policy.actor_kind(), self.actor.kind());
         if got == want {
             return Ok(());
         }
@@ -94,10 +92,7 @@ impl ActorCritic {
             "network.actor",
             format!(
                 "backend \"{backend}\" extracts its policy by {} and needs actor = \"{}\", got \"{}\"",
-                match objective {
-                    PolicyObjective::WeightedLikelihood => "weighted likelihood",
-                    PolicyObjective::Reparameterized { .. } => "the reparameterised objective",
-                },
+                policy.describe(),
                 want.name(),
                 got.name()
             ),
@@ -171,8 +166,39 @@ impl ActorCritic {
         Ok(value)
     }
 
+    /// The actor step of every learner: extracts the policy from the critics by the backend's
+    /// `policy` on the transitions `step` (data actions `action`), each row weighted by
+    /// `rows`. Weighted likelihood asks the backend for advantages (with the estimates in
+    /// `known`) and weights; the reparameterised objective samples from the squashed actor and
+    /// then lets the backend adapt its temperature. Returns the loss and the backend's metrics.
+    pub fn policy_step(
+        &mut self,
+        policy: PolicyExtraction<'_>,
+        step: &StepData<'_>,
+        known: Known<'_>,
+        rows: RowWeights<'_>,
+    ) -> Result<(f64, Metrics)> {
+        match policy {
+            PolicyExtraction::WeightedLikelihood(backend) => {
+                let adv = {
+                    let (nets, rng) = self.nets_rng();
+                    backend.advantage(step, &nets, known, rng)?
+                };
+                let coeffs = rows.scale(&backend.weights(&adv));
+                let loss = self.actor_step(step.obs, step.action, coeffs)?;
+                Ok((loss, Metrics::new()))
+            }
+            PolicyExtraction::Reparameterized(backend) => {
+                let coeffs = rows.scale(&vec![1.0; step.len()]);
+                let (alpha, min) = (backend.alpha(), backend.min_over_critics());
+                let (loss, log_prob) = self.reparameterized_step(step.obs, &coeffs, alpha, min)?;
+                Ok((loss, backend.update_temperature(&log_prob)?))
+            }
+        }
+    }
+
     /// One Adam step of the actor on `Σ_i c_i·(−log π(a_i|s_i))`; returns the loss.
-    pub fn actor_step(&mut self, obs: &[f32], action: &[f32], coeffs: Vec<f32>) -> Result<f64> {
+    fn actor_step(&mut self, obs: &[f32], action: &[f32], coeffs: Vec<f32>) -> Result<f64> {
         let loss = self.actor.weighted_nll_dropout(
             &self.dev,
             obs,
@@ -274,5 +300,26 @@ impl ActorCritic {
         self.rng = r.rng("rng")?;
         self.steps = r.meta_parse("steps")?;
         Ok(())
+    }
+}
+
+/// How the actor step weighs its rows, on top of the backend's weights.
+#[derive(Debug, Clone, Copy)]
+pub enum RowWeights<'a> {
+    /// The plain mean over `n` rows: coefficient `w_i / n`.
+    Mean(usize),
+    /// Given per-row weights `u_i` (D_p and D_o weighted apart): coefficient `w_i · u_i`.
+    Given(&'a [f32]),
+}
+
+impl RowWeights<'_> {
+    /// The coefficients `c_i` for backend weights `w` (all ones for the reparameterised
+    /// objective). Division and multiplication are kept apart, as each learner computed them,
+    /// so the coefficients are bit for bit what they were.
+    fn scale(&self, w: &[f32]) -> Vec<f32> {
+        match self {
+            Self::Mean(n) => w.iter().map(|w| w / *n as f32).collect(),
+            Self::Given(u) => w.iter().zip(*u).map(|(w, u)| w * u).collect(),
+        }
     }
 }

@@ -6,8 +6,11 @@
 use crate::config::AwacConfig;
 use crate::flatten::concat_rows;
 use ipl_core::losses::awr_weights;
-use ipl_core::nn::{CheckpointReader, CheckpointWriter, Mlp, Rng};
-use ipl_core::{reduce_ensemble, Nets, Reduction, Result, StepData, ValueStep, ValueUpdate};
+use ipl_core::nn::{Mlp, Rng};
+use ipl_core::{
+    reduce_ensemble, AdvantageWeighted, Known, Nets, PolicyExtraction, Reduction, Result, StepData,
+    ValueUpdate,
+};
 
 /// AWAC: policy evaluation with `V(s) = Q(s, a ~ π(s))`, advantage-weighted policy improvement.
 #[derive(Debug, Clone)]
@@ -35,19 +38,6 @@ impl ValueUpdate for Awac {
         "awac"
     }
 
-    fn num_params(&self) -> usize {
-        0
-    }
-
-    fn update_value(
-        &mut self,
-        _step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        _rng: &mut Rng,
-    ) -> Result<ValueStep> {
-        Ok(ValueStep::default())
-    }
-
     fn target_value(
         &mut self,
         step: &StepData<'_>,
@@ -62,17 +52,24 @@ impl ValueUpdate for Awac {
         reduce(nets.target_critic, nets, &sa, n, self.cfg.use_min_target)
     }
 
+    fn policy(&mut self) -> PolicyExtraction<'_> {
+        PolicyExtraction::WeightedLikelihood(self)
+    }
+}
+
+impl AdvantageWeighted for Awac {
+    /// `mean_e Q_e(s, a) − mean_e Q_e(s, a_π)` at one sample `a_π ~ π(s)`.
     fn advantage(
         &mut self,
         step: &StepData<'_>,
         nets: &Nets<'_>,
-        _v_before: Option<&[f32]>,
+        known: Known<'_>,
         rng: &mut Rng,
     ) -> Result<Vec<f32>> {
         let n = step.len();
         let (obs_dim, act_dim) = (step.obs.len() / n, nets.actor.act_dim());
         // Q(s, a) with the critics before their step when the learner kept it (docs/algorithm.md §9 Q5)
-        let q_data = match step.q_online {
+        let q_data = match known.q {
             Some(q) => q.to_vec(),
             None => reduce(
                 nets.critic,
@@ -93,14 +90,8 @@ impl ValueUpdate for Awac {
         Ok(q_data.iter().zip(&q_pi).map(|(a, b)| a - b).collect())
     }
 
-    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+    fn weights(&self, advantages: &[f32]) -> Vec<f32> {
         awr_weights(advantages, self.cfg.beta, self.cfg.clip_score)
-    }
-
-    fn save(&self, _prefix: &str, _w: &mut CheckpointWriter) {}
-
-    fn load(&mut self, _prefix: &str, _r: &CheckpointReader) -> Result<()> {
-        Ok(())
     }
 }
 
@@ -162,7 +153,7 @@ mod tests {
         q.chunks(N).map(<[f32]>::to_vec).collect()
     }
 
-    fn step<'a>(f: &'a Fixture, q_online: Option<&'a [f32]>) -> StepData<'a> {
+    fn step(f: &Fixture) -> StepData<'_> {
         StepData {
             obs: &f.obs,
             action: &f.action,
@@ -170,7 +161,6 @@ mod tests {
             discount: &[0.99; N],
             layout: Layout::pairs(0, 0, N),
             q_target: &[0.0; N],
-            q_online,
         }
     }
 
@@ -198,9 +188,7 @@ mod tests {
             let mut awac = Awac::new(cfg).unwrap();
             let mut rng = Rng::seed_from_u64(3);
             let mut same_draws = rng.clone();
-            let v = awac
-                .target_value(&step(&f, None), &nets(&f), &mut rng)
-                .unwrap();
+            let v = awac.target_value(&step(&f), &nets(&f), &mut rng).unwrap();
             let a_next = f
                 .actor
                 .sample(&f.dev, &f.next_obs, N, &mut same_draws)
@@ -246,7 +234,7 @@ mod tests {
         let mut rng = Rng::seed_from_u64(5);
         let mut same_draws = rng.clone();
         let adv = awac
-            .advantage(&step(&f, None), &nets(&f), None, &mut rng)
+            .advantage(&step(&f), &nets(&f), Known::default(), &mut rng)
             .unwrap();
         let a_pi = f.actor.sample(&f.dev, &f.obs, N, &mut same_draws).unwrap();
         let q_pi = mean(members(&f.critic, &f.dev, &f.obs, &a_pi));
@@ -259,9 +247,13 @@ mod tests {
 
         // The learner's pre-step values replace Q(s, a_data); Q(s, a_π) is still the critic's.
         let kept = [1.0, -2.0, 0.5, 3.0];
+        let known = Known {
+            v: None,
+            q: Some(&kept),
+        };
         let mut rng = Rng::seed_from_u64(5);
         let adv = awac
-            .advantage(&step(&f, Some(&kept)), &nets(&f), None, &mut rng)
+            .advantage(&step(&f), &nets(&f), known, &mut rng)
             .unwrap();
         let want: Vec<f32> = kept.iter().zip(&q_pi).map(|(a, b)| a - b).collect();
         assert!(close(&adv, &want), "{adv:?} vs {want:?}");
@@ -276,7 +268,7 @@ mod tests {
         })
         .unwrap();
         // by hand: e^0 = 1, e^1 = 2.718282, e^-2 = 0.135335, e^4 = 54.6 → clipped to 10
-        let w = awac.policy_weights(&[0.0, 0.5, -1.0, 2.0]);
+        let w = awac.weights(&[0.0, 0.5, -1.0, 2.0]);
         assert!(
             close(&w, &[1.0, std::f32::consts::E, 0.135_335_28, 10.0]),
             "{w:?}"
@@ -297,9 +289,7 @@ mod tests {
         assert_eq!(awac.num_params(), 0);
         let mut rng = Rng::seed_from_u64(1);
         let before = rng.clone();
-        let s = awac
-            .update_value(&step(&f, None), &nets(&f), &mut rng)
-            .unwrap();
+        let s = awac.update_value(&step(&f), &nets(&f), &mut rng).unwrap();
         assert!(s.v_before.is_none() && s.metrics.is_empty());
         assert_eq!(rng, before);
     }

@@ -52,7 +52,6 @@ impl Flat {
             discount: &self.discount,
             layout: self.layout,
             q_target,
-            q_online: None,
         }
     }
 }

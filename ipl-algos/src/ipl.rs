@@ -2,16 +2,16 @@
 //! `r = Q(s, a) − γ·V_targ(s')` explain the preferences, with no reward network and no TD term.
 //! Any [`ValueUpdate`] backend supplies `V_targ` and extracts the policy.
 
-use crate::actor_critic::ActorCritic;
+use crate::actor_critic::{ActorCritic, RowWeights};
 use crate::config::IplConfig;
 use crate::flatten::{flatten, flatten_rankings, Flat};
 use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, GradTape, Rng, T0, T2};
 use ipl_core::{
-    bce_by_label_kind, label_accuracy, reduce_ensemble, AgentInit, Batch, IplError, Layout,
-    Metrics, OfflineRL, PolicyObjective, PreferenceBatch, PreferenceModel, RankingBatch, Reduction,
-    Regularizer, Result, StepData, Transitions, ValueUpdate,
+    bce_by_label_kind, label_accuracy, reduce_ensemble, AgentInit, Batch, IplError, Known, Layout,
+    Metrics, OfflineRL, PreferenceBatch, PreferenceModel, RankingBatch, Reduction, Regularizer,
+    Result, Transitions, ValueUpdate,
 };
 use std::path::Path;
 
@@ -37,8 +37,9 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
     ) -> Result<Self> {
         cfg.validate()?;
         let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
-        let backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
-        ac.check_objective(&backend.policy_objective(), backend.name())?;
+        let mut backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
+        let name = backend.name();
+        ac.check_policy(&backend.policy(), name)?;
         Ok(Self {
             cfg,
             ac,
@@ -196,30 +197,12 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     //    (IQL: exp(β(q̂ − V(s))) with the updated V, docs/algorithm.md §2.6), or SAC's
     //    reparameterised objective against the just-updated critics (docs/algorithm.md §3.4).
     let u = layout.mean_weights(cfg.policy_replay_weight);
-    let (actor_loss, temperature) = match backend.policy_objective() {
-        PolicyObjective::WeightedLikelihood => {
-            let adv = {
-                let (nets, rng) = ac.nets_rng();
-                let step = StepData {
-                    q_online: Some(&q_online),
-                    ..step
-                };
-                backend.advantage(&step, &nets, v_now.as_deref(), rng)?
-            };
-            let w = backend.policy_weights(&adv);
-            let coeffs: Vec<f32> = w.iter().zip(&u).map(|(w, u)| w * u).collect();
-            let loss = ac.actor_step(&flat.obs, &flat.action, coeffs)?;
-            (loss, Metrics::new())
-        }
-        PolicyObjective::Reparameterized {
-            alpha,
-            min_over_critics,
-        } => {
-            let (loss, log_prob) =
-                ac.reparameterized_step(&flat.obs, &u, alpha, min_over_critics)?;
-            (loss, backend.update_temperature(&log_prob)?)
-        }
+    let known = Known {
+        v: v_now.as_deref(),
+        q: Some(&q_online),
     };
+    let (actor_loss, temperature) =
+        ac.policy_step(backend.policy(), &step, known, RowWeights::Given(&u))?;
 
     // 6. Polyak target critics.
     ac.update_targets(cfg.network.tau);
@@ -228,8 +211,8 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     let mut m = value.metrics;
     m.extend(temperature);
     m.extend(pref_metrics);
-    m.insert("q_loss".into(), pref_value);
-    m.insert("chi2_loss".into(), reg_value);
+    m.insert("preference_loss".into(), pref_value);
+    m.insert("regularizer".into(), reg_value);
     m.insert("actor_loss".into(), actor_loss);
     m.insert("q".into(), q_mean);
     m.insert("q_abs".into(), mean_abs(&q_values));

@@ -27,8 +27,8 @@ pub mod value_net;
 pub use actor_critic::ActorCritic;
 pub use awac::Awac;
 pub use config::{
-    AwacConfig, IplConfig, IqlConfig, NetworkConfig, OnlineConfig, RewardEnsembleConfig,
-    RewardModelConfig, SacConfig, TdConfig, XqlConfig,
+    AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardEnsembleConfig, RewardModelConfig,
+    SacConfig, TdConfig, XqlConfig,
 };
 pub use ipl::InversePreference;
 pub use methods::{

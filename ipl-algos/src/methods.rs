@@ -7,13 +7,13 @@ use crate::config::{
     SacConfig, TdConfig, XqlConfig,
 };
 use crate::ipl::InversePreference;
-use crate::plugin::{Plugin, PreferenceSpec, RegularizerSpec};
+use crate::plugin::{Accepts, Plugin, PreferenceSpec, Registry, RegularizerSpec};
 use crate::reward::{MarkovianReward, OracleReward, RewardEnsemble};
 use crate::sac::Sac;
 use crate::td::TwoPhase;
 use crate::value_net::{Iql, Xql};
 use ipl_core::nn::Rng;
-use ipl_core::{AgentInit, BradleyTerry, IplError, OfflineRL, Result, ValueUpdate, L2};
+use ipl_core::{AgentInit, BradleyTerry, OfflineRL, Result, ValueUpdate, L2};
 use serde::{Deserialize, Serialize};
 
 /// IPL with the IQL backend, Bradley-Terry preferences and the L2 regulariser.
@@ -104,14 +104,22 @@ impl BackendSpec for SacConfig {
     }
 }
 
-impl<B: BackendSpec + 'static> From<B> for Plugin<dyn BackendSpec> {
-    fn from(b: B) -> Self {
-        Plugin::new(Box::new(b))
+impl Registry for dyn BackendSpec {
+    const TAG: &'static str = "name";
+}
+
+impl<B: BackendSpec + 'static> Accepts<B> for dyn BackendSpec {
+    fn boxed(b: B) -> Box<Self> {
+        Box::new(b)
     }
 }
 
 fn bradley_terry() -> Plugin<dyn PreferenceSpec> {
-    BradleyTerry.into()
+    Plugin::of(BradleyTerry)
+}
+
+fn l2() -> Plugin<dyn RegularizerSpec> {
+    Plugin::of(L2::default())
 }
 
 /// How the critic is trained.
@@ -123,18 +131,14 @@ pub enum LearnerConfig {
         /// The learner's hyper-parameters.
         #[serde(default)]
         ipl: IplConfig,
-        /// The L2 regulariser's D_o weight: shorthand for `regularizer = { name = "l2",
-        /// replay_weight = w }`, so give at most one of the two.
-        #[serde(default)]
-        chi2_replay_weight: Option<f32>,
         /// The preference model by registered name ([`PreferenceSpec`]): `bradley_terry`, the
         /// default, `plackett_luce` (which also learns from K-way rankings), or a plugin's.
         #[serde(default = "bradley_terry")]
         preference: Plugin<dyn PreferenceSpec>,
-        /// The regulariser ψ by registered name ([`RegularizerSpec`]); unset: L2 with
-        /// `chi2_replay_weight`.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        regularizer: Option<Plugin<dyn RegularizerSpec>>,
+        /// The regulariser ψ by registered name ([`RegularizerSpec`]) and its fields; the
+        /// default is L2 with no D_o weight (`{ name = "l2", replay_weight = w }` sets one).
+        #[serde(default = "l2")]
+        regularizer: Plugin<dyn RegularizerSpec>,
     },
     /// MR: a Markovian reward network trained on the preferences, TD on its reward.
     Mr {
@@ -191,8 +195,8 @@ impl MethodConfig {
                 if preference.name() != "bradley_terry" {
                     parts.push(preference.label());
                 }
-                if let Some(r) = regularizer.as_ref().filter(|r| r.name() != "l2") {
-                    parts.push(r.label());
+                if regularizer.name() != "l2" {
+                    parts.push(regularizer.label());
                 }
                 match parts.is_empty() {
                     true => format!("IPL-{b}"),
@@ -247,27 +251,15 @@ impl LearnerConfig {
         Ok(match self {
             LearnerConfig::Ipl {
                 ipl,
-                chi2_replay_weight,
                 preference,
                 regularizer,
             } => {
-                let regularizer = match (regularizer, chi2_replay_weight) {
-                    (Some(r), None) => r.clone(),
-                    (None, w) => L2 { replay_weight: *w }.into(),
-                    (Some(_), Some(_)) => {
-                        return Err(IplError::config(
-                            "method.learner.chi2_replay_weight",
-                            "is the L2 regulariser's shorthand; with `regularizer` set, give \
-                             its weight there (`regularizer = { name = \"l2\", replay_weight = … }`)",
-                        ))
-                    }
-                };
                 let agent: IplWith<V> = InversePreference::new(
                     ipl.clone(),
                     init,
                     |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
                     preference.clone().into_inner(),
-                    regularizer.into_inner(),
+                    regularizer.clone().into_inner(),
                 )?;
                 Box::new(agent)
             }
@@ -293,21 +285,14 @@ impl LearnerConfig {
     }
 }
 
-/// IPL-IQL; `chi2_replay_weight` is the L2 regulariser's D_o weight.
-pub fn ipl_iql(
-    cfg: IplConfig,
-    iql: IqlConfig,
-    chi2_replay_weight: Option<f32>,
-    init: AgentInit,
-) -> Result<IplIql> {
+/// IPL-IQL with Bradley-Terry preferences and the L2 regulariser `regularizer`.
+pub fn ipl_iql(cfg: IplConfig, iql: IqlConfig, regularizer: L2, init: AgentInit) -> Result<IplIql> {
     InversePreference::new(
         cfg,
         init,
         |c, o, rng| Iql::iql(iql, o, &c.network.hidden, c.network.lr, rng),
         BradleyTerry,
-        L2 {
-            replay_weight: chi2_replay_weight,
-        },
+        regularizer,
     )
 }
 
@@ -341,21 +326,14 @@ pub type IplSac = InversePreference<Sac, BradleyTerry, L2>;
 /// PEBBLE: SAC on the mean reward of a reward ensemble (docs/algorithm.md §4).
 pub type Pebble = TwoPhase<Sac, RewardEnsemble>;
 
-/// Builds IPL-SAC; `chi2_replay_weight` is the L2 regulariser's D_o weight.
-pub fn ipl_sac(
-    cfg: IplConfig,
-    sac: SacConfig,
-    chi2_replay_weight: Option<f32>,
-    init: AgentInit,
-) -> Result<IplSac> {
+/// Builds IPL-SAC with Bradley-Terry preferences and the L2 regulariser `regularizer`.
+pub fn ipl_sac(cfg: IplConfig, sac: SacConfig, regularizer: L2, init: AgentInit) -> Result<IplSac> {
     InversePreference::new(
         cfg,
         init,
         |c, _, _| Sac::new(sac, init.act_dim, c.network.lr),
         BradleyTerry,
-        L2 {
-            replay_weight: chi2_replay_weight,
-        },
+        regularizer,
     )
 }
 

@@ -14,8 +14,8 @@ use ipl_core::nn::{
     backend_err, t3, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Rng, T3,
 };
 use ipl_core::{
-    reduce_ensemble, IplError, Metrics, Nets, PolicyObjective, Reduction, Result, StepData,
-    ValueStep, ValueUpdate,
+    reduce_ensemble, IplError, Metrics, Nets, PolicyExtraction, Reduction, Reparameterized, Result,
+    StepData, ValueUpdate,
 };
 
 /// SAC: soft policy evaluation, reparameterised policy improvement, learned temperature.
@@ -55,7 +55,7 @@ impl Sac {
 
     /// The current temperature α.
     pub fn alpha(&self) -> f32 {
-        self.log_alpha.as_vec()[0].exp()
+        Reparameterized::alpha(self)
     }
 
     /// The entropy α is tuned toward.
@@ -118,17 +118,6 @@ impl ValueUpdate for Sac {
         usize::from(self.cfg.learn_alpha)
     }
 
-    /// No value network: nothing to train here (α is trained after the actor step).
-    fn update_value(
-        &mut self,
-        _step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        _rng: &mut Rng,
-    ) -> Result<ValueStep> {
-        Ok(ValueStep::default())
-    }
-
-    /// `mean_e Q̄_e(s', a') − α·log π(a'|s')` with one sample `a' ~ π(s')`.
     fn target_value(
         &mut self,
         step: &StepData<'_>,
@@ -142,46 +131,28 @@ impl ValueUpdate for Sac {
         self.soft_value(nets.target_critic, step.next_obs, n, nets, rng)
     }
 
-    /// The soft advantage `mean_e Q_e(s, a) − [mean_e Q_e(s, ã) − α·log π(ã|s)]`, `ã ~ π(s)`.
-    /// The learners do not call it (the objective is reparameterised); it is here for
-    /// inspection and for learners that only know weighted likelihood.
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        _v_before: Option<&[f32]>,
-        rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
-        let n = step.len();
-        if n == 0 {
-            return Ok(Vec::new());
-        }
-        let (obs_dim, act_dim) = (step.obs.len() / n, nets.actor.act_dim());
-        let q_data = match step.q_online {
-            Some(q) => q.to_vec(),
-            None => reduce(
-                nets.critic,
-                nets.dev,
-                &concat_rows(step.obs, obs_dim, step.action, act_dim),
-                n,
-                false,
-            )?,
-        };
-        let v = self.soft_value(nets.critic, step.obs, n, nets, rng)?;
-        Ok(q_data.iter().zip(&v).map(|(q, v)| q - v).collect())
+    fn policy(&mut self) -> PolicyExtraction<'_> {
+        PolicyExtraction::Reparameterized(self)
     }
 
-    /// Uniform weights (behaviour cloning): only used by a learner that ignores
-    /// [`ValueUpdate::policy_objective`].
-    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
-        vec![1.0; advantages.len()]
+    fn save(&self, prefix: &str, w: &mut CheckpointWriter) {
+        w.param(&format!("{prefix}.log_alpha"), &self.log_alpha);
+        w.adam(&format!("optim.{prefix}.log_alpha"), &self.opt);
     }
 
-    fn policy_objective(&self) -> PolicyObjective {
-        PolicyObjective::Reparameterized {
-            alpha: self.alpha(),
-            min_over_critics: self.cfg.use_min_actor,
-        }
+    fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()> {
+        r.param(&format!("{prefix}.log_alpha"), &mut self.log_alpha)?;
+        r.adam(&format!("optim.{prefix}.log_alpha"), &mut self.opt)
+    }
+}
+
+impl Reparameterized for Sac {
+    fn alpha(&self) -> f32 {
+        self.log_alpha.as_vec()[0].exp()
+    }
+
+    fn min_over_critics(&self) -> bool {
+        self.cfg.use_min_actor
     }
 
     /// One Adam step on `−log α · mean(log π(ã) + H̄)` (H̄ the target entropy), which raises α
@@ -208,15 +179,5 @@ impl ValueUpdate for Sac {
         m.insert("alpha".into(), self.alpha() as f64);
         m.insert("entropy".into(), -mean_log_prob);
         Ok(m)
-    }
-
-    fn save(&self, prefix: &str, w: &mut CheckpointWriter) {
-        w.param(&format!("{prefix}.log_alpha"), &self.log_alpha);
-        w.adam(&format!("optim.{prefix}.log_alpha"), &self.opt);
-    }
-
-    fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()> {
-        r.param(&format!("{prefix}.log_alpha"), &mut self.log_alpha)?;
-        r.adam(&format!("optim.{prefix}.log_alpha"), &mut self.opt)
     }
 }

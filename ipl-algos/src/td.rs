@@ -1,7 +1,7 @@
 //! The two-phase path: TD learning on a known (oracle) or learned (MR) reward, with the same
 //! backends as inverse preference learning (docs/algorithm.md §4.1, §4.2).
 
-use crate::actor_critic::ActorCritic;
+use crate::actor_critic::{ActorCritic, RowWeights};
 use crate::config::TdConfig;
 use crate::flatten::{flatten, Flat};
 use crate::ipl::check_finite;
@@ -9,8 +9,8 @@ use crate::reward::RewardSource;
 use dfdx::prelude::*;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{
-    AgentInit, Batch, IplError, Metrics, OfflineRL, PolicyObjective, PreferenceBatch, Result,
-    StepData, ValueUpdate,
+    AgentInit, Batch, IplError, Known, Metrics, OfflineRL, PreferenceBatch, Result, StepData,
+    ValueUpdate,
 };
 use std::path::Path;
 
@@ -36,8 +36,9 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
     ) -> Result<Self> {
         cfg.validate()?;
         let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
-        let backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
-        ac.check_objective(&backend.policy_objective(), backend.name())?;
+        let mut backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
+        let name = backend.name();
+        ac.check_policy(&backend.policy(), name)?;
         let reward = make_reward(&mut ac.rng)?;
         Ok(Self {
             cfg,
@@ -85,40 +86,24 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         }
     }
 
-    /// The actor step with a cosine-scheduled learning rate: weighted log-likelihood with the
-    /// backend's advantage weights (from `v_before` when the backend has a V), or SAC's
-    /// reparameterised objective on the current critics. Returns (loss, temperature metrics, lr).
+    /// The actor step with a cosine-scheduled learning rate, from `v_before` when the backend
+    /// has a V (weighted likelihood) or on the current critics (reparameterised objective).
+    /// Returns (loss, temperature metrics, lr).
     fn actor_step(
         &mut self,
-        flat: &Flat,
         step: &StepData<'_>,
         v_before: Option<&[f32]>,
     ) -> Result<(f64, Metrics, f64)> {
-        let n = flat.layout.len();
         let lr = self.actor_lr();
         self.ac.actor_opt.set_lr(lr);
-        let (loss, temperature) = match self.backend.policy_objective() {
-            PolicyObjective::WeightedLikelihood => {
-                let adv = {
-                    let (nets, rng) = self.ac.nets_rng();
-                    self.backend.advantage(step, &nets, v_before, rng)?
-                };
-                let w = self.backend.policy_weights(&adv);
-                let coeffs: Vec<f32> = w.iter().map(|w| w / n as f32).collect();
-                let loss = self.ac.actor_step(&flat.obs, &flat.action, coeffs)?;
-                (loss, Metrics::new())
-            }
-            PolicyObjective::Reparameterized {
-                alpha,
-                min_over_critics,
-            } => {
-                let coeffs = vec![1.0 / n as f32; n];
-                let (loss, log_prob) =
-                    self.ac
-                        .reparameterized_step(&flat.obs, &coeffs, alpha, min_over_critics)?;
-                (loss, self.backend.update_temperature(&log_prob)?)
-            }
+        let known = Known {
+            v: v_before,
+            q: None,
         };
+        let rows = RowWeights::Mean(step.len());
+        let (loss, temperature) = self
+            .ac
+            .policy_step(self.backend.policy(), step, known, rows)?;
         Ok((loss, temperature, lr))
     }
 
@@ -188,12 +173,9 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         //      (docs/algorithm.md Q8), then TD on the updated V; PEBBLE steps the critics first.
         let ((actor_loss, temperature, lr), (q_loss, q_mean)) = if self.cfg.critic_first {
             let critic = self.critic_step(&flat, &step, &sa, &reward)?;
-            (
-                self.actor_step(&flat, &step, value.v_before.as_deref())?,
-                critic,
-            )
+            (self.actor_step(&step, value.v_before.as_deref())?, critic)
         } else {
-            let actor = self.actor_step(&flat, &step, value.v_before.as_deref())?;
+            let actor = self.actor_step(&step, value.v_before.as_deref())?;
             (actor, self.critic_step(&flat, &step, &sa, &reward)?)
         };
 
@@ -205,7 +187,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
 
         m.extend(value.metrics);
         m.extend(temperature);
-        m.insert("q_loss".into(), q_loss);
+        m.insert("td_loss".into(), q_loss);
         m.insert("actor_loss".into(), actor_loss);
         m.insert("actor_lr".into(), lr);
         m.insert("q".into(), q_mean);
@@ -387,7 +369,7 @@ mod tests {
             / (e * n) as f64;
         let q_mean = q.iter().map(|v| f64::from(*v)).sum::<f64>() / (e * n) as f64;
         let r_mean = reward.iter().map(|v| f64::from(*v)).sum::<f64>() / n as f64;
-        for (name, want) in [("q_loss", loss), ("q", q_mean), ("reward", r_mean)] {
+        for (name, want) in [("td_loss", loss), ("q", q_mean), ("reward", r_mean)] {
             let got = m[name];
             assert!(
                 (got - want).abs() <= 1e-5 * want.abs().max(1e-3),

@@ -8,7 +8,10 @@ use ipl_core::nn::{
     backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Mlp, OutputActivation,
     Rng, T0, T1,
 };
-use ipl_core::{Metrics, Nets, Result, StepData, ValueStep, ValueUpdate};
+use ipl_core::{
+    AdvantageWeighted, Known, Metrics, Nets, PolicyExtraction, Result, StepData, ValueStep,
+    ValueUpdate,
+};
 
 /// How `V` is regressed onto `q̂ = min_e Q̄_e(s, a)` and how advantages become policy weights.
 pub trait ValueLoss: Clone {
@@ -132,22 +135,8 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
         Ok((v_next, Some(v[..n].to_vec())))
     }
 
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        v_given: Option<&[f32]>,
-        _rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
-        let v = match v_given {
-            Some(v) => v.to_vec(),
-            None => self.values(step.obs, step.len())?,
-        };
-        Ok(step.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
-    }
-
-    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
-        self.loss.weights(advantages)
+    fn policy(&mut self) -> PolicyExtraction<'_> {
+        PolicyExtraction::WeightedLikelihood(self)
     }
 
     fn save(&self, prefix: &str, w: &mut CheckpointWriter) {
@@ -158,6 +147,27 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
     fn load(&mut self, prefix: &str, r: &CheckpointReader) -> Result<()> {
         r.mlp(&format!("{prefix}.value"), &mut self.value)?;
         r.adam(&format!("optim.{prefix}.value"), &mut self.opt)
+    }
+}
+
+impl<L: ValueLoss> AdvantageWeighted for ValueNet<L> {
+    /// `q̂(s, a) − V(s)`, with the `V(s)` the learner knows, else the current one.
+    fn advantage(
+        &mut self,
+        step: &StepData<'_>,
+        _nets: &Nets<'_>,
+        known: Known<'_>,
+        _rng: &mut Rng,
+    ) -> Result<Vec<f32>> {
+        let v = match known.v {
+            Some(v) => v.to_vec(),
+            None => self.values(step.obs, step.len())?,
+        };
+        Ok(step.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
+    }
+
+    fn weights(&self, advantages: &[f32]) -> Vec<f32> {
+        self.loss.weights(advantages)
     }
 }
 
@@ -351,7 +361,6 @@ mod tests {
             discount: &[0.99; 8],
             layout: Layout::pairs(0, 0, n),
             q_target: &[0.5; 8],
-            q_online: None,
         };
         let (v_next, v_now) = iql
             .target_and_current_value(&step, &nets, &mut rng)
@@ -364,8 +373,20 @@ mod tests {
         assert!(close(&v_now, &want_now), "{v_now:?} vs {want_now:?}");
         assert_eq!((v_next.len(), v_now.len()), (n, n));
         // the advantage takes the shared V(s) as it would its own
-        let given = iql.advantage(&step, &nets, Some(&v_now), &mut rng).unwrap();
-        let own = iql.advantage(&step, &nets, None, &mut rng).unwrap();
+        let given = iql
+            .advantage(
+                &step,
+                &nets,
+                Known {
+                    v: Some(&v_now),
+                    q: None,
+                },
+                &mut rng,
+            )
+            .unwrap();
+        let own = iql
+            .advantage(&step, &nets, Known::default(), &mut rng)
+            .unwrap();
         assert!(close(&given, &own));
         assert!(want_now
             .iter()

@@ -2,7 +2,8 @@
 //! preference learner, and the neural-network layer (the only module that touches dfdx).
 //!
 //! - [`OfflineRL`]: the agent interface (update, act, save/load).
-//! - [`ValueUpdate`]: what an off-policy backend (IQL, …) contributes.
+//! - [`ValueUpdate`] and [`PolicyExtraction`]: what an off-policy backend (IQL, …) contributes:
+//!   `V_targ`, and how the policy is extracted ([`backend`]).
 //! - [`PreferenceModel`]: how rewards explain preference labels ([`BradleyTerry`]).
 //! - [`Regularizer`]: ψ over implicit rewards ([`L2`]).
 //! - [`Env`]: the environment interface, and the evaluation protocol ([`evaluate`],
@@ -10,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod agent;
+pub mod backend;
 pub mod batch;
 pub mod env;
 pub mod error;
@@ -18,19 +20,22 @@ pub mod fs;
 pub mod layout;
 pub mod losses;
 pub mod nn;
+pub mod plugin;
 pub mod preference;
 pub mod ranking;
 pub mod regularizer;
 
-pub use agent::{
-    reduce_ensemble, AgentInit, Metrics, Nets, OfflineRL, PolicyObjective, Reduction, StepData,
-    ValueStep, ValueUpdate,
+pub use agent::{AgentInit, Metrics, OfflineRL};
+pub use backend::{
+    reduce_ensemble, AdvantageWeighted, Known, Nets, PolicyExtraction, Reduction, Reparameterized,
+    StepData, ValueStep, ValueUpdate,
 };
 pub use batch::{Batch, PreferenceBatch, Transitions};
 pub use env::{BoxSpace, Env, Step};
 pub use error::{IplError, Result};
 pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
+pub use plugin::{Accepts, Plugin, Registry};
 pub use preference::{bce_by_label_kind, label_accuracy, BradleyTerry, PreferenceModel};
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

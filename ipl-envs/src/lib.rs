@@ -17,6 +17,7 @@ pub mod gym;
 pub mod label;
 #[cfg(feature = "metaworld")]
 pub mod metaworld;
+pub mod metric;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod point_reach;
@@ -34,4 +35,4 @@ pub use ipl_core::evaluate::{self, evaluate, evaluate_lockstep, EvalStats};
 pub use label::{discounted_return, label_pairs, teacher_label};
 pub use point_reach::{observed_goal, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
 pub use rank::rank_segments;
-pub use registry::{EvalTask, Metric};
+pub use registry::{parse_task, EnvSpec, EvalTask, Metric};

@@ -3,9 +3,12 @@
 //! keys are refused with the nearest valid key suggested.
 
 use crate::builtin::BuiltinData;
+use crate::online::{OnlineConfig, OnlineSchedule};
 use anyhow::{anyhow, bail, Context, Result};
-use ipl_algos::{MethodConfig, OnlineConfig};
+use ipl_algos::MethodConfig;
+use ipl_core::Plugin;
 use ipl_data::SamplerConfig;
+use ipl_envs::registry::{check_built, default_task_for_data, parse_task, TASK_NAMES};
 use ipl_envs::EvalTask;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -29,6 +32,11 @@ pub struct RunConfig {
     /// Where runs are evaluated.
     #[serde(default)]
     pub eval: EvalConfig,
+    /// The environment by registered name and fields ([`ipl_envs::EnvSpec`]: `[env] name =
+    /// "mujoco", task = "hopper"`, or a plugin's simulator): evaluated in, and trained in by
+    /// an online run. Unset: the short name `eval.env` or `data.env` gives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env: Option<EvalTask>,
 }
 
 /// The evaluation task (docs/algorithm.md §6: deterministic actions, `train.eval_episodes`
@@ -72,7 +80,7 @@ pub enum DataConfig {
         #[serde(default)]
         capacity: Option<usize>,
         /// The data set's name (e.g. `hopper-medium-expert-v2`); it picks the evaluation task
-        /// when `eval.env` is unset ([`EvalTask::default_name_for_data`]).
+        /// when `eval.env` is unset ([`default_task_for_data`]).
         #[serde(default)]
         env: Option<String>,
     },
@@ -92,60 +100,19 @@ pub enum DataConfig {
         #[serde(default)]
         env: Option<String>,
     },
-    /// No data: the agent collects its own in `env` (docs/algorithm.md §4.3) while a scripted
+    /// No data: the agent collects its own in the environment (docs/algorithm.md §4.3) while a scripted
     /// teacher labels segment pairs of its replay buffer. `train.steps` counts environment
     /// steps, `train.eval_every` / `train.log_every` too; `sampler` gives the replay and
     /// preference batch sizes, the subsample window and γ.
     Online {
-        /// The task trained on by name ([`ipl_envs::registry::TASK_NAMES`]); evaluated on too
-        /// unless `eval.env` says otherwise.
-        env: String,
+        /// The task trained on by short name ([`ipl_envs::registry::TASK_NAMES`]), unless an
+        /// `[env]` table gives it; evaluated on too unless `eval.env` says otherwise.
+        #[serde(default)]
+        env: Option<String>,
         /// The loop's schedule: random steps, feedback rounds, the query budget.
         #[serde(default)]
         online: OnlineSchedule,
     },
-}
-
-/// What an online run's `[data.online]` table sets; the rest of [`OnlineConfig`] comes from
-/// `train` and `sampler`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct OnlineSchedule {
-    /// Uniform-random actions for the first `random_steps` steps; no update before them.
-    pub random_steps: u64,
-    /// A feedback round every this many steps after `random_steps`, while labels are left.
-    pub feedback_every: u64,
-    /// Queries per round.
-    pub queries_per_round: usize,
-    /// The query budget.
-    pub max_feedback: usize,
-    /// Observations per queried segment.
-    pub segment_len: usize,
-    /// Rounds with uniform queries before disagreement selection.
-    pub uniform_rounds: usize,
-    /// Candidates per query in a disagreement round.
-    pub candidate_multiplier: usize,
-    /// Candidates from the newest transitions only (`None`: the whole buffer).
-    pub query_window: Option<usize>,
-    /// Gradient updates per environment step.
-    pub updates_per_step: usize,
-}
-
-impl Default for OnlineSchedule {
-    fn default() -> Self {
-        let c = OnlineConfig::default();
-        Self {
-            random_steps: c.random_steps,
-            feedback_every: c.feedback_every,
-            queries_per_round: c.queries_per_round,
-            max_feedback: c.max_feedback,
-            segment_len: c.segment_len,
-            uniform_rounds: c.uniform_rounds,
-            candidate_multiplier: c.candidate_multiplier,
-            query_window: c.query_window,
-            updates_per_step: c.updates_per_step,
-        }
-    }
 }
 
 impl RunConfig {
@@ -156,22 +123,11 @@ impl RunConfig {
         let DataConfig::Online { online: o, .. } = &self.data else {
             return None;
         };
-        let (t, s) = (&self.train, &self.sampler);
+        let t = &self.train;
         Some(OnlineConfig {
             total_steps: t.steps,
-            random_steps: o.random_steps,
-            feedback_every: o.feedback_every,
-            queries_per_round: o.queries_per_round,
-            max_feedback: o.max_feedback,
-            segment_len: o.segment_len,
-            subsample: s.subsample,
-            uniform_rounds: o.uniform_rounds,
-            candidate_multiplier: o.candidate_multiplier,
-            query_window: o.query_window,
-            updates_per_step: o.updates_per_step,
-            replay_batch: s.replay_batch,
-            pref_batch: s.pref_batch,
-            discount: s.discount,
+            schedule: o.clone(),
+            sampler: self.sampler.clone(),
             eval_every: Some(t.eval_every),
             eval_episodes: t.eval_episodes,
             eval_seed,
@@ -218,31 +174,55 @@ impl RunConfig {
         self.name.clone().unwrap_or_else(|| self.method.label())
     }
 
-    /// The evaluation task, resolved from `eval.env` or the data, and checked against the
-    /// simulators this binary was built with; `None` when the run is not evaluated (`eval.env =
-    /// "none"`, or file data whose `data.env` names no known simulator).
+    /// The evaluation task, resolved from `eval.env`, the `[env]` table or the data, and
+    /// checked against the simulators this binary was built with; `None` when the run is not
+    /// evaluated (`eval.env = "none"`, or file data whose `data.env` names no known simulator).
     pub fn eval_task(&self) -> Result<Option<EvalTask>> {
-        let name = match (&self.eval.env, &self.data) {
-            (Some(n), _) if n == "none" => return Ok(None),
-            (Some(n), _) => n.clone(),
-            (None, DataConfig::Builtin { task, .. }) => {
-                return Ok(Some(EvalTask::Builtin(task.env.clone())))
-            }
-            (None, DataConfig::Online { env, .. }) => env.clone(),
-            (None, DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. }) => {
-                match env.as_deref().and_then(EvalTask::default_name_for_data) {
-                    Some(n) => n,
-                    None => return Ok(None),
+        if let Some(name) = &self.eval.env {
+            return match name.as_str() {
+                "none" => Ok(None),
+                name => self.named_task(name).map(Some),
+            };
+        }
+        if self.env.is_some() {
+            return self.train_env().map(Some);
+        }
+        match &self.data {
+            DataConfig::Builtin { task, .. } => Ok(Some(Plugin::of(task.env.clone()))),
+            DataConfig::Online { .. } => self.train_env().map(Some),
+            DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. } => {
+                match env.as_deref().and_then(default_task_for_data) {
+                    Some(name) => self.named_task(&name).map(Some),
+                    None => Ok(None),
                 }
             }
-        };
-        let mut task = EvalTask::parse(&name, self.eval.horizon)?;
-        if let (EvalTask::Builtin(cfg), DataConfig::Builtin { task: data, .. }) =
-            (&mut task, &self.data)
-        {
-            *cfg = data.env.clone();
         }
-        Ok(Some(task))
+    }
+
+    /// The environment of an online run (or of the `[env]` table): the table, else the short
+    /// name in `data.env`.
+    pub fn train_env(&self) -> Result<EvalTask> {
+        if let Some(task) = &self.env {
+            check_built(task, &task.name())?;
+            return Ok(task.clone());
+        }
+        match &self.data {
+            DataConfig::Online {
+                env: Some(name), ..
+            } => self.named_task(name),
+            _ => bail!(
+                "no environment: give an `[env]` table (`name = \"…\"` and its fields) or, for \
+                 an online run, `data.env = \"<task>\"` ({TASK_NAMES})"
+            ),
+        }
+    }
+
+    /// The task a short name stands for; `builtin` with built-in data is the data's own task.
+    fn named_task(&self, name: &str) -> Result<EvalTask> {
+        match (name, &self.data) {
+            ("builtin", DataConfig::Builtin { task, .. }) => Ok(Plugin::of(task.env.clone())),
+            _ => Ok(parse_task(name, self.eval.horizon)?),
+        }
     }
 
     /// Checks what serde cannot: positive frequencies and episode counts.
@@ -287,13 +267,17 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<RunConfig> {
 /// text alone has them; an error that only the overrides bring in names the overrides.
 pub fn parse(text: &str, overrides: &[String]) -> Result<RunConfig> {
     let mut table: toml::Table = toml::from_str(text).map_err(|e| anyhow!("{e}"))?;
-    if overrides.is_empty() {
+    for o in overrides {
+        apply_override(&mut table, o)?;
+    }
+    let deprecated = rewrite_deprecated(&mut table)?;
+    for warning in &deprecated {
+        eprintln!("warning: {warning}");
+    }
+    if overrides.is_empty() && deprecated.is_empty() {
         let cfg: RunConfig = toml::from_str(text).map_err(|e| in_text(text, &e))?;
         cfg.validate()?;
         return Ok(cfg);
-    }
-    for o in overrides {
-        apply_override(&mut table, o)?;
     }
     let cfg: RunConfig = toml::Value::Table(table)
         .try_into()
@@ -310,6 +294,36 @@ pub fn parse(text: &str, overrides: &[String]) -> Result<RunConfig> {
         })?;
     cfg.validate()?;
     Ok(cfg)
+}
+
+/// Rewrites the keys an earlier ipl read into their one spelling now, returning a warning for
+/// each that names the new key: `method.learner.chi2_replay_weight = w` (the L2 regulariser's
+/// D_o weight) is `method.learner.regularizer = { name = "l2", replay_weight = w }`.
+fn rewrite_deprecated(table: &mut toml::Table) -> Result<Vec<String>> {
+    let learner = table
+        .get_mut("method")
+        .and_then(|m| m.get_mut("learner"))
+        .and_then(toml::Value::as_table_mut);
+    let Some(learner) = learner else {
+        return Ok(Vec::new());
+    };
+    let Some(weight) = learner.remove("chi2_replay_weight") else {
+        return Ok(Vec::new());
+    };
+    let new = format!("regularizer = {{ name = \"l2\", replay_weight = {weight} }}");
+    if learner.contains_key("regularizer") {
+        bail!(
+            "method.learner: `chi2_replay_weight` (deprecated) and `regularizer` are both set; \
+             give the weight once, in the regulariser's table: `{new}`"
+        );
+    }
+    let mut l2 = toml::Table::new();
+    l2.insert("name".into(), "l2".into());
+    l2.insert("replay_weight".into(), weight);
+    learner.insert("regularizer".into(), l2.into());
+    Ok(vec![format!(
+        "`method.learner.chi2_replay_weight` is deprecated: write `{new}` in [method.learner]"
+    )])
 }
 
 /// An error of the user's own `text`: TOML's message with its position and the nearest valid

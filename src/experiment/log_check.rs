@@ -3,7 +3,7 @@
 //! and refuses to go on when they then hold another number of rows (a log emptied or cut by a
 //! crash inside its rewrite, or by hand), since continuing would silently lose the history.
 
-use super::run::{EVAL_FILE, METRICS_FILE};
+use super::run_dir::{EVAL_FILE, METRICS_FILE};
 use anyhow::{bail, Context, Result};
 use std::collections::HashMap;
 use std::path::Path;

@@ -5,8 +5,8 @@
 //! in the column order of the file's header, with an empty field where the window has no
 //! value; a metric the header lacks widens the header, and the earlier rows get empty fields.
 
-use super::run::write_atomic;
 use anyhow::{Context, Result};
+use ipl_core::fs::write_atomic;
 use ipl_core::Metrics;
 use std::io::{BufRead, Write};
 use std::path::Path;

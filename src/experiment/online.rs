@@ -5,19 +5,19 @@
 //! continues bit-identically from there.
 
 use super::config::{DataConfig, RunConfig};
+use super::evaluator::{EvalRow, Evaluator, EVAL_SEED};
 use super::log_check::{check_rows, rows_meta};
-use super::run::{
+use super::metric_window::MetricsWindow;
+use super::run_dir::{
     checkpoint_meta, clear_outputs, finish, log_eval, open_run, save_checkpoint,
-    save_checkpoint_with, truncate_csv, write_atomic, write_run_files, EvalRow, Evaluator,
-    MetricsWindow, RunSummary, TrainOptions, BEST_CKPT, EVAL_FILE, EVAL_SEED, FEEDBACK_FILE,
-    LAST_CKPT, METRICS_FILE,
+    save_checkpoint_with, truncate_csv, write_atomic, write_run_files, RunSummary, TrainOptions,
+    BEST_CKPT, EVAL_FILE, FEEDBACK_FILE, LAST_CKPT, METRICS_FILE,
 };
 use super::tensorboard::EventWriter;
 use crate::online::OnlineLoop;
 use anyhow::{anyhow, bail, Context, Result};
 use ipl_core::nn::CheckpointReader;
 use ipl_core::{AgentInit, Env, OfflineRL};
-use ipl_envs::EvalTask;
 
 /// Runs (or resumes) the online run `cfg` into `opts.out` with the agent `make` builds;
 /// `opts.stop_after` counts environment steps here.
@@ -26,7 +26,7 @@ pub(super) fn train_online(
     opts: &TrainOptions,
     make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
 ) -> Result<RunSummary> {
-    let DataConfig::Online { env, .. } = &cfg.data else {
+    let DataConfig::Online { .. } = &cfg.data else {
         bail!("not an online run: data.source is not \"online\"");
     };
     let (t, seed, dir) = (&cfg.train, cfg.train.seed, &opts.out);
@@ -35,9 +35,10 @@ pub(super) fn train_online(
         .ok_or_else(|| anyhow!("not an online run"))?;
     let last_path = dir.join(LAST_CKPT);
     let (resolved, resuming, _lock) = open_run(cfg, opts)?;
-    let train_env = EvalTask::parse(env, cfg.eval.horizon)?
+    let task = cfg.train_env()?;
+    let train_env = task
         .make(seed)
-        .with_context(|| format!("data.env {env:?}"))?;
+        .with_context(|| format!("the online run's environment {:?}", task.name()))?;
     let init = AgentInit {
         obs_dim: train_env.obs_dim(),
         act_dim: train_env.act_dim(),

@@ -1,7 +1,8 @@
 //! `ipl report`: aggregate seeds into the paper's two statistics (docs/algorithm.md D9): the final value
 //! after training and the maximum over the learning curve of the seed mean, each with its std.
 
-use super::run::{CONFIG_FILE, EVAL_FILE};
+pub use super::evaluator::mean_std;
+use super::run_dir::{CONFIG_FILE, EVAL_FILE};
 use anyhow::{bail, Context, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -73,16 +74,6 @@ pub fn read_curve(dir: &Path) -> Result<Curve> {
         metric,
         points,
     })
-}
-
-/// mean, population std.
-pub fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    (
-        m,
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
-    )
 }
 
 /// Mean and std across seeds at every step all seeds share.

@@ -18,11 +18,12 @@
 //! - [`replay`]: the replay buffer.
 //! - [`query`]: query scoring and feedback rounds.
 
+pub mod config;
 pub mod query;
 pub mod replay;
 
+pub use config::{OnlineConfig, OnlineSchedule};
 pub use ipl_algos::methods::{ipl_sac, pebble, IplSac, Pebble};
-pub use ipl_algos::OnlineConfig;
 pub use query::{disagreement, FeedbackRound, Query, QueryMode};
 pub use replay::ReplayBuffer;
 
@@ -30,7 +31,7 @@ use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{
     evaluate_lockstep, Batch, BoxSpace, Env, EvalStats, IplError, Metrics, OfflineRL, Result,
 };
-use ipl_data::{PreferenceDataset, Sampler, SamplerConfig, SamplerState};
+use ipl_data::{PreferenceDataset, Sampler, SamplerState};
 use query::{feedback_round, into_dataset, preference_buffer};
 use rand::{Rng as _, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -160,13 +161,13 @@ impl<E: Env> OnlineLoop<E> {
                 (obs_dim, act_dim),
             ));
         }
-        if env.max_episode_steps() < cfg.segment_len {
+        if env.max_episode_steps() < cfg.schedule.segment_len {
             return Err(IplError::config(
                 "online.segment_len",
                 format!(
                     "must not exceed the episode length {}, got {}",
                     env.max_episode_steps(),
-                    cfg.segment_len
+                    cfg.schedule.segment_len
                 ),
             ));
         }
@@ -235,9 +236,9 @@ impl<E: Env> OnlineLoop<E> {
             Some(o) => o,
             None => self.env.reset(self.env_rng.gen())?,
         };
-        if step >= cfg.random_steps
-            && (step - cfg.random_steps).is_multiple_of(cfg.feedback_every)
-            && self.queries.len() < cfg.max_feedback
+        if step >= cfg.schedule.random_steps
+            && (step - cfg.schedule.random_steps).is_multiple_of(cfg.schedule.feedback_every)
+            && self.queries.len() < cfg.schedule.max_feedback
         {
             let mut round = feedback_round(
                 agent,
@@ -248,22 +249,30 @@ impl<E: Env> OnlineLoop<E> {
                 &mut self.query_rng,
                 &mut self.queries,
             )?;
-            let buffer =
-                preference_buffer(&self.replay, &self.queries, cfg.segment_len, cfg.discount)?;
+            let buffer = preference_buffer(
+                &self.replay,
+                &self.queries,
+                cfg.schedule.segment_len,
+                cfg.sampler.discount,
+            )?;
             round.metrics = agent.feedback_added(&buffer)?;
             self.rounds.push(round.clone());
             self.sampler = Some(self.sampler_over(into_dataset(buffer)?)?);
             report.round = Some(round);
         }
 
-        let mut action = if step < cfg.random_steps {
+        let mut action = if step < cfg.schedule.random_steps {
             self.space.sample(&mut self.env_rng)
         } else {
             agent.act(&obs, false)?
         };
         self.space.clamp(&mut action);
         let st = self.env.step(&action)?;
-        let discount = if st.terminated { 0.0 } else { cfg.discount };
+        let discount = if st.terminated {
+            0.0
+        } else {
+            cfg.sampler.discount
+        };
         let (reward, episode) = (st.reward as f32, self.episode);
         self.replay
             .push(&obs, &action, reward, &st.obs, discount, episode);
@@ -277,14 +286,17 @@ impl<E: Env> OnlineLoop<E> {
             self.obs = Some(st.obs);
         }
 
-        if step >= cfg.random_steps {
-            for _ in 0..cfg.updates_per_step {
+        if step >= cfg.schedule.random_steps {
+            for _ in 0..cfg.schedule.updates_per_step {
                 let preference = self
                     .sampler
                     .as_mut()
                     .and_then(|s| s.next_batch().preference);
                 let batch = Batch {
-                    replay: Some(self.replay.sample(&mut self.replay_rng, cfg.replay_batch)?),
+                    replay: Some(
+                        self.replay
+                            .sample(&mut self.replay_rng, cfg.sampler.replay_batch)?,
+                    ),
                     preference,
                     rankings: None,
                 };
@@ -299,15 +311,8 @@ impl<E: Env> OnlineLoop<E> {
     /// The preference sampler over the buffer after round `self.rounds.len()`: its own seed per
     /// round, so a restored loop rebuilds the same one.
     fn sampler_over(&self, data: PreferenceDataset) -> Result<Sampler> {
-        let cfg = &self.cfg;
-        let sampler_cfg = SamplerConfig {
-            pref_batch: cfg.pref_batch,
-            replay_batch: cfg.replay_batch,
-            subsample: cfg.subsample,
-            discount: cfg.discount,
-        };
         let seed = self.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(self.rounds.len() as u64));
-        Sampler::new(Some(data), None, sampler_cfg, seed)
+        Sampler::new(Some(data), None, self.cfg.sampler.clone(), seed)
     }
 
     /// Adds the loop's state to a checkpoint (the agent saves its own).
@@ -356,7 +361,7 @@ impl<E: Env> OnlineLoop<E> {
             )));
         }
         // every labelled query names two segments of this buffer, each inside one episode
-        let len = self.cfg.segment_len;
+        let len = self.cfg.schedule.segment_len;
         let starts: std::collections::HashSet<usize> =
             replay.segment_starts(len).into_iter().collect();
         for (i, q) in p.queries.iter().enumerate() {
@@ -395,7 +400,7 @@ impl<E: Env> OnlineLoop<E> {
         let sampler = match &p.sampler {
             Some(state) => {
                 // the round's sampler, rebuilt over the same buffer with the same seed
-                let (len, discount) = (self.cfg.segment_len, self.cfg.discount);
+                let (len, discount) = (self.cfg.schedule.segment_len, self.cfg.sampler.discount);
                 let buffer = preference_buffer(&self.replay, &self.queries, len, discount)?;
                 let mut sampler = self.sampler_over(into_dataset(buffer)?)?;
                 sampler.restore(state)?;

@@ -2,8 +2,8 @@
 //! ([`OfflineRL::preference_logits`]), and one feedback round (uniform, or the most disputed of
 //! a candidate pool), answered by the scripted teacher ([`teacher_label`]).
 
+use super::config::OnlineConfig;
 use super::replay::ReplayBuffer;
-use ipl_algos::OnlineConfig;
 use ipl_core::nn::Rng;
 use ipl_core::{IplError, Metrics, OfflineRL, PreferenceBatch, Result};
 use ipl_data::PreferenceDataset;
@@ -85,15 +85,18 @@ pub(super) fn feedback_round<A: OfflineRL + ?Sized>(
     rng: &mut Rng,
     queries: &mut Vec<Query>,
 ) -> Result<FeedbackRound> {
-    let len = cfg.segment_len;
-    let k = cfg.queries_per_round.min(cfg.max_feedback - queries.len());
+    let len = cfg.schedule.segment_len;
+    let k = cfg
+        .schedule
+        .queries_per_round
+        .min(cfg.schedule.max_feedback - queries.len());
     let mut starts = replay.segment_starts(len);
-    if let Some(window) = cfg.query_window {
+    if let Some(window) = cfg.schedule.query_window {
         let oldest = replay.len().saturating_sub(window);
         starts.retain(|&s| s >= oldest);
     }
     if starts.is_empty() {
-        let (field, place) = match cfg.query_window {
+        let (field, place) = match cfg.schedule.query_window {
             Some(w) => ("online.query_window", format!("the newest {w} transitions")),
             None => ("online.random_steps", "the replay buffer".to_string()),
         };
@@ -104,14 +107,14 @@ pub(super) fn feedback_round<A: OfflineRL + ?Sized>(
             ),
         ));
     }
-    let mode = if index < cfg.uniform_rounds {
+    let mode = if index < cfg.schedule.uniform_rounds {
         QueryMode::Uniform
     } else {
         QueryMode::Disagreement
     };
     let n_cand = match mode {
         QueryMode::Uniform => k,
-        QueryMode::Disagreement => k * cfg.candidate_multiplier,
+        QueryMode::Disagreement => k * cfg.schedule.candidate_multiplier,
     };
     let candidates: Vec<(usize, usize)> = (0..n_cand)
         .map(|_| {
@@ -123,7 +126,7 @@ pub(super) fn feedback_round<A: OfflineRL + ?Sized>(
     let (chosen, min_sel, max_rej) = match mode {
         QueryMode::Uniform => (candidates, None, None),
         QueryMode::Disagreement => {
-            let batch = replay.pairs(&candidates, len, vec![0.5; n_cand], cfg.discount)?;
+            let batch = replay.pairs(&candidates, len, vec![0.5; n_cand], cfg.sampler.discount)?;
             // an agent without a preference model (the true reward) has nothing to dispute:
             // one member at logit 0 keeps the first candidates, a uniform draw
             let (members, logits) = match agent.preference_logits(&batch) {

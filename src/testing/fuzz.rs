@@ -10,9 +10,8 @@
 use crate::algos::config::{IplConfig, IqlConfig, NetworkConfig};
 use crate::algos::methods::ipl_iql;
 use crate::core::nn::CheckpointReader;
-use crate::core::{AgentInit, Env, OfflineRL};
+use crate::core::{AgentInit, Env, OfflineRL, L2};
 use crate::data;
-use crate::envs::EvalTask;
 use crate::online::OnlineLoop;
 use std::path::{Path, PathBuf};
 
@@ -120,7 +119,17 @@ pub fn fuzz_agent() -> Box<dyn OfflineRL> {
         act_dim: FUZZ_ACT,
         seed: 0,
     };
-    Box::new(ipl_iql(cfg, IqlConfig::default(), Some(0.5), init).expect("a valid config"))
+    Box::new(
+        ipl_iql(
+            cfg,
+            IqlConfig::default(),
+            L2 {
+                replay_weight: Some(0.5),
+            },
+            init,
+        )
+        .expect("a valid config"),
+    )
 }
 
 /// An online run's checkpoint (the agent and the loop: replay buffer, labelled queries,
@@ -171,7 +180,7 @@ pub fn fuzz_online() -> (Box<dyn OfflineRL + Send>, OnlineLoop<Box<dyn Env>>) {
     let preset = include_str!("../../configs/builtin/online/ipl_sac.toml");
     let cfg = crate::experiment::config::parse(preset, &sets).expect("a valid preset");
     let online = cfg.online(0).expect("an online preset");
-    let env = EvalTask::parse("builtin", None)
+    let env = crate::envs::parse_task("builtin", None)
         .and_then(|t| t.make(0))
         .expect("the built-in task");
     let dims = (env.obs_dim(), env.act_dim());

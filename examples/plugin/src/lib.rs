@@ -12,7 +12,10 @@ pub mod models;
 use ipl::algos::{BackendSpec, LearnerConfig};
 use ipl::core::losses::awr_weights;
 use ipl::core::nn::Rng;
-use ipl::core::{AgentInit, Nets, OfflineRL, Result, StepData, ValueUpdate};
+use ipl::core::{
+    AdvantageWeighted, AgentInit, Known, Nets, OfflineRL, PolicyExtraction, Result, StepData,
+    ValueUpdate,
+};
 use serde::{Deserialize, Serialize};
 
 /// The backend: stateless, everything it needs comes through [`Nets`] and [`StepData`].
@@ -36,18 +39,24 @@ impl ValueUpdate for MeanQ {
         nets.target_q_mean(step.next_obs, &mu)
     }
 
+    fn policy(&mut self) -> PolicyExtraction<'_> {
+        PolicyExtraction::WeightedLikelihood(self)
+    }
+}
+
+impl AdvantageWeighted for MeanQ {
     fn advantage(
         &mut self,
         step: &StepData<'_>,
         nets: &Nets<'_>,
-        _: Option<&[f32]>,
+        _: Known<'_>,
         _: &mut Rng,
     ) -> Result<Vec<f32>> {
         let v = nets.target_q_mean(step.obs, &nets.policy_mean(step.obs)?)?;
         Ok(step.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
     }
 
-    fn policy_weights(&self, advantages: &[f32]) -> Vec<f32> {
+    fn weights(&self, advantages: &[f32]) -> Vec<f32> {
         awr_weights(advantages, self.beta, 100.0)
     }
 }

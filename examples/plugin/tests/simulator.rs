@@ -3,11 +3,11 @@
 //! `LD_LIBRARY_PATH` unset (`.ci/run`); without the feature it is empty.
 #![cfg(feature = "mujoco")]
 
-use ipl::envs::{EvalTask, Metric};
+use ipl::envs::{parse_task, Metric};
 
 #[test]
 fn hopper_evaluates_with_the_d4rl_score_through_the_exported_rpath() {
-    let task = EvalTask::parse("hopper-v5", None).unwrap();
+    let task = parse_task("hopper-v5", None).unwrap();
     assert!(matches!(task.metric(), Metric::D4rlScore { .. }));
     let mut env = task.make(0).unwrap();
     let stats = ipl::core::evaluate(&mut env, &mut |_| Ok(vec![0.0; 3]), 2, 0).unwrap();

@@ -55,7 +55,7 @@ pub use locomotion::{
 /// D4RL's reference returns `[random, expert]` for `task`: `REF_MIN_SCORE` and `REF_MAX_SCORE`
 /// in `d4rl/infos.py`. The same values cover the v0, v1 and v2 datasets of each task.
 pub fn d4rl_reference_returns(task: LocomotionTask) -> [f64; 2] {
-    crate::registry::D4RL_REFERENCE_RETURNS
+    crate::metric::D4RL_REFERENCE_RETURNS
         .iter()
         .find(|(name, _)| *name == task.name())
         .map(|(_, r)| *r)
