@@ -20,6 +20,7 @@
 //!
 //! Each check panics with the method's label and what differed, as a test should.
 
+#[cfg(feature = "fuzzing")]
 pub mod fuzz;
 
 use crate::algos::{LearnerConfig, MethodConfig};

@@ -1,7 +1,8 @@
 //! Every committed fuzz corpus entry (`fuzz/corpus/<target>/*`, seeded from the malformed-file
 //! tests and minimised from the fuzzers' runs) goes through its target's function
 //! (`ipl::testing::fuzz`), so `cargo test` keeps fixed what the fuzzers found. The HDF5
-//! targets run when this test is built with the `hdf5` feature, as `.ci/run` does.
+//! targets run when this test is built with the `hdf5` feature, as `.ci/run` does; the test
+//! needs the `fuzzing` feature (the targets' entry points), which `--all-features` turns on.
 
 use ipl::testing::fuzz::TARGETS;
 use std::panic::{catch_unwind, AssertUnwindSafe};

@@ -283,3 +283,45 @@ fn online_metaworld_presets_follow_the_papers_online_setting() {
     // IPL-SAC and PEBBLE on button-press and drawer-open
     assert_eq!(checked, 4);
 }
+
+#[test]
+fn the_deprecated_regulariser_weight_key_reads_as_the_regularizer_table() {
+    let text = std::fs::read_to_string("configs/builtin/ipl_iql.toml").unwrap();
+    let new = config::parse(
+        &text,
+        &["method.learner.regularizer={ name = \"l2\", replay_weight = 0.25 }".into()],
+    )
+    .unwrap();
+    let old = config::parse(&text, &["method.learner.chi2_replay_weight=0.25".into()]).unwrap();
+    assert_eq!(old, new);
+    // in a file's own text too (an older run directory's config.toml), written back the new way
+    let mut table: toml::Table = toml::from_str(&text).unwrap();
+    let learner = table["method"]["learner"].as_table().unwrap().clone();
+    let mut learner = learner;
+    learner.remove("regularizer");
+    learner.insert("chi2_replay_weight".into(), 0.25.into());
+    table["method"]
+        .as_table_mut()
+        .unwrap()
+        .insert("learner".into(), learner.into());
+    let old_text = toml::to_string(&table).unwrap();
+    let from_file = config::parse(&old_text, &[]).unwrap();
+    assert_eq!(from_file, new);
+    let rewritten = from_file.to_toml().unwrap();
+    assert!(!rewritten.contains("chi2_replay_weight"), "{rewritten}");
+    assert!(rewritten.contains("replay_weight = 0.25"), "{rewritten}");
+    // both spellings at once are refused, naming the new one
+    let err = config::parse(&text, &["method.learner.chi2_replay_weight=0.25".into()])
+        .and_then(|_| {
+            config::parse(
+                &old_text,
+                &["method.learner.regularizer={ name = \"l2\" }".into()],
+            )
+        })
+        .unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("chi2_replay_weight") && msg.contains("replay_weight = 0.25"),
+        "{msg}"
+    );
+}

@@ -1,5 +1,6 @@
 //! Core of ipl: batch types, the traits that let backends plug into the generic inverse
-//! preference learner, and the neural-network layer (the only module that touches dfdx).
+//! preference learner, and the neural-network layer ([`nn`], on dfdx, whose taped tensors
+//! preference models and regularisers take: [`nn`] says where dfdx is part of the API).
 //!
 //! - [`OfflineRL`]: the agent interface (update, act, save/load).
 //! - [`ValueUpdate`] and [`PolicyExtraction`]: what an off-policy backend (IQL, …) contributes:

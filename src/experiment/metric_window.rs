@@ -67,8 +67,12 @@ impl MetricsWindow {
         };
         let (n, bits): (u64, std::collections::BTreeMap<String, u64>) = serde_json::from_str(w)
             .with_context(|| format!("checkpoint metadata run.window {w:?}"))?;
-        let sum = bits
+        // a window an earlier ipl saved holds its metrics under their former names
+        let mut names: Vec<String> = bits.keys().cloned().collect();
+        super::metrics_csv::rename_old(&mut names);
+        let sum = names
             .into_iter()
+            .zip(bits.into_values())
             .map(|(k, b)| (k, f64::from_bits(b)))
             .collect();
         Ok(Self { sum, n })

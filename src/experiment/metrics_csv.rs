@@ -4,6 +4,9 @@
 //! fitted, so its `reward_loss` disappears from later windows). Each row is therefore written
 //! in the column order of the file's header, with an empty field where the window has no
 //! value; a metric the header lacks widens the header, and the earlier rows get empty fields.
+//!
+//! Runs written before the metrics had their present names ([`rename_old`]) are read, and
+//! resumed, under the new names: the header is rewritten with them before the next row.
 
 use anyhow::{Context, Result};
 use ipl_core::fs::write_atomic;
@@ -15,8 +18,9 @@ use std::path::Path;
 /// header if it does not exist).
 pub(super) fn append_metrics(path: &Path, step: u64, means: &Metrics) -> Result<()> {
     let mut columns = read_header(path)?;
+    let renamed = rename_old(&mut columns);
     let missing: Vec<&String> = means.keys().filter(|k| !columns.contains(k)).collect();
-    if !missing.is_empty() {
+    if renamed || !missing.is_empty() {
         columns.extend(missing.into_iter().cloned());
         widen(path, &columns)?;
     }
@@ -33,6 +37,27 @@ pub(super) fn append_metrics(path: &Path, step: u64, means: &Metrics) -> Result<
         .with_context(|| format!("opening {}", path.display()))?;
     writeln!(f, "{row}").with_context(|| format!("appending to {}", path.display()))?;
     Ok(())
+}
+
+/// Renames the metrics of one run that an earlier ipl logged under other names, in place;
+/// whether any was. IPL's critic losses were `q_loss` (the preference loss) and `chi2_loss`
+/// (λ·ψ(r)), now `preference_loss` and `regularizer`; the TD learners' `q_loss` is `td_loss`.
+/// A run logged `chi2_loss` exactly when its learner was IPL, which tells the two `q_loss`es
+/// apart.
+pub(super) fn rename_old(names: &mut [String]) -> bool {
+    let ipl = names.iter().any(|n| n == "chi2_loss");
+    let mut renamed = false;
+    for n in names.iter_mut() {
+        let new = match n.as_str() {
+            "chi2_loss" => "regularizer",
+            "q_loss" if ipl => "preference_loss",
+            "q_loss" => "td_loss",
+            _ => continue,
+        };
+        *n = new.to_string();
+        renamed = true;
+    }
+    renamed
 }
 
 /// The metric columns of the file's header (after `step`); empty if the file does not exist.
@@ -80,6 +105,32 @@ fn widen(path: &Path, columns: &[String]) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn an_earlier_runs_columns_take_the_present_names_and_keep_their_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let (ipl, mr) = (dir.path().join("ipl.csv"), dir.path().join("mr.csv"));
+        std::fs::write(&ipl, "step,actor_loss,chi2_loss,q_loss\n9,1,2,3\n").unwrap();
+        std::fs::write(&mr, "step,q_loss,reward_loss\n9,4,5\n").unwrap();
+        let means = |pairs: &[(&str, f64)]| -> super::Metrics {
+            pairs.iter().map(|(k, v)| (k.to_string(), *v)).collect()
+        };
+        let row = means(&[
+            ("actor_loss", 6.0),
+            ("preference_loss", 8.0),
+            ("regularizer", 7.0),
+        ]);
+        super::append_metrics(&ipl, 19, &row).unwrap();
+        super::append_metrics(&mr, 19, &means(&[("td_loss", 6.0), ("reward_loss", 7.0)])).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&ipl).unwrap(),
+            "step,actor_loss,regularizer,preference_loss\n9,1,2,3\n19,6,7,8\n"
+        );
+        assert_eq!(
+            std::fs::read_to_string(&mr).unwrap(),
+            "step,td_loss,reward_loss\n9,4,5\n19,6,7\n"
+        );
+    }
+
     use super::*;
 
     fn means(pairs: &[(&str, f64)]) -> Metrics {

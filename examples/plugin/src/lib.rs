@@ -1,12 +1,14 @@
 //! "Mean-Q", a backend written outside ipl and registered by name, so that `ipl train` (the
 //! program in `src/main.rs`) trains it from a TOML file like the shipped backends
 //! (`configs/meanq.toml`: `[method.backend] name = "meanq"`); [`models`] registers a
-//! preference model and a regulariser the same way.
+//! preference model and a regulariser the same way, and [`env`] a simulator
+//! (`[env] name = "windy_reach"`).
 //!
 //! Mean-Q is a TD3-style deterministic bootstrap with no value network:
 //! `V_targ(s') = mean_e Q̄_e(s', μ(s'))` with μ the policy's mean action, the advantage is
 //! `q̂(s, a) − mean_e Q̄_e(s, μ(s))`, and the policy weights are `min(exp(β·A), 100)`.
 
+pub mod env;
 pub mod models;
 
 use ipl::algos::{BackendSpec, LearnerConfig};

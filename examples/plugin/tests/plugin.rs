@@ -173,3 +173,61 @@ fn a_preference_model_and_a_regulariser_named_in_toml_are_the_ones_trained() {
         "{msg}"
     );
 }
+
+#[test]
+fn a_simulator_named_in_toml_is_the_one_evaluated_in() {
+    let tmp = tempfile::tempdir().unwrap();
+    let train_in = |name: &str, env: Option<&str>| {
+        let mut sets = tiny(20);
+        sets.extend(env.map(|e| format!("env={e}")));
+        let cfg = config::load(Path::new("configs/meanq.toml"), &sets).unwrap();
+        let out = tmp.path().join(name);
+        let opts = TrainOptions {
+            out: out.clone(),
+            ..Default::default()
+        };
+        assert!(run::train(&cfg, &opts).unwrap().finished);
+        (
+            cfg,
+            std::fs::read_to_string(out.join(run::EVAL_FILE)).unwrap(),
+        )
+    };
+    let (windy, windy_eval) = train_in(
+        "windy",
+        Some(r#"{ name = "windy_reach", wind = [0.8, -0.8] }"#),
+    );
+    let task = windy.eval_task().unwrap().expect("an evaluation task");
+    assert_eq!(task.name(), "windy_reach");
+    // the same agent (data, seed and updates) scores differently under the wind
+    let (_, calm_eval) = train_in("calm", None);
+    assert_eq!(windy_eval.lines().count(), calm_eval.lines().count());
+    assert_ne!(windy_eval, calm_eval);
+    // the recorded config names the simulator and reads back to the same run
+    let recorded =
+        std::fs::read_to_string(tmp.path().join("windy").join(run::CONFIG_FILE)).unwrap();
+    assert!(recorded.contains("windy_reach"), "{recorded}");
+    assert_eq!(config::parse(&recorded, &[]).unwrap(), windy);
+    // a bad field is refused when the environment is built, naming it
+    let sets = [
+        tiny(20),
+        vec![r#"env={ name = "windy_reach", wind = [3.0, 0.0] }"#.into()],
+    ]
+    .concat();
+    let bad = config::load(Path::new("configs/meanq.toml"), &sets).unwrap();
+    let opts = TrainOptions {
+        out: tmp.path().join("bad"),
+        ..Default::default()
+    };
+    let err = format!("{:#}", run::train(&bad, &opts).unwrap_err());
+    assert!(err.contains("env.wind"), "{err}");
+    // an unknown simulator name lists the registered ones
+    let sets = [tiny(20), vec![r#"env={ name = "windy_reech" }"#.into()]].concat();
+    let err = format!(
+        "{:#}",
+        config::load(Path::new("configs/meanq.toml"), &sets).unwrap_err()
+    );
+    assert!(
+        err.contains("windy_reach") && err.contains("builtin"),
+        "{err}"
+    );
+}

@@ -1,6 +1,16 @@
-//! The neural-network layer: the only module of ipl that touches dfdx.
+//! The neural-network layer: the networks, optimisers and checkpoints of ipl, on dfdx.
 //!
-//! Everything the algorithms need from a deep-learning library sits behind this narrow interface:
+//! **Where dfdx shows.** dfdx's taped tensors are part of ipl's plugin API: a preference model
+//! ([`crate::PreferenceModel::loss`]) and a regulariser ([`crate::Regularizer::penalty`]) take
+//! the implicit rewards as a taped `[E, N]` tensor ([`T2`]`<`[`GradTape`]`>`) and return a
+//! taped loss, so that a plugin writes its loss with dfdx's operations and the learner takes its
+//! gradient; [`dfdx`] is re-exported here for them (`ipl_core::nn::dfdx::prelude::*`). The
+//! learners of `ipl-algos`, which compose those losses, use dfdx too. Backends
+//! ([`crate::ValueUpdate`]) never do: they see host arrays and [`crate::Nets`] only. What no
+//! code outside this module needs to know is how a network runs: shapes, kernels and
+//! parameter storage stay here.
+//!
+//! Everything the algorithms need from a deep-learning library sits behind this interface:
 //! runtime-sized ensemble MLPs ([`Mlp`]), the two actors ([`Actor`]: the offline
 //! [`GaussianActor`] and SAC's [`SquashedActor`]), Adam
 //! ([`Adam`]), Polyak averaging ([`polyak`]), orthogonal initialisation and safetensors
@@ -44,5 +54,5 @@ mod squashed_tests;
 mod tests;
 
 /// The tensor library behind this module, for code that composes its own losses on [`T2`]
-/// tensors (tests, custom backends).
+/// tensors (preference models, regularisers, tests).
 pub use dfdx;
