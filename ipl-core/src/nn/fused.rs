@@ -41,9 +41,60 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
         .map(host)
         .collect::<Result<_>>()?;
     let layers = weights.len();
-    // acts[l] is layer l's input: acts[0] = x, then every hidden output after its activation
-    // (and dropout); the last element is the network's output.
-    let mut acts = vec![host(&x)?];
+    let acts = forward_layers(host(&x)?, &weights, &biases, &plan, e, rows)?;
+    let out_dim = plan.dims[layers];
+    let y_values = acts[layers].to_vec();
+    let y = dev
+        .try_tensor_from_vec(y_values, (e, rows, out_dim))
+        .map_err(backend_err)?;
+    if T::OWNS_TAPE {
+        let ghosts: Vec<_> = params.iter().map(|p| p.ghost()).collect();
+        let (xg, yg) = (x.ghost(), y.ghost());
+        tape.add_backward_op(move |grads| {
+            let mut g = output_grad(grads.get_or_alloc_mut(&yg)?, &acts[layers], plan.output);
+            for l in (0..layers).rev() {
+                let layer = Blocks {
+                    e,
+                    rows,
+                    k: plan.dims[l],
+                    n: plan.dims[l + 1],
+                    input: &acts[l],
+                    weights: &weights[l],
+                };
+                layer.weight_grad(grads.get_or_alloc_mut(&ghosts[2 * l])?, &g)?;
+                // the output layer's bias gradient; each hidden layer's comes with the
+                // derivative pass that makes its g, below
+                if l + 1 == layers {
+                    bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, e, layer.n);
+                }
+                // ∂(layer input) = g·Wᵀ: straight into x's gradient at the first layer, else
+                // into a buffer that becomes the next layer's g after the activation's derivative
+                if l == 0 {
+                    layer.input_grad(grads.get_or_alloc_mut(&xg)?, &g)?;
+                } else {
+                    let mask = plan.dropout.as_ref().map(|d| d[l - 1].as_slice());
+                    let gb = grads.get_or_alloc_mut(&ghosts[2 * l - 1])?;
+                    g = layer.hidden_grad(gb, &g, mask, plan.hidden)?;
+                }
+            }
+            Ok(())
+        });
+    }
+    Ok(y.put_tape(tape))
+}
+
+/// The forward pass on host buffers: `acts[l]` is layer l's input, `acts[0] = x`, then every
+/// hidden output after its activation (and dropout); the last element is the network's output.
+fn forward_layers(
+    x: Scratch,
+    weights: &[Scratch],
+    biases: &[Scratch],
+    plan: &Plan,
+    e: usize,
+    rows: usize,
+) -> Result<Vec<Scratch>> {
+    let layers = weights.len();
+    let mut acts = vec![x];
     for l in 0..layers {
         let (k, n) = (plan.dims[l], plan.dims[l + 1]);
         let (act, mask) = match l + 1 < layers {
@@ -69,86 +120,118 @@ pub(super) fn mlp_forward<T: Tape<f32, Cpu>>(x: T3<T>, params: &[T3], plan: Plan
         }
         acts.push(z);
     }
-    let out_dim = plan.dims[layers];
-    let y_values = acts[layers].to_vec();
-    let y = dev
-        .try_tensor_from_vec(y_values, (e, rows, out_dim))
-        .map_err(backend_err)?;
-    if T::OWNS_TAPE {
-        let ghosts: Vec<_> = params.iter().map(|p| p.ghost()).collect();
-        let (xg, yg) = (x.ghost(), y.ghost());
-        tape.add_backward_op(move |grads| {
-            let gy = grads.get_or_alloc_mut(&yg)?;
-            let mut g = Scratch::overwritten(gy.len());
-            g.copy_from_slice(gy);
-            if plan.output == OutputActivation::Tanh {
-                let y = &acts[layers];
-                g.iter_mut()
-                    .zip(y.iter())
-                    .for_each(|(g, y)| *g *= 1.0 - y * y);
-            }
-            let kernel = |c: &mut [f32], a: MatRef, b: MatRef, accumulate: bool| {
-                sgemm(c, a, b, accumulate).map_err(|_| CpuError::WrongNumElements)
-            };
-            for l in (0..layers).rev() {
-                let (k, n) = (plan.dims[l], plan.dims[l + 1]);
-                // member m's block of the output gradient, the layer input and the weights
-                let g_m = |m: usize| MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n);
-                let a_m =
-                    |m: usize| MatRef::new(&acts[l][m * rows * k..(m + 1) * rows * k], rows, k);
-                let w_m = |m: usize| MatRef::new(&weights[l][m * k * n..(m + 1) * k * n], k, n);
-                let gw = grads.get_or_alloc_mut(&ghosts[2 * l])?;
-                for m in 0..e {
-                    kernel(
-                        &mut gw[m * k * n..(m + 1) * k * n],
-                        a_m(m).t(),
-                        g_m(m),
-                        true,
-                    )?;
-                }
-                // the output layer's bias gradient; each hidden layer's comes with the
-                // derivative pass that makes its g, below
-                if l + 1 == layers {
-                    bias_grad(grads.get_or_alloc_mut(&ghosts[2 * l + 1])?, &g, e, n);
-                }
-                // ∂(layer input) = g·Wᵀ: straight into x's gradient at the first layer, else
-                // into a buffer that becomes the next layer's g after the activation's derivative
-                if l == 0 {
-                    let gx = grads.get_or_alloc_mut(&xg)?;
-                    for m in 0..e {
-                        kernel(
-                            &mut gx[m * rows * k..(m + 1) * rows * k],
-                            g_m(m),
-                            w_m(m).t(),
-                            true,
-                        )?;
-                    }
-                } else {
-                    let mut below = Scratch::overwritten(e * rows * k);
-                    let mask = plan.dropout.as_ref().map(|d| d[l - 1].as_slice());
-                    let gb = grads.get_or_alloc_mut(&ghosts[2 * l - 1])?;
-                    let mut sums = vec![0.0f64; k];
-                    for m in 0..e {
-                        sums.fill(0.0);
-                        let (lo, hi) = (m * rows, (m + 1) * rows);
-                        let block = &mut below[lo * k..hi * k];
-                        kernel(block, g_m(m), w_m(m).t(), false)?;
-                        derivative_and_bias_sums(
-                            block,
-                            &acts[l][lo * k..hi * k],
-                            mask.map(|d| &d[lo * k..hi * k]),
-                            plan.hidden,
-                            &mut sums,
-                        );
-                        add_sums(&mut gb[m * k..(m + 1) * k], &sums);
-                    }
-                    g = below;
-                }
-            }
-            Ok(())
-        });
+    Ok(acts)
+}
+
+/// The gradient at the output layer's product: `gy`, times `1 − y²` under a tanh output.
+fn output_grad(gy: &[f32], y: &[f32], output: OutputActivation) -> Scratch {
+    let mut g = Scratch::overwritten(gy.len());
+    g.copy_from_slice(gy);
+    if output == OutputActivation::Tanh {
+        g.iter_mut()
+            .zip(y.iter())
+            .for_each(|(g, y)| *g *= 1.0 - y * y);
     }
-    Ok(y.put_tape(tape))
+    g
+}
+
+/// `c ← a·b` (`+= ` when `accumulate`) with the kernel's error as the tape's error type.
+fn kernel(
+    c: &mut [f32],
+    a: MatRef,
+    b: MatRef,
+    accumulate: bool,
+) -> std::result::Result<(), CpuError> {
+    sgemm(c, a, b, accumulate).map_err(|_| CpuError::WrongNumElements)
+}
+
+/// One layer `[rows, k] → [rows, n]` of every ensemble member, for the backward pass: the
+/// layer's input (`acts[l]`) and its weights, cut per member `m`.
+struct Blocks<'a> {
+    e: usize,
+    rows: usize,
+    k: usize,
+    n: usize,
+    input: &'a [f32],
+    weights: &'a [f32],
+}
+
+impl Blocks<'_> {
+    /// Member m's block of the output gradient `g`.
+    fn g_m<'g>(&self, g: &'g [f32], m: usize) -> MatRef<'g> {
+        let (rows, n) = (self.rows, self.n);
+        MatRef::new(&g[m * rows * n..(m + 1) * rows * n], rows, n)
+    }
+
+    /// Member m's block of the layer input.
+    fn a_m(&self, m: usize) -> MatRef<'_> {
+        let (rows, k) = (self.rows, self.k);
+        MatRef::new(&self.input[m * rows * k..(m + 1) * rows * k], rows, k)
+    }
+
+    /// Member m's weights.
+    fn w_m(&self, m: usize) -> MatRef<'_> {
+        let (k, n) = (self.k, self.n);
+        MatRef::new(&self.weights[m * k * n..(m + 1) * k * n], k, n)
+    }
+
+    /// `∂W += xᵀ·g` for every member.
+    fn weight_grad(&self, gw: &mut [f32], g: &[f32]) -> std::result::Result<(), CpuError> {
+        let (k, n) = (self.k, self.n);
+        for m in 0..self.e {
+            kernel(
+                &mut gw[m * k * n..(m + 1) * k * n],
+                self.a_m(m).t(),
+                self.g_m(g, m),
+                true,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `∂x += g·Wᵀ` into the network input's gradient (the first layer).
+    fn input_grad(&self, gx: &mut [f32], g: &[f32]) -> std::result::Result<(), CpuError> {
+        let (rows, k) = (self.rows, self.k);
+        for m in 0..self.e {
+            kernel(
+                &mut gx[m * rows * k..(m + 1) * rows * k],
+                self.g_m(g, m),
+                self.w_m(m).t(),
+                true,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `g·Wᵀ` through the hidden activation's derivative (and dropout `mask`) below this
+    /// layer: the gradient at the layer beneath's product, returned, with that layer's bias
+    /// gradient added to `gb` in the same pass.
+    fn hidden_grad(
+        &self,
+        gb: &mut [f32],
+        g: &[f32],
+        mask: Option<&[f32]>,
+        hidden: HiddenActivation,
+    ) -> std::result::Result<Scratch, CpuError> {
+        let (rows, k) = (self.rows, self.k);
+        let mut below = Scratch::overwritten(self.e * rows * k);
+        let mut sums = vec![0.0f64; k];
+        for m in 0..self.e {
+            sums.fill(0.0);
+            let (lo, hi) = (m * rows, (m + 1) * rows);
+            let block = &mut below[lo * k..hi * k];
+            kernel(block, self.g_m(g, m), self.w_m(m).t(), false)?;
+            derivative_and_bias_sums(
+                block,
+                &self.input[lo * k..hi * k],
+                mask.map(|d| &d[lo * k..hi * k]),
+                hidden,
+                &mut sums,
+            );
+            add_sums(&mut gb[m * k..(m + 1) * k], &sums);
+        }
+        Ok(below)
+    }
 }
 
 /// What follows a layer's product: a hidden layer's activation or the network's output one.
