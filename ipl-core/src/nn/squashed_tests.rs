@@ -3,7 +3,7 @@
 //! differences, sampling, the saturated tail of `log π`, and shape errors. (Values and gradients
 //! against numpy's float64: `tests/loss_fixtures.rs`.)
 
-use super::tests::{fill, rng};
+use super::tests::{assert_central_differences, fill, rng};
 use super::*;
 use dfdx::prelude::*;
 use rand::SeedableRng;
@@ -123,42 +123,23 @@ fn check(min: bool) {
     );
     let grads = loss.backward();
     let h = 1e-3f32;
-    let fd_check = |what: &str, analytic: Vec<f32>, at: &dyn Fn(usize, f32) -> f64| {
-        for (k, g) in analytic.iter().enumerate() {
-            let fd = (at(k, h) - at(k, -h)) / (2.0 * h as f64);
-            assert!(
-                (fd - *g as f64).abs() < 2e-3 * (1.0 + fd.abs()),
-                "{what}[{k}]: fd {fd} vs analytic {g}"
-            );
-        }
-    };
     for (pi, p) in c.actor.net.params().iter().enumerate() {
-        let base = p.as_vec();
-        fd_check(
-            &format!("actor param {pi}"),
-            grads.get(p).as_vec(),
-            &|k, d| {
-                let mut a2 = c.actor.clone();
-                let mut v = base.clone();
-                v[k] += d;
-                a2.net.params_mut()[pi].copy_from(&v);
-                eval(&a2, &c.critic).0.array() as f64
-            },
-        );
+        let (base, analytic) = (p.as_vec(), grads.get(p).as_vec());
+        let what = format!("actor param {pi}");
+        assert_central_differences(&what, &base, &analytic, base.len(), h, |v| {
+            let mut a2 = c.actor.clone();
+            a2.net.params_mut()[pi].copy_from(v);
+            eval(&a2, &c.critic).0.array() as f64
+        });
     }
     for (pi, p) in c.critic.params().iter().enumerate() {
-        let base = p.as_vec();
-        fd_check(
-            &format!("critic param {pi}"),
-            grads.get(p).as_vec(),
-            &|k, d| {
-                let mut c2 = c.critic.clone();
-                let mut v = base.clone();
-                v[k] += d;
-                c2.params_mut()[pi].copy_from(&v);
-                eval(&c.actor, &c2).0.array() as f64
-            },
-        );
+        let (base, analytic) = (p.as_vec(), grads.get(p).as_vec());
+        let what = format!("critic param {pi}");
+        assert_central_differences(&what, &base, &analytic, base.len(), h, |v| {
+            let mut c2 = c.critic.clone();
+            c2.params_mut()[pi].copy_from(v);
+            eval(&c.actor, &c2).0.array() as f64
+        });
     }
 }
 

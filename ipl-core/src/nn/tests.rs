@@ -40,22 +40,43 @@ fn ensemble_mlp_gradients_match_finite_differences() {
     for pi in 0..net.params().len() {
         let analytic = grads.get(&net.params()[pi]).as_vec();
         let base = net.params()[pi].as_vec();
-        for k in 0..base.len() {
-            let h = 1e-3;
-            let eval = |delta: f32| {
+        assert_central_differences(
+            &format!("param {pi}"),
+            &base,
+            &analytic,
+            base.len(),
+            1e-3,
+            |v| {
                 let mut n2 = net.clone();
-                let mut v = base.clone();
-                v[k] += delta;
-                n2.params_mut()[pi].copy_from(&v);
+                n2.params_mut()[pi].copy_from(v);
                 mlp_loss(&n2, x.clone(), &c).array() as f64
-            };
-            let fd = (eval(h) - eval(-h)) / (2.0 * h as f64);
-            assert!(
-                (fd - analytic[k] as f64).abs() < 2e-3 * (1.0 + fd.abs()),
-                "param {pi}[{k}]: fd {fd} vs analytic {}",
-                analytic[k]
-            );
-        }
+            },
+        );
+    }
+}
+
+/// Checks the first `entries` of `analytic`, the gradient of parameter `what` (values `base`),
+/// against central differences with step `h` of `loss`, the loss at given parameter values.
+pub(super) fn assert_central_differences(
+    what: &str,
+    base: &[f32],
+    analytic: &[f32],
+    entries: usize,
+    h: f32,
+    loss: impl Fn(&[f32]) -> f64,
+) {
+    for k in 0..entries {
+        let eval = |delta: f32| {
+            let mut v = base.to_vec();
+            v[k] += delta;
+            loss(&v)
+        };
+        let fd = (eval(h) - eval(-h)) / (2.0 * h as f64);
+        assert!(
+            (fd - analytic[k] as f64).abs() < 2e-3 * (1.0 + fd.abs()),
+            "{what}[{k}]: fd {fd} vs analytic {}",
+            analytic[k]
+        );
     }
 }
 
@@ -78,24 +99,20 @@ fn actor_nll_gradients_reach_mean_and_log_std() {
     for (pi, p) in params.iter().enumerate() {
         let analytic = grads.get(p).as_vec();
         let base = p.as_vec();
-        for k in 0..base.len().min(8) {
-            let h = 1e-2;
-            let eval = |delta: f32| {
+        assert_central_differences(
+            &format!("param {pi}"),
+            &base,
+            &analytic,
+            base.len().min(8),
+            1e-2,
+            |v| {
                 let mut a2 = actor.clone();
-                let mut v = base.clone();
-                v[k] += delta;
-                a2.params_mut()[pi].copy_from(&v);
+                a2.params_mut()[pi].copy_from(v);
                 a2.weighted_nll(&dev, &obs, &act, coeffs.clone())
                     .unwrap()
                     .array() as f64
-            };
-            let fd = (eval(h) - eval(-h)) / (2.0 * h as f64);
-            assert!(
-                (fd - analytic[k] as f64).abs() < 2e-3 * (1.0 + fd.abs()),
-                "param {pi}[{k}]: fd {fd} vs analytic {}",
-                analytic[k]
-            );
-        }
+            },
+        );
     }
 }
 
