@@ -52,7 +52,9 @@ pub struct Batch {
     pub rankings: Option<RankingBatch>,
 }
 
-fn check_finite<'a>(what: &str, values: impl IntoIterator<Item = &'a f32>) -> Result<()> {
+/// `Ok` when every value is finite, else [`IplError::InvalidValue`] for `what` at the first
+/// non-finite value's index (in iteration order: row-major for an array).
+pub fn check_finite<'a>(what: &str, values: impl IntoIterator<Item = &'a f32>) -> Result<()> {
     match values.into_iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(index) => Err(IplError::InvalidValue {

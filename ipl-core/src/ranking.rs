@@ -1,6 +1,7 @@
 //! Rankings over K segments: the Plackett-Luce model of the paper's appendix "IPL with
 //! Rankings", and the batch type that carries rankings.
 
+use crate::batch::check_finite;
 use crate::error::{IplError, Result};
 use crate::layout::Layout;
 use crate::nn::{backend_err, t2, t3, GradTape, T0, T2};
@@ -54,13 +55,7 @@ impl RankingBatch {
             }
         }
         for (what, a) in [("obs", &self.obs), ("action", &self.action)] {
-            if let Some(index) = a.iter().position(|v| !v.is_finite()) {
-                return Err(IplError::InvalidValue {
-                    what: format!("ranking batch {what}"),
-                    index,
-                    reason: "expected a finite number".into(),
-                });
-            }
+            check_finite(&format!("ranking batch {what}"), a)?;
         }
         Ok(())
     }
@@ -210,6 +205,16 @@ mod tests {
         (0..e * n).map(|_| rng.gen_range(-1.5..1.5)).collect()
     }
 
+    /// Two queries of three segments of `steps` steps each, then `replay` replay columns.
+    fn two_three_way_queries(steps: usize, replay: usize) -> Layout {
+        Layout {
+            queries: 2,
+            segments: 3,
+            steps,
+            replay,
+        }
+    }
+
     #[test]
     fn pairs_equal_bradley_terry_in_loss_logits_and_gradient() {
         let dev = Cpu::default();
@@ -268,12 +273,7 @@ mod tests {
     #[test]
     fn three_way_rankings_match_the_formula() {
         let dev = Cpu::default();
-        let l = Layout {
-            queries: 2,
-            segments: 3,
-            steps: 2,
-            replay: 1,
-        };
+        let l = two_three_way_queries(2, 1);
         let values = rewards(1, l.len(), 3);
         let order = [2usize, 0, 1, 1, 2, 0];
         let r = t2(&dev, values.clone(), 1, l.len())
@@ -325,12 +325,7 @@ mod tests {
     #[test]
     fn rewards_or_an_order_that_do_not_fit_the_layout_are_rejected() {
         let dev = Cpu::default();
-        let l = Layout {
-            queries: 2,
-            segments: 3,
-            steps: 4,
-            replay: 0,
-        };
+        let l = two_three_way_queries(4, 0);
         let order: Vec<usize> = (0..2).flat_map(|_| [2, 0, 1]).collect();
         let loss = |width: usize, order: &[usize]| {
             let r = t2(&dev, rewards(1, width, 3), 1, width).unwrap();

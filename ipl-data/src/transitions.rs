@@ -1,18 +1,8 @@
 //! The unlabelled transition dataset D_o, built from whole episodes.
 
+use ipl_core::batch::check_finite;
 use ipl_core::{IplError, Result, Transitions};
 use ndarray::{s, Array1, Array2};
-
-fn check_finite<'a>(what: &str, values: impl IntoIterator<Item = &'a f32>) -> Result<()> {
-    match values.into_iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(index) => Err(IplError::InvalidValue {
-            what: what.to_string(),
-            index,
-            reason: "expected a finite number".into(),
-        }),
-    }
-}
 
 /// One recorded episode of `T ≥ 1` steps.
 #[derive(Debug, Clone, PartialEq)]

@@ -18,6 +18,7 @@ use crate::preference::ACTION_CLIP;
 use crate::qlearning::QLearningView;
 use crate::transitions::{Episode, TransitionDataset};
 use hdf5::{Dataset, File};
+use ipl_core::batch::check_finite;
 use ipl_core::{IplError, Result};
 use ndarray::{s, Array1, Array2, Axis};
 use std::path::{Path, PathBuf};
@@ -504,21 +505,11 @@ impl D4rlArrays {
                 ));
             }
         }
-        let finite = |what: &str, mut it: ndarray::iter::Iter<'_, f32, ndarray::IxDyn>| match it
-            .position(|v| !v.is_finite())
-        {
-            None => Ok(()),
-            Some(index) => Err(IplError::InvalidValue {
-                what: format!("d4rl {what}"),
-                index,
-                reason: "expected a finite number".into(),
-            }),
-        };
-        finite("observations", observations.view().into_dyn().iter())?;
-        finite("actions", actions.view().into_dyn().iter())?;
-        finite("rewards", rewards.view().into_dyn().iter())?;
+        check_finite("d4rl observations", &observations)?;
+        check_finite("d4rl actions", &actions)?;
+        check_finite("d4rl rewards", &rewards)?;
         if let Some(next) = &next_observations {
-            finite("next_observations", next.view().into_dyn().iter())?;
+            check_finite("d4rl next_observations", next)?;
         }
         Ok(Self {
             observations,
