@@ -34,11 +34,7 @@ pub const MAX_ARRAY_BYTES: u64 = 8 << 30;
 /// for: a few-kilobyte file declaring a huge shape is a format error naming the member, not an
 /// allocation failure that aborts the process.
 fn check_declared_sizes(path: &Path) -> Result<()> {
-    let file = File::open(path).map_err(|source| IplError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut zip = zip6::ZipArchive::new(BufReader::new(file)).map_err(|e| {
+    let mut zip = zip6::ZipArchive::new(BufReader::new(open_file(path)?)).map_err(|e| {
         format_error(
             path,
             "-",
@@ -158,6 +154,36 @@ fn into_rank<D: ndarray::Dimension, T>(
     })
 }
 
+/// Reads array `key` as f32 ([`read_float_array`]) of rank `D` ([`into_rank`], `expected`
+/// naming its shape).
+fn read_rank<D: ndarray::Dimension, R: Read + Seek>(
+    npz: &mut NpzReader<R>,
+    path: &Path,
+    key: &str,
+    expected: &str,
+) -> Result<Array<f32, D>> {
+    into_rank::<D, _>(path, key, expected, read_float_array(npz, path, key)?)
+}
+
+/// Opens `path` for reading; a failure is an [`IplError::Io`] naming it.
+fn open_file(path: &Path) -> Result<File> {
+    File::open(path).map_err(|source| IplError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Opens `path` as an npz (zip) archive, a file that is not one being a Format error (field `-`).
+fn open_archive(path: &Path) -> Result<NpzReader<BufReader<File>>> {
+    NpzReader::new(BufReader::new(open_file(path)?)).map_err(|e| {
+        format_error(
+            path,
+            "-",
+            format!("not a readable npz (zip) archive, truncated or corrupt: {e}"),
+        )
+    })
+}
+
 /// Loads a feedback dataset from a reference `.npz` file.
 ///
 /// Each array may be float32 or float64 (converted to f32). After validation (the rules of
@@ -170,17 +196,7 @@ fn into_rank<D: ndarray::Dimension, T>(
 pub fn read_preferences_npz(path: impl AsRef<Path>) -> Result<PreferenceDataset> {
     let path = path.as_ref();
     check_declared_sizes(path)?;
-    let file = File::open(path).map_err(|source| IplError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| {
-        format_error(
-            path,
-            "-",
-            format!("not a readable npz (zip) archive, truncated or corrupt: {e}"),
-        )
-    })?;
+    let mut npz = open_archive(path)?;
     let names = npz.names().map_err(|e| {
         format_error(
             path,
@@ -199,16 +215,11 @@ pub fn read_preferences_npz(path: impl AsRef<Path>) -> Result<PreferenceDataset>
         ));
     }
 
-    let obs_1 = read_float_array(&mut npz, path, "obs_1")?;
-    let obs_1 = into_rank::<Ix3, _>(path, "obs_1", "[N, L, obs_dim]", obs_1)?;
-    let obs_2 = read_float_array(&mut npz, path, "obs_2")?;
-    let obs_2 = into_rank::<Ix3, _>(path, "obs_2", "[N, L, obs_dim]", obs_2)?;
-    let action_1 = read_float_array(&mut npz, path, "action_1")?;
-    let mut action_1 = into_rank::<Ix3, _>(path, "action_1", "[N, L, act_dim]", action_1)?;
-    let action_2 = read_float_array(&mut npz, path, "action_2")?;
-    let mut action_2 = into_rank::<Ix3, _>(path, "action_2", "[N, L, act_dim]", action_2)?;
-    let label = read_float_array(&mut npz, path, "label")?;
-    let label = into_rank::<Ix1, _>(path, "label", "[N]", label)?;
+    let obs_1 = read_rank::<Ix3, _>(&mut npz, path, "obs_1", "[N, L, obs_dim]")?;
+    let obs_2 = read_rank::<Ix3, _>(&mut npz, path, "obs_2", "[N, L, obs_dim]")?;
+    let mut action_1 = read_rank::<Ix3, _>(&mut npz, path, "action_1", "[N, L, act_dim]")?;
+    let mut action_2 = read_rank::<Ix3, _>(&mut npz, path, "action_2", "[N, L, act_dim]")?;
+    let label = read_rank::<Ix1, _>(&mut npz, path, "label", "[N]")?;
 
     check_parts(&obs_1, &action_1, &obs_2, &action_2, &label)
         .map_err(|v| format_error(path, v.field(), v.reason()))?;
@@ -275,17 +286,7 @@ pub const TRANSITION_KEYS: [&str; 5] = ["obs", "action", "next_obs", "reward", "
 /// when it is not a readable zip archive.
 pub fn npz_keys(path: impl AsRef<Path>) -> Result<Vec<String>> {
     let path = path.as_ref();
-    let file = File::open(path).map_err(|source| IplError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| {
-        format_error(
-            path,
-            "-",
-            format!("not a readable npz (zip) archive, truncated or corrupt: {e}"),
-        )
-    })?;
+    let mut npz = open_archive(path)?;
     npz.names()
         .map(|names| {
             names
@@ -308,11 +309,7 @@ fn open_with_keys(path: &Path, keys: &[&str]) -> Result<NpzReader<BufReader<File
             format!("missing array; expected keys {keys:?}, the file holds {names:?}"),
         ));
     }
-    let file = File::open(path).map_err(|source| IplError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    NpzReader::new(BufReader::new(file))
+    NpzReader::new(BufReader::new(open_file(path)?))
         .map_err(|e| format_error(path, "-", format!("not a readable npz archive: {e}")))
 }
 
@@ -326,16 +323,11 @@ fn open_with_keys(path: &Path, keys: &[&str]) -> Result<NpzReader<BufReader<File
 pub fn read_transitions_npz(path: impl AsRef<Path>) -> Result<TransitionDataset> {
     let path = path.as_ref();
     let mut npz = open_with_keys(path, &TRANSITION_KEYS)?;
-    let obs = read_float_array(&mut npz, path, "obs")?;
-    let obs = into_rank::<Ix2, _>(path, "obs", "[N, obs_dim]", obs)?;
-    let action = read_float_array(&mut npz, path, "action")?;
-    let action = into_rank::<Ix2, _>(path, "action", "[N, act_dim]", action)?;
-    let next_obs = read_float_array(&mut npz, path, "next_obs")?;
-    let next_obs = into_rank::<Ix2, _>(path, "next_obs", "[N, obs_dim]", next_obs)?;
-    let reward = read_float_array(&mut npz, path, "reward")?;
-    let reward = into_rank::<Ix1, _>(path, "reward", "[N]", reward)?;
-    let discount = read_float_array(&mut npz, path, "discount")?;
-    let discount = into_rank::<Ix1, _>(path, "discount", "[N]", discount)?;
+    let obs = read_rank::<Ix2, _>(&mut npz, path, "obs", "[N, obs_dim]")?;
+    let action = read_rank::<Ix2, _>(&mut npz, path, "action", "[N, act_dim]")?;
+    let next_obs = read_rank::<Ix2, _>(&mut npz, path, "next_obs", "[N, obs_dim]")?;
+    let reward = read_rank::<Ix1, _>(&mut npz, path, "reward", "[N]")?;
+    let discount = read_rank::<Ix1, _>(&mut npz, path, "discount", "[N]")?;
     TransitionDataset::new(obs, action, next_obs, discount, reward).map_err(|e| in_file(path, e))
 }
 
@@ -435,10 +427,8 @@ fn read_order<R: Read + Seek>(npz: &mut NpzReader<R>, path: &Path) -> Result<Arr
 pub fn read_rankings_npz(path: impl AsRef<Path>) -> Result<RankingDataset> {
     let path = path.as_ref();
     let mut npz = open_with_keys(path, &RANKING_KEYS)?;
-    let obs = read_float_array(&mut npz, path, "obs")?;
-    let obs = into_rank::<Ix4, _>(path, "obs", "[N, K, L, obs_dim]", obs)?;
-    let action = read_float_array(&mut npz, path, "action")?;
-    let action = into_rank::<Ix4, _>(path, "action", "[N, K, L, act_dim]", action)?;
+    let obs = read_rank::<Ix4, _>(&mut npz, path, "obs", "[N, K, L, obs_dim]")?;
+    let action = read_rank::<Ix4, _>(&mut npz, path, "action", "[N, K, L, act_dim]")?;
     let order = read_order(&mut npz, path)?;
     if obs.shape()[0] != order.nrows() || obs.shape()[1] != order.ncols() {
         return Err(format_error(
