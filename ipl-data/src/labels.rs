@@ -527,18 +527,16 @@ impl HumanLabels {
         for q in 0..num_query {
             let i = first + q;
             let (s1, s2) = (self.indices_1[i], self.indices_2[i]);
-            obs_1
-                .slice_mut(s![q, .., ..])
-                .assign(&obs.slice(s![s1..s1 + l, ..]));
-            obs_2
-                .slice_mut(s![q, .., ..])
-                .assign(&obs.slice(s![s2..s2 + l, ..]));
-            act_1
-                .slice_mut(s![q, .., ..])
-                .assign(&actions.slice(s![s1..s1 + l, ..]));
-            act_2
-                .slice_mut(s![q, .., ..])
-                .assign(&actions.slice(s![s2..s2 + l, ..]));
+            for (segments, rows, start) in [
+                (&mut obs_1, obs, s1),
+                (&mut obs_2, obs, s2),
+                (&mut act_1, actions, s1),
+                (&mut act_2, actions, s2),
+            ] {
+                segments
+                    .slice_mut(s![q, .., ..])
+                    .assign(&rows.slice(s![start..start + l, ..]));
+            }
             label[q] = match self.labels[i] {
                 0 => 0.0,
                 1 => 1.0,
