@@ -71,6 +71,17 @@ fn format_error(
     expect_format_error(&path)
 }
 
+/// Writes the valid arrays with `key` replaced by `new` as `file` (in a fresh directory) and
+/// checks that reading it is a Format error for `field` whose message holds each of `wants`.
+fn assert_refused(file: &str, key: &str, new: ArrayD<f32>, field: &str, wants: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let (got, msg, _) = format_error(dir.path(), file, &replace(valid_arrays(), key, new));
+    assert_eq!(got, field);
+    for want in wants {
+        assert!(msg.contains(want), "{want:?} in {msg}");
+    }
+}
+
 fn expect_format_error(path: &Path) -> (String, String, PathBuf) {
     let err = read_preferences_npz(path).expect_err("malformed file must be rejected");
     let msg = err.to_string();
@@ -153,13 +164,13 @@ fn actions_are_clipped_on_load_after_the_finiteness_check() {
     // An infinite action must be reported, not clamped into range.
     let mut inf = Array3::<f32>::zeros((N, L, 1));
     inf[[0, 1, 0]] = f32::INFINITY;
-    let (field, msg, _) = format_error(
-        dir.path(),
+    assert_refused(
         "inf.npz",
-        &replace(valid_arrays(), "action_1", inf.into_dyn()),
+        "action_1",
+        inf.into_dyn(),
+        "action_1",
+        &["flat index 1"],
     );
-    assert_eq!(field, "action_1");
-    assert!(msg.contains("flat index 1"), "{msg}");
 }
 
 #[test]
@@ -178,85 +189,61 @@ fn wrong_key_name_lists_the_keys_found() {
 
 #[test]
 fn obs_2_with_another_segment_length_names_the_expected_shape() {
-    let dir = tempfile::tempdir().unwrap();
     let short = Array3::<f32>::zeros((N, L - 1, 2)).into_dyn();
-    let (field, msg, _) = format_error(
-        dir.path(),
+    assert_refused(
         "l.npz",
-        &replace(valid_arrays(), "obs_2", short),
-    );
-    assert_eq!(field, "obs_2");
-    assert!(
-        msg.contains("[N, L, obs_dim]") && msg.contains("[3, 3, 2]"),
-        "{msg}"
+        "obs_2",
+        short,
+        "obs_2",
+        &["[N, L, obs_dim]", "[3, 3, 2]"],
     );
 }
 
 #[test]
 fn wrong_ranks_are_reported_with_the_expected_rank() {
-    let dir = tempfile::tempdir().unwrap();
     let label_2d = Array::<f32, _>::zeros((N, 1)).into_dyn();
-    let (field, msg, _) = format_error(
-        dir.path(),
+    assert_refused(
         "label2d.npz",
-        &replace(valid_arrays(), "label", label_2d),
+        "label",
+        label_2d,
+        "label",
+        &["1-D array [N]", "[3, 1]"],
     );
-    assert_eq!(field, "label");
-    assert!(
-        msg.contains("1-D array [N]") && msg.contains("[3, 1]"),
-        "{msg}"
-    );
-
     let obs_2d = Array::<f32, _>::zeros((N, L)).into_dyn();
-    let (field, msg, _) = format_error(
-        dir.path(),
+    assert_refused(
         "obs2d.npz",
-        &replace(valid_arrays(), "obs_1", obs_2d),
+        "obs_1",
+        obs_2d,
+        "obs_1",
+        &["3-D array [N, L, obs_dim]"],
     );
-    assert_eq!(field, "obs_1");
-    assert!(msg.contains("3-D array [N, L, obs_dim]"), "{msg}");
-
     let wrong_n = Array1::<f32>::zeros(N + 1).into_dyn();
-    let (field, msg, _) = format_error(
-        dir.path(),
-        "labeln.npz",
-        &replace(valid_arrays(), "label", wrong_n),
-    );
-    assert_eq!(field, "label");
-    assert!(msg.contains("[N] = [3]"), "{msg}");
+    assert_refused("labeln.npz", "label", wrong_n, "label", &["[N] = [3]"]);
 }
 
 #[test]
 fn nan_in_obs_1_is_reported_with_its_flat_index() {
-    let dir = tempfile::tempdir().unwrap();
     let mut obs = valid_arrays()[0].1.clone();
     obs[IxDyn(&[1, 2, 0])] = f32::NAN;
-    let (field, msg, _) = format_error(
-        dir.path(),
-        "nan.npz",
-        &replace(valid_arrays(), "obs_1", obs),
-    );
-    assert_eq!(field, "obs_1");
     // [1, 2, 0] in [3, 4, 2] is 1·8 + 2·2 = 12.
-    assert!(
-        msg.contains("flat index 12") && msg.contains("finite"),
-        "{msg}"
+    assert_refused(
+        "nan.npz",
+        "obs_1",
+        obs,
+        "obs_1",
+        &["flat index 12", "finite"],
     );
 }
 
 #[test]
 fn label_outside_unit_interval_is_rejected() {
-    let dir = tempfile::tempdir().unwrap();
     let label = Array1::from(vec![0.0f32, 2.0, 1.0]).into_dyn();
-    let (field, msg, _) = format_error(
-        dir.path(),
+    assert_refused(
         "y.npz",
-        &replace(valid_arrays(), "label", label),
-    );
-    assert_eq!(field, "label");
-    assert!(
-        msg.contains("[0, 1]") && msg.contains("flat index 1"),
-        "{msg}"
+        "label",
+        label,
+        "label",
+        &["[0, 1]", "flat index 1"],
     );
 }
 
