@@ -191,33 +191,56 @@ fn missing(group: &Group, path: &Path, prefix: &str, name: &str, what: &str) -> 
 
 /// Opens the dataset `name` in `group` (whose path in the file is `prefix`).
 pub(crate) fn dataset(group: &Group, path: &Path, prefix: &str, name: &str) -> Result<Dataset> {
-    let field = join(prefix, name);
-    match kind(group, name) {
-        None => Err(missing(group, path, prefix, name, "dataset")),
-        Some(LocationType::Dataset) => group
-            .dataset(name)
-            .map_err(|e| format_err(path, &field, format!("cannot open the dataset: {e}"))),
-        Some(other) => Err(format_err(
-            path,
-            &field,
-            format!("expected a dataset, found a {other:?} (a Dict/Tuple space is not supported)"),
-        )),
-    }
+    let member = Member {
+        what: "dataset",
+        is: |t| matches!(t, LocationType::Dataset),
+        hint: " (a Dict/Tuple space is not supported)",
+    };
+    member.open(group, path, prefix, name, |g| g.dataset(name))
 }
 
 /// Opens the group `name` in `group`.
 pub(crate) fn group(parent: &Group, path: &Path, prefix: &str, name: &str) -> Result<Group> {
-    let field = join(prefix, name);
-    match kind(parent, name) {
-        None => Err(missing(parent, path, prefix, name, "group")),
-        Some(LocationType::Group) => parent
-            .group(name)
-            .map_err(|e| format_err(path, &field, format!("cannot open the group: {e}"))),
-        Some(other) => Err(format_err(
-            path,
-            &field,
-            format!("expected a group, found a {other:?}"),
-        )),
+    let member = Member {
+        what: "group",
+        is: |t| matches!(t, LocationType::Group),
+        hint: "",
+    };
+    member.open(parent, path, prefix, name, |g| g.group(name))
+}
+
+/// The kind of member [`dataset`] and [`group`] open, for their checks and messages.
+struct Member {
+    /// "dataset" or "group".
+    what: &'static str,
+    /// Whether a member's location type is this kind.
+    is: fn(&LocationType) -> bool,
+    /// Appended to the message for a member of another kind.
+    hint: &'static str,
+}
+
+impl Member {
+    /// Opens member `name` of `parent` with `open` once it is known to be of this kind; a
+    /// missing member, one of another kind or one HDF5 cannot open is a Format error.
+    fn open<T>(
+        &self,
+        parent: &Group,
+        path: &Path,
+        prefix: &str,
+        name: &str,
+        open: impl FnOnce(&Group) -> hdf5::Result<T>,
+    ) -> Result<T> {
+        let (what, field) = (self.what, join(prefix, name));
+        match kind(parent, name) {
+            None => Err(missing(parent, path, prefix, name, what)),
+            Some(t) if (self.is)(&t) => open(parent)
+                .map_err(|e| format_err(path, &field, format!("cannot open the {what}: {e}"))),
+            Some(other) => Err(format_err(
+                path,
+                &field,
+                format!("expected a {what}, found a {other:?}{}", self.hint),
+            )),
+        }
     }
 }
 
