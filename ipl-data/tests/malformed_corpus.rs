@@ -65,6 +65,15 @@ fn write_parts(path: &Path, p: &D4rlParts) {
     }
 }
 
+/// Writes the valid parts, with `leave_out` dropping the dataset the caller adds in its own
+/// (malformed) form, to `path`, and opens the file again for that.
+fn reopened(path: &Path, leave_out: impl FnOnce(&mut D4rlParts)) -> hdf5::File {
+    let mut p = valid_parts();
+    leave_out(&mut p);
+    write_parts(path, &p);
+    hdf5::File::open_rw(path).unwrap()
+}
+
 /// Loads one corpus file; the error is what the test inspects.
 type Loader = Box<dyn Fn(&Path) -> Result<(), IplError>>;
 
@@ -101,7 +110,24 @@ fn d4rl_case(
     }
 }
 
+/// Every corpus entry, by kind of fault (each kind builds its own files in `dir`).
 fn corpus(dir: &Path) -> Vec<Case> {
+    [
+        d4rl_table_cases(dir),
+        d4rl_type_and_size_cases(dir),
+        d4rl_flag_and_file_cases(dir),
+        label_cases(dir),
+        robomimic_cases(dir),
+        minari_cases(dir),
+        npz_cases(dir),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// D4RL files that are one edit away from a valid one (a dataset dropped, resized or spoiled).
+fn d4rl_table_cases(dir: &Path) -> Vec<Case> {
     let mut cases = vec![
         d4rl_case(
             dir,
@@ -194,10 +220,7 @@ fn corpus(dir: &Path) -> Vec<Case> {
             .iter_mut()
             .find(|c| c.name == "observations_1d")
             .unwrap();
-        let mut p = valid_parts();
-        p.obs = None;
-        write_parts(&c.file, &p);
-        let f = hdf5::File::open_rw(&c.file).unwrap();
+        let f = reopened(&c.file, |p| p.obs = None);
         f.new_dataset_builder()
             .with_data(&Array1::<f32>::zeros(N))
             .create("observations")
@@ -206,13 +229,16 @@ fn corpus(dir: &Path) -> Vec<Case> {
         c.reason_has = &["shape [40]", "expected a 2-D array"];
     }
 
+    cases
+}
+
+/// D4RL files whose datasets hold strings or declare sizes the file does not hold.
+fn d4rl_type_and_size_cases(dir: &Path) -> Vec<Case> {
+    let mut cases = Vec::new();
     // Strings where numbers belong.
     let strings = dir.join("string_actions.hdf5");
-    let mut p = valid_parts();
-    p.actions = None;
-    write_parts(&strings, &p);
     {
-        let f = hdf5::File::open_rw(&strings).unwrap();
+        let f = reopened(&strings, |p| p.actions = None);
         let s = Array2::from_elem((N, 2), FixedAscii::<4>::from_ascii(b"abcd").unwrap());
         f.new_dataset_builder()
             .with_data(&s)
@@ -231,10 +257,7 @@ fn corpus(dir: &Path) -> Vec<Case> {
     // few-kilobyte file can declare billions of rows. Refused before anything is allocated.
     let declared = |name: &str, rows: usize, deflate: bool| -> PathBuf {
         let path = dir.join(format!("{name}.hdf5"));
-        let mut p = valid_parts();
-        p.obs = None;
-        write_parts(&path, &p);
-        let f = hdf5::File::open_rw(&path).unwrap();
+        let f = reopened(&path, |p| p.obs = None);
         let mut b = f.new_dataset::<f32>();
         b = b.chunk([1024, 3]);
         if deflate {
@@ -269,11 +292,14 @@ fn corpus(dir: &Path) -> Vec<Case> {
         load: Box::new(d4rl_episodes),
     });
 
+    cases
+}
+
+/// D4RL files with flags that are not h5py's bool, or that are not (whole) HDF5 files.
+fn d4rl_flag_and_file_cases(dir: &Path) -> Vec<Case> {
+    let mut cases = Vec::new();
     // Flags stored as an enum that is not h5py's bool: refused before HDF5 converts it.
     let tri = dir.join("enum_flags.hdf5");
-    let mut p = valid_parts();
-    p.timeouts = None;
-    write_parts(&tri, &p);
     {
         #[derive(hdf5::H5Type, Clone, Copy)]
         #[repr(u8)]
@@ -285,7 +311,7 @@ fn corpus(dir: &Path) -> Vec<Case> {
         let mut flags = vec![Tri::No; N];
         flags[N - 1] = Tri::Yes;
         flags[0] = Tri::Maybe;
-        let f = hdf5::File::open_rw(&tri).unwrap();
+        let f = reopened(&tri, |p| p.timeouts = None);
         f.new_dataset_builder()
             .with_data(&flags)
             .create("timeouts")
@@ -324,7 +350,12 @@ fn corpus(dir: &Path) -> Vec<Case> {
         reason_has: &["not a readable HDF5 file"],
         load: Box::new(d4rl_episodes),
     });
+    cases
+}
 
+/// Label sets that do not fit the data they label.
+fn label_cases(dir: &Path) -> Vec<Case> {
+    let mut cases = Vec::new();
     // Label sets whose indices point past the qlearning view, or whose label is not −1/0/1.
     let good = dir.join("good.hdf5");
     write_parts(&good, &valid_parts());
@@ -353,7 +384,12 @@ fn corpus(dir: &Path) -> Vec<Case> {
         reason_has: &["label 3"],
         load: Box::new(|p: &Path| read_human_labels(p).map(|_| ())),
     });
+    cases
+}
 
+/// robomimic files.
+fn robomimic_cases(dir: &Path) -> Vec<Case> {
+    let mut cases = Vec::new();
     // robomimic: a missing obs key, a dones/actions mismatch, an empty demo, no `data` group.
     let robo = |name: &'static str, edit: &dyn Fn(&hdf5::Group)| -> PathBuf {
         let path = dir.join(format!("{name}.hdf5"));
@@ -447,7 +483,12 @@ fn corpus(dir: &Path) -> Vec<Case> {
         reason_has: &["missing group"],
         load: Box::new(robo_load),
     });
+    cases
+}
 
+/// Minari dataset folders.
+fn minari_cases(dir: &Path) -> Vec<Case> {
+    let mut cases = Vec::new();
     // Minari: T observations instead of T + 1; a missing `truncations`.
     let minari = |name: &'static str, obs_rows: usize, with_trunc: bool| -> PathBuf {
         let d = dir.join(name);
@@ -492,7 +533,12 @@ fn corpus(dir: &Path) -> Vec<Case> {
         reason_has: &["missing dataset"],
         load: Box::new(|p: &Path| read_minari(p).map(|_| ())),
     });
+    cases
+}
 
+/// Transition npz files.
+fn npz_cases(dir: &Path) -> Vec<Case> {
+    let mut cases = Vec::new();
     // Transition npz with a NaN and with a discount above 1.
     let npz = |name: &'static str, nan: bool| -> PathBuf {
         let path = dir.join(format!("{name}.npz"));
@@ -530,7 +576,6 @@ fn corpus(dir: &Path) -> Vec<Case> {
     });
     cases
 }
-
 /// Copies the HDF5 and npz cases into the fuzz corpora (`fuzz/corpus/<target>/seed-<case>`,
 /// run with `IPL_FUZZ_SEEDS=fuzz/corpus`; fuzz/README.md), each to the target of its reader.
 fn write_fuzz_seeds(corpus: &Path, cases: &[Case]) {
