@@ -91,6 +91,17 @@ impl Default for GeneratorConfig {
 }
 
 impl GeneratorConfig {
+    /// `n` episodes of every kind, the noise levels as [`GeneratorConfig::default`] has them.
+    pub fn each_kind(n: usize) -> Self {
+        Self {
+            expert: n,
+            noisy_expert: n,
+            wrong_goal: n,
+            random: n,
+            ..Self::default()
+        }
+    }
+
     /// Checks that the noise levels are finite and non-negative and that at least one episode
     /// is requested.
     pub fn validate(&self) -> Result<()> {

@@ -63,13 +63,7 @@ fn counts_kinds_and_shapes() {
     }
     assert!(generate_episodes(
         &PointReachConfig::default(),
-        &GeneratorConfig {
-            expert: 0,
-            noisy_expert: 0,
-            wrong_goal: 0,
-            random: 0,
-            ..Default::default()
-        },
+        &GeneratorConfig::each_kind(0),
         0
     )
     .is_err());
@@ -111,13 +105,7 @@ fn stats(eps: &[Episode]) -> (f64, f64) {
 /// 0.00 (mean return / success rate).
 #[test]
 fn per_kind_returns_and_success_rates_are_ordered() {
-    let cfg = GeneratorConfig {
-        expert: 100,
-        noisy_expert: 100,
-        wrong_goal: 100,
-        random: 100,
-        ..Default::default()
-    };
+    let cfg = GeneratorConfig::each_kind(100);
     let eps = generate_episodes(&PointReachConfig::default(), &cfg, 0).unwrap();
     let per_kind: Vec<(f64, f64)> = eps.chunks(100).map(stats).collect();
     for (kind, (ret, succ)) in EpisodeKind::ALL.iter().zip(&per_kind) {

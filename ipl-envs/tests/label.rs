@@ -6,13 +6,7 @@ use ipl_envs::{generate_episodes, label_pairs, GeneratorConfig, PointReachConfig
 use ndarray::{s, Array2, ArrayView2};
 
 fn episodes() -> Vec<Episode> {
-    let cfg = GeneratorConfig {
-        expert: 10,
-        noisy_expert: 10,
-        wrong_goal: 10,
-        random: 10,
-        ..Default::default()
-    };
+    let cfg = GeneratorConfig::each_kind(10);
     generate_episodes(&PointReachConfig::default(), &cfg, 3).unwrap()
 }
 

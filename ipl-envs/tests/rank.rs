@@ -7,13 +7,7 @@ use ndarray::s;
 
 #[test]
 fn rankings_are_sorted_by_discounted_return_and_deterministic() {
-    let gen = GeneratorConfig {
-        expert: 3,
-        noisy_expert: 3,
-        wrong_goal: 3,
-        random: 3,
-        ..GeneratorConfig::default()
-    };
+    let gen = GeneratorConfig::each_kind(3);
     let episodes = generate_episodes(&PointReachConfig::default(), &gen, 4).unwrap();
     let data = rank_segments(&episodes, 20, 4, 10, 0.99, 7).unwrap();
     assert_eq!(

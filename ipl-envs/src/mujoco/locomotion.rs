@@ -41,6 +41,22 @@ pub enum LocomotionTask {
     HalfCheetah,
 }
 
+/// The v5 defaults Hopper and Walker2d share (hopper_v5.py and walker2d_v5.py set the same
+/// values), with the task's own healthy ranges: both end an episode on falling over.
+fn upright_defaults(healthy: HealthyRanges) -> LocomotionConfig {
+    LocomotionConfig {
+        frame_skip: 4,
+        max_episode_steps: 1000,
+        forward_reward_weight: 1.0,
+        ctrl_cost_weight: 1e-3,
+        healthy_reward: 1.0,
+        terminate_when_unhealthy: true,
+        healthy: Some(healthy),
+        reset_noise_scale: 5e-3,
+        exclude_current_positions_from_observation: true,
+    }
+}
+
 impl LocomotionTask {
     /// Every task, in a fixed order.
     pub const ALL: [LocomotionTask; 3] = [Self::Hopper, Self::Walker2d, Self::HalfCheetah];
@@ -76,37 +92,17 @@ impl LocomotionTask {
     pub fn default_config(self) -> LocomotionConfig {
         match self {
             // hopper_v5.py: HopperEnv.__init__
-            Self::Hopper => LocomotionConfig {
-                frame_skip: 4,
-                max_episode_steps: 1000,
-                forward_reward_weight: 1.0,
-                ctrl_cost_weight: 1e-3,
-                healthy_reward: 1.0,
-                terminate_when_unhealthy: true,
-                healthy: Some(HealthyRanges {
-                    state: Some([-100.0, 100.0]),
-                    z: [0.7, f64::INFINITY],
-                    angle: [-0.2, 0.2],
-                }),
-                reset_noise_scale: 5e-3,
-                exclude_current_positions_from_observation: true,
-            },
+            Self::Hopper => upright_defaults(HealthyRanges {
+                state: Some([-100.0, 100.0]),
+                z: [0.7, f64::INFINITY],
+                angle: [-0.2, 0.2],
+            }),
             // walker2d_v5.py: Walker2dEnv.__init__
-            Self::Walker2d => LocomotionConfig {
-                frame_skip: 4,
-                max_episode_steps: 1000,
-                forward_reward_weight: 1.0,
-                ctrl_cost_weight: 1e-3,
-                healthy_reward: 1.0,
-                terminate_when_unhealthy: true,
-                healthy: Some(HealthyRanges {
-                    state: None,
-                    z: [0.8, 2.0],
-                    angle: [-1.0, 1.0],
-                }),
-                reset_noise_scale: 5e-3,
-                exclude_current_positions_from_observation: true,
-            },
+            Self::Walker2d => upright_defaults(HealthyRanges {
+                state: None,
+                z: [0.8, 2.0],
+                angle: [-1.0, 1.0],
+            }),
             // half_cheetah_v5.py: HalfCheetahEnv.__init__ (no healthy terms at all)
             Self::HalfCheetah => LocomotionConfig {
                 frame_skip: 5,
