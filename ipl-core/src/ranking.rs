@@ -205,6 +205,11 @@ mod tests {
         (0..e * n).map(|_| rng.gen_range(-1.5..1.5)).collect()
     }
 
+    /// Bradley-Terry's and Plackett-Luce's losses of the same pairs agree.
+    fn assert_same_loss(bt: f32, pl: f32) {
+        assert!((bt - pl).abs() < 1e-6, "BT {bt} vs PL {pl}");
+    }
+
     /// Two queries of three segments of `steps` steps each, then `replay` replay columns.
     fn two_three_way_queries(steps: usize, replay: usize) -> Layout {
         Layout {
@@ -227,12 +232,7 @@ mod tests {
         let (pl, pl_logits) = PlackettLuce
             .loss(r.retaped::<GradTape>(), &l, &labels)
             .unwrap();
-        assert!(
-            (bt.array() - pl.array()).abs() < 1e-6,
-            "BT {} vs PL {}",
-            bt.array(),
-            pl.array()
-        );
+        assert_same_loss(bt.array(), pl.array());
         for (a, b) in bt_logits.iter().zip(&pl_logits) {
             assert!((a - b).abs() < 1e-5);
         }
@@ -262,12 +262,7 @@ mod tests {
         let pl = PlackettLuce
             .ranking_loss(r.retaped::<GradTape>(), &l, &order)
             .unwrap();
-        assert!(
-            (bt.array() - pl.array()).abs() < 1e-6,
-            "BT {} vs PL {}",
-            bt.array(),
-            pl.array()
-        );
+        assert_same_loss(bt.array(), pl.array());
     }
 
     #[test]
