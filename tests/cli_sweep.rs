@@ -10,7 +10,7 @@ use ipl::experiment::lock::WriterLock;
 use ipl::experiment::run::{self, TrainOptions};
 use ipl::experiment::sweep::{expand, Manifest};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 #[test]
 fn every_preset_parses_and_paper_presets_name_their_missing_data() {
@@ -110,12 +110,17 @@ const TINY: &str = r#"set = ["method.learner.ipl.network.hidden=[8]", "data.task
   "train.eval_every=10", "train.eval_episodes=1"]
 "#;
 
+/// A sweep of [`TINY`] runs over the grid or paired tables `tables`.
+fn tiny_sweep(dir: &Path, tables: &str) -> PathBuf {
+    write_sweep(dir, &format!("{TINY}{tables}"))
+}
+
 #[test]
 fn manifests_cross_grid_keys_and_zip_paired_keys() {
     let tmp = tempfile::tempdir().unwrap();
-    let s = write_sweep(
+    let s = tiny_sweep(
         tmp.path(),
-        &format!("{TINY}[grid]\n\"train.seed\" = [1, 2]\n[paired]\n\"data.task.pairs\" = [40, 60]\n\"sampler.pref_batch\" = [4, 8]\n"),
+        "[grid]\n\"train.seed\" = [1, 2]\n[paired]\n\"data.task.pairs\" = [40, 60]\n\"sampler.pref_batch\" = [4, 8]\n",
     );
     let m = expand(&s, Some(&tmp.path().join("out"))).unwrap();
     assert_eq!(m.runs.len(), 4);
@@ -153,35 +158,65 @@ fn manifests_cross_grid_keys_and_zip_paired_keys() {
     assert!(format!("{:#}", expand(&bad, None).unwrap_err()).contains("did you mean `seed`?"));
 }
 
+/// `ipl sweep <sweep> --out <out> <extra…>`, run to its end.
+fn sweep(sweep: &Path, out: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ipl"))
+        .args(["sweep"])
+        .arg(sweep)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// `ipl sweep run-index <manifest> <index>`, run to its end.
+fn run_index(manifest: &Path, index: &str) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ipl"))
+        .args(["sweep", "run-index"])
+        .arg(manifest)
+        .arg(index)
+        .output()
+        .unwrap()
+}
+
+/// Asserts that a command succeeded, showing its stderr when not.
+fn assert_success(o: &Output) {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 #[test]
 fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
     let tmp = tempfile::tempdir().unwrap();
-    let bin = env!("CARGO_BIN_EXE_ipl");
-    let s = write_sweep(
-        tmp.path(),
-        &format!("{TINY}[grid]\n\"train.seed\" = [1, 2, 3]\n"),
-    );
+    let s = tiny_sweep(tmp.path(), "[grid]\n\"train.seed\" = [1, 2, 3]\n");
     let out = tmp.path().join("out");
-    let o = Command::new(bin)
-        .args(["sweep"])
-        .arg(&s)
-        .arg("--out")
-        .arg(&out)
-        .args([
+    let o = sweep(
+        &s,
+        &out,
+        &[
             "--slurm",
             "--k8s",
             "--max-parallel",
             "2",
             "--sbatch=--partition=cpu",
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        ],
+    );
+    assert_success(&o);
     let manifest = out.join("manifest.json");
     let m = Manifest::read(&manifest).unwrap();
     assert_eq!(m.pending().len(), 3);
+    slurm_script_runs_its_task_id(&out, &m);
+    k8s_job_runs_its_index(&out, &m);
+    local_runs_skip_finished_ones(&s, &out, &manifest);
+    let o = run_index(&manifest, "2");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("already finished"));
+    let o = run_index(&manifest, "3");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("out of range"));
+}
 
-    // SLURM: valid bash, the array spans the manifest, and the script runs its task id here.
+/// SLURM: valid bash, the array spans the manifest, and the script runs its task id (0) here.
+fn slurm_script_runs_its_task_id(out: &Path, m: &Manifest) {
     let script = out.join("sweep.sbatch");
     let text = std::fs::read_to_string(&script).unwrap();
     assert!(
@@ -199,10 +234,12 @@ fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
         .env("SLURM_ARRAY_TASK_ID", "0")
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_success(&o);
     assert!(m.runs[0].out.join("done.json").exists());
+}
 
-    // K8s: an Indexed Job over the manifest whose container command runs its index here.
+/// K8s: an Indexed Job over the manifest whose container command runs its index (1) here.
+fn k8s_job_runs_its_index(out: &Path, m: &Manifest) {
     let yaml = std::fs::read_to_string(out.join("sweep-job.yaml")).unwrap();
     for want in [
         "apiVersion: batch/v1\n",
@@ -227,21 +264,17 @@ fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
         .env("JOB_COMPLETION_INDEX", "1")
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_success(&o);
     assert!(m.runs[1].out.join("done.json").exists());
+}
 
-    // Local: runs only the one left, then nothing.
+/// Local (after SLURM and K8s ran runs 0 and 1): runs only the one left, then nothing; and
+/// refuses a second local sweep while the manifest's lock is held.
+fn local_runs_skip_finished_ones(s: &Path, out: &Path, manifest: &Path) {
     let local = |want: &str| {
-        let o = Command::new(bin)
-            .args(["sweep"])
-            .arg(&s)
-            .arg("--out")
-            .arg(&out)
-            .args(["--local", "-j", "2"])
-            .output()
-            .unwrap();
+        let o = sweep(s, out, &["--local", "-j", "2"]);
         let text = String::from_utf8_lossy(&o.stdout);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_success(&o);
         assert!(text.contains(want), "{text}");
     };
     local("ran 1 runs, skipped 2 finished ones");
@@ -249,14 +282,7 @@ fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
     // One local sweep per manifest: while another process (this test) holds the manifest's
     // lock, a second `sweep --local` is refused at once, naming the holder.
     let held = WriterLock::file(&manifest.with_extension("lock"), "the test's").unwrap();
-    let o = Command::new(bin)
-        .args(["sweep"])
-        .arg(&s)
-        .arg("--out")
-        .arg(&out)
-        .arg("--local")
-        .output()
-        .unwrap();
+    let o = sweep(s, out, &["--local"]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     let holder = format!(
@@ -267,19 +293,4 @@ fn local_runs_skip_finished_ones_and_slurm_and_k8s_files_run_their_indices() {
     assert!(err.contains(&holder), "{err}");
     drop(held);
     local("ran 0 runs, skipped 3 finished ones");
-    let o = Command::new(bin)
-        .args(["sweep", "run-index"])
-        .arg(&manifest)
-        .arg("2")
-        .output()
-        .unwrap();
-    assert!(String::from_utf8_lossy(&o.stdout).contains("already finished"));
-    let o = Command::new(bin)
-        .args(["sweep", "run-index"])
-        .arg(&manifest)
-        .arg("3")
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("out of range"));
 }
