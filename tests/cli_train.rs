@@ -49,6 +49,11 @@ fn opts(out: &Path) -> TrainOptions {
     }
 }
 
+/// The mean return of one row of an `eval.csv` (its third column).
+fn eval_return(row: &str) -> f64 {
+    row.split(',').nth(2).unwrap().parse().unwrap()
+}
+
 #[test]
 fn overrides_apply_and_unknown_keys_suggest_the_nearest() {
     let cfg = config::load(Path::new(PRESET), &tiny(&["train.seed=7", "name=\"x y\""])).unwrap();
@@ -157,15 +162,7 @@ fn a_run_writes_config_git_logs_evals_and_checkpoints() {
         .map(|s| s.1)
         .collect();
     assert_eq!(evals, [0, 20, 40, 59]);
-    let first_eval: f64 = eval
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .nth(2)
-        .unwrap()
-        .parse()
-        .unwrap();
+    let first_eval = eval_return(eval.lines().nth(1).unwrap());
     let tb_first = scalars.iter().find(|s| s.0 == "eval/return").unwrap().2;
     assert_eq!(tb_first, first_eval as f32);
     assert!(scalars.iter().any(|s| s.0 == "train/q_loss" && s.1 == 9));
@@ -174,7 +171,7 @@ fn a_run_writes_config_git_logs_evals_and_checkpoints() {
     let max = eval
         .lines()
         .skip(1)
-        .map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap())
+        .map(eval_return)
         .fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(best["best_score"].parse::<f64>().unwrap(), max);
     // A second run into the same folder without --resume is refused.
@@ -331,15 +328,7 @@ fn the_binary_trains_evaluates_and_reports() {
     assert!(text.contains("step 59"), "{text}");
     // Re-evaluating `last` reproduces the final evaluation of the run.
     let eval = std::fs::read_to_string(dirs[0].join("eval.csv")).unwrap();
-    let last: f64 = eval
-        .lines()
-        .last()
-        .unwrap()
-        .split(',')
-        .nth(2)
-        .unwrap()
-        .parse()
-        .unwrap();
+    let last = eval_return(eval.lines().last().unwrap());
     assert!(
         text.contains(&format!("return {last:.3}")),
         "{text} vs {last}"

@@ -6,7 +6,7 @@ use ipl::core::losses::{
 };
 use ipl::core::nn::dfdx::prelude::*;
 use ipl::core::nn::{
-    gaussian_nll, t1, t2, Cpu, GradTape, Mlp, OutputActivation, Rng, SquashedActor,
+    gaussian_nll, t1, t2, Cpu, GradTape, Mlp, OutputActivation, Rng, SquashedActor, T2,
 };
 use ipl::core::{BradleyTerry, Layout, PreferenceModel, Regularizer, L2};
 use rand::SeedableRng;
@@ -29,6 +29,14 @@ fn vec2(v: &Value) -> Vec<Vec<f32>> {
     v.as_array().expect("array").iter().map(vec1).collect()
 }
 
+/// A fixture matrix (rows of equal length) as a taped `[rows, cols]` tensor.
+fn taped_matrix(dev: &Cpu, v: &Value) -> T2<GradTape> {
+    let rows = vec2(v);
+    t2(dev, rows.concat(), rows.len(), rows[0].len())
+        .unwrap()
+        .retaped::<GradTape>()
+}
+
 fn num(v: &Value) -> f32 {
     v.as_f64().expect("number") as f32
 }
@@ -47,8 +55,18 @@ fn close(got: f32, want: f32, what: &str) {
     );
 }
 
-/// A layout whose D_p part has exactly `n_pref` columns (one pair of `n_pref / 2` steps).
-fn layout(n_pref: usize, n_replay: usize) -> Layout {
+/// [`close`] for each pair of `got` and `want` (as far as the shorter goes).
+fn close_all(got: &[f32], want: &[f32], what: &str) {
+    for (g, w) in got.iter().zip(want) {
+        close(*g, *w, what);
+    }
+}
+
+/// The layout of fixture case `c`: its D_p part has exactly `c["n_pref"]` columns (one pair
+/// of `n_pref / 2` steps), then `c["n_replay"]` replay columns.
+fn layout(c: &Value) -> Layout {
+    let count = |key: &str| c[key].as_u64().unwrap() as usize;
+    let (n_pref, n_replay) = (count("n_pref"), count("n_replay"));
     assert!(n_pref.is_multiple_of(2), "fixture n_pref must be even");
     Layout::pairs(usize::from(n_pref > 0), n_pref / 2, n_replay)
 }
@@ -57,33 +75,25 @@ fn layout(n_pref: usize, n_replay: usize) -> Layout {
 fn expectile_matches_numpy() {
     let dev = Cpu::default();
     let f = fixtures();
-    for c in f["expectile"].as_array().unwrap() {
+    // case `c`'s loss with the per-element weights `u`
+    let check = |c: &Value, u: &[f32], what: &str| {
         let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
-        let u = vec![1.0 / pred.len() as f32; pred.len()];
         let loss = expectile_loss(
             t1(&dev, pred).retaped::<GradTape>(),
             &target,
             num(&c["tau"]),
-            &u,
+            u,
         )
         .unwrap();
-        close(loss.array(), num(&c["loss"]), "expectile");
+        close(loss.array(), num(&c["loss"]), what);
+    };
+    for c in f["expectile"].as_array().unwrap() {
+        let n = vec1(&c["pred"]).len();
+        check(c, &vec![1.0 / n as f32; n], "expectile");
     }
     for c in f["expectile_split"].as_array().unwrap() {
-        let (pred, target) = (vec1(&c["pred"]), vec1(&c["target"]));
-        let l = layout(
-            c["n_pref"].as_u64().unwrap() as usize,
-            c["n_replay"].as_u64().unwrap() as usize,
-        );
-        let u = l.mean_weights(weight(&c["replay_weight"]));
-        let loss = expectile_loss(
-            t1(&dev, pred).retaped::<GradTape>(),
-            &target,
-            num(&c["tau"]),
-            &u,
-        )
-        .unwrap();
-        close(loss.array(), num(&c["loss"]), "expectile_split");
+        let u = layout(c).mean_weights(weight(&c["replay_weight"]));
+        check(c, &u, "expectile_split");
     }
 }
 
@@ -116,9 +126,7 @@ fn bradley_terry_matches_numpy() {
         let r = t2(&dev, rows, e, 2 * b * t).unwrap().retaped::<GradTape>();
         let (loss, logits) = BradleyTerry.loss(r, &l, &vec1(&c["labels"])).unwrap();
         close(loss.array(), num(&c["loss"]), "bradley_terry loss");
-        for (g, w) in logits.iter().zip(vec2(&c["logits"]).concat()) {
-            close(*g, w, "bradley_terry logit");
-        }
+        close_all(&logits, &vec2(&c["logits"]).concat(), "bradley_terry logit");
     }
 }
 
@@ -126,21 +134,11 @@ fn bradley_terry_matches_numpy() {
 fn chi2_with_replay_weighting_matches_numpy() {
     let dev = Cpu::default();
     for c in fixtures()["chi2"].as_array().unwrap() {
-        let r = vec2(&c["r"]);
-        let (e, n) = (r.len(), r[0].len());
-        let l = layout(
-            c["n_pref"].as_u64().unwrap() as usize,
-            c["n_replay"].as_u64().unwrap() as usize,
-        );
+        let l = layout(c);
         let reg = L2 {
             replay_weight: weight(&c["replay_weight"]),
         };
-        let psi = reg
-            .penalty(
-                t2(&dev, r.concat(), e, n).unwrap().retaped::<GradTape>(),
-                &l,
-            )
-            .unwrap();
+        let psi = reg.penalty(taped_matrix(&dev, &c["r"]), &l).unwrap();
         close(num(&c["coeff"]) * psi.array(), num(&c["loss"]), "chi2");
     }
 }
@@ -149,9 +147,7 @@ fn chi2_with_replay_weighting_matches_numpy() {
 fn awr_weights_match_numpy() {
     for c in fixtures()["awr"].as_array().unwrap() {
         let w = awr_weights(&vec1(&c["adv"]), num(&c["beta"]), num(&c["clip"]));
-        for (g, want) in w.iter().zip(vec1(&c["weights"])) {
-            close(*g, want, "awr weight");
-        }
+        close_all(&w, &vec1(&c["weights"]), "awr weight");
     }
 }
 
@@ -159,19 +155,14 @@ fn awr_weights_match_numpy() {
 fn gaussian_bc_matches_numpy() {
     let dev = Cpu::default();
     for c in fixtures()["gaussian_bc"].as_array().unwrap() {
-        let mean = vec2(&c["mean"]);
-        let (n, a) = (mean.len(), mean[0].len());
-        let l = layout(
-            c["n_pref"].as_u64().unwrap() as usize,
-            c["n_replay"].as_u64().unwrap() as usize,
-        );
+        let l = layout(c);
         let u = l.mean_weights(weight(&c["replay_weight"]));
         let coeffs: Vec<f32> = vec1(&c["weights"])
             .iter()
             .zip(&u)
             .map(|(w, u)| w * u)
             .collect();
-        let mu = t2(&dev, mean.concat(), n, a).unwrap().retaped::<GradTape>();
+        let mu = taped_matrix(&dev, &c["mean"]);
         let log_std = t1(&dev, vec1(&c["log_std"])).retaped::<GradTape>();
         let loss = gaussian_nll(mu, log_std, &vec2(&c["actions"]).concat(), coeffs).unwrap();
         close(loss.array(), num(&c["loss"]), "gaussian_bc");
@@ -186,9 +177,7 @@ fn target_clipping_and_implicit_reward_match_numpy() {
         if c["clip"].as_bool().unwrap() {
             clip_next_value(&mut v, &discount, num(&c["coeff"]));
         }
-        for (g, want) in v.iter().zip(vec1(&c["v_used"])) {
-            close(*g, want, "clipped V(s')");
-        }
+        close_all(&v, &vec1(&c["v_used"]), "clipped V(s')");
         // r = Q − γ·V(s'), per critic
         for (q_row, r_row) in vec2(&c["q"]).iter().zip(vec2(&c["reward"])) {
             for i in 0..q_row.len() {
@@ -216,9 +205,7 @@ fn linex_matches_numpy() {
         close(loss.array(), num(&c["loss"]), "linex");
         let g = loss.backward();
         let analytic = g.get(&v).as_vec();
-        for (a, e) in analytic.iter().zip(vec1(&c["grad_pred"])) {
-            close(*a, e, "linex gradient");
-        }
+        close_all(&analytic, &vec1(&c["grad_pred"]), "linex gradient");
     }
 }
 
@@ -244,15 +231,8 @@ fn squashed_sac_actor_loss_and_gradient_match_numpy() {
         let b = obs.len() / 3;
         let mean = actor.mean_action(&dev, &obs, b).unwrap();
         let (_, log_std) = actor.heads(&dev, &obs, b).unwrap();
-        let pairs = [
-            (mean, vec2(&c["mean_action"]).concat(), "mean action"),
-            (log_std, vec2(&c["log_std"]).concat(), "log σ"),
-        ];
-        for (got, want, what) in pairs {
-            for (g, w) in got.iter().zip(&want) {
-                close(*g, *w, what);
-            }
-        }
+        close_all(&mean, &vec2(&c["mean_action"]).concat(), "mean action");
+        close_all(&log_std, &vec2(&c["log_std"]).concat(), "log σ");
         let (loss, log_prob) = actor
             .reparameterized_loss(
                 &dev,
@@ -264,16 +244,16 @@ fn squashed_sac_actor_loss_and_gradient_match_numpy() {
                 &vec1(&c["coeffs"]),
             )
             .unwrap();
-        for (g, w) in log_prob.iter().zip(vec1(&c["log_prob"])) {
-            close(*g, w, "log π");
-        }
+        close_all(&log_prob, &vec1(&c["log_prob"]), "log π");
         close(loss.array(), num(&c["loss"]), "squashed SAC loss");
         let grads = loss.backward();
         let want = vec2(&c["actor_grads"]);
         for (k, p) in actor.net.params().iter().enumerate() {
-            for (g, w) in grads.get(p).as_vec().iter().zip(&want[k]) {
-                close(*g, *w, &format!("actor gradient {k}"));
-            }
+            close_all(
+                &grads.get(p).as_vec(),
+                &want[k],
+                &format!("actor gradient {k}"),
+            );
         }
         // numpy's actions: the saturated entry is exactly ±1, outside log_prob's support
         let actions = vec2(&c["actions"]).concat();
