@@ -378,6 +378,21 @@ impl<'a> Machine<'a> {
         Ok(items)
     }
 
+    /// The memo index operand of a PUT (`q`, `r`, `p`) or GET (`h`, `j`, `g`) opcode `op`: one
+    /// byte, four little-endian bytes, or a decimal line.
+    fn memo_index(&mut self, op: u8, op_at: usize) -> std::result::Result<usize, String> {
+        match op {
+            b'q' | b'h' => Ok(self.u8()? as usize),
+            b'r' | b'j' => self.len_u32(),
+            _ => {
+                let what = if op == b'p' { "PUT" } else { "GET" };
+                let line = self.line()?;
+                line.parse()
+                    .map_err(|_| format!("{what} index `{line}` at offset {op_at}"))
+            }
+        }
+    }
+
     fn memo_put(&mut self, idx: usize, op_at: usize) -> std::result::Result<(), String> {
         let top = self
             .stack
@@ -698,34 +713,12 @@ impl<'a> Machine<'a> {
                     let idx = self.memo.len();
                     self.memo_put(idx, op_at)?;
                 }
-                b'q' => {
-                    let idx = self.u8()? as usize;
+                b'q' | b'r' | b'p' => {
+                    let idx = self.memo_index(op, op_at)?;
                     self.memo_put(idx, op_at)?;
                 }
-                b'r' => {
-                    let idx = self.len_u32()?;
-                    self.memo_put(idx, op_at)?;
-                }
-                b'p' => {
-                    let line = self.line()?;
-                    let idx = line
-                        .parse()
-                        .map_err(|_| format!("PUT index `{line}` at offset {op_at}"))?;
-                    self.memo_put(idx, op_at)?;
-                }
-                b'h' => {
-                    let idx = self.u8()? as usize;
-                    self.memo_get(idx, op_at)?;
-                }
-                b'j' => {
-                    let idx = self.len_u32()?;
-                    self.memo_get(idx, op_at)?;
-                }
-                b'g' => {
-                    let line = self.line()?;
-                    let idx = line
-                        .parse()
-                        .map_err(|_| format!("GET index `{line}` at offset {op_at}"))?;
+                b'h' | b'j' | b'g' => {
+                    let idx = self.memo_index(op, op_at)?;
                     self.memo_get(idx, op_at)?;
                 }
                 b'R' => self.reduce(op_at)?,
