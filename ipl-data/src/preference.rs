@@ -105,24 +105,6 @@ fn first_non_finite<'a>(values: impl IntoIterator<Item = &'a f32>) -> Option<(us
 pub(crate) const ZERO_WIDTH: &str =
     "a width ≥ 1: obs_dim and act_dim must be positive (no learner takes 0-wide observations or actions)";
 
-/// `Ok` when `holds`, else the shape violation of `field` (whose shape is `got`), with the
-/// expected shape described by `expected`.
-fn require_shape(
-    holds: bool,
-    field: &'static str,
-    expected: impl FnOnce() -> String,
-    got: &[usize],
-) -> std::result::Result<(), Violation> {
-    if holds {
-        return Ok(());
-    }
-    Err(Violation::Shape {
-        field,
-        expected: expected(),
-        got: got.to_vec(),
-    })
-}
-
 /// Checks every invariant of [`PreferenceDataset`]; shared by [`PreferenceDataset::new`] and
 /// the npz loader.
 pub(crate) fn check_parts(
@@ -133,38 +115,64 @@ pub(crate) fn check_parts(
     label: &Array1<f32>,
 ) -> std::result::Result<(), Violation> {
     let (n, l, _) = obs_1.dim();
-    let pairs = || "[N, L, obs_dim] with N ≥ 1 pairs".to_string();
-    require_shape(n != 0, "obs_1", pairs, obs_1.shape())?;
-    let steps = || "[N, L, obs_dim] with L ≥ 2 (a segment needs one transition)".to_string();
-    require_shape(l >= 2, "obs_1", steps, obs_1.shape())?;
-    for (field, a) in [("obs_1", obs_1), ("action_1", action_1)] {
-        let wide = a.shape().get(2) != Some(&0);
-        require_shape(wide, field, || ZERO_WIDTH.into(), a.shape())?;
+    // (holds, field, expected shape, the field's shape), checked in this order
+    let shapes: [(bool, &'static str, String, &[usize]); 8] = [
+        (
+            n != 0,
+            "obs_1",
+            "[N, L, obs_dim] with N ≥ 1 pairs".into(),
+            obs_1.shape(),
+        ),
+        (
+            l >= 2,
+            "obs_1",
+            "[N, L, obs_dim] with L ≥ 2 (a segment needs one transition)".into(),
+            obs_1.shape(),
+        ),
+        (
+            obs_1.shape().get(2) != Some(&0),
+            "obs_1",
+            ZERO_WIDTH.into(),
+            obs_1.shape(),
+        ),
+        (
+            action_1.shape().get(2) != Some(&0),
+            "action_1",
+            ZERO_WIDTH.into(),
+            action_1.shape(),
+        ),
+        (
+            obs_2.shape() == obs_1.shape(),
+            "obs_2",
+            format!("[N, L, obs_dim] = {:?} (as obs_1)", obs_1.shape()),
+            obs_2.shape(),
+        ),
+        (
+            action_1.shape()[..2] == [n, l],
+            "action_1",
+            format!("[N, L, act_dim] = [{n}, {l}, act_dim] (N, L from obs_1)"),
+            action_1.shape(),
+        ),
+        (
+            action_2.shape() == action_1.shape(),
+            "action_2",
+            format!("[N, L, act_dim] = {:?} (as action_1)", action_1.shape()),
+            action_2.shape(),
+        ),
+        (
+            label.len() == n,
+            "label",
+            format!("[N] = [{n}]"),
+            label.shape(),
+        ),
+    ];
+    if let Some((_, field, expected, got)) = shapes.into_iter().find(|check| !check.0) {
+        return Err(Violation::Shape {
+            field,
+            expected,
+            got: got.to_vec(),
+        });
     }
-    require_shape(
-        obs_2.shape() == obs_1.shape(),
-        "obs_2",
-        || format!("[N, L, obs_dim] = {:?} (as obs_1)", obs_1.shape()),
-        obs_2.shape(),
-    )?;
-    require_shape(
-        action_1.shape()[..2] == [n, l],
-        "action_1",
-        || format!("[N, L, act_dim] = [{n}, {l}, act_dim] (N, L from obs_1)"),
-        action_1.shape(),
-    )?;
-    require_shape(
-        action_2.shape() == action_1.shape(),
-        "action_2",
-        || format!("[N, L, act_dim] = {:?} (as action_1)", action_1.shape()),
-        action_2.shape(),
-    )?;
-    require_shape(
-        label.len() == n,
-        "label",
-        || format!("[N] = [{n}]"),
-        label.shape(),
-    )?;
     for (field, values) in [
         ("obs_1", obs_1),
         ("action_1", action_1),
