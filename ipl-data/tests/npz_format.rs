@@ -75,7 +75,14 @@ fn format_error(
 /// checks that reading it is a Format error for `field` whose message holds each of `wants`.
 fn assert_refused(file: &str, key: &str, new: ArrayD<f32>, field: &str, wants: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
-    let (got, msg, _) = format_error(dir.path(), file, &replace(valid_arrays(), key, new));
+    let path = dir.path().join(file);
+    write_f32(&path, &replace(valid_arrays(), key, new));
+    assert_format_error(&path, field, wants);
+}
+
+/// Checks that reading `path` is a Format error for `field` whose message holds each of `wants`.
+fn assert_format_error(path: &Path, field: &str, wants: &[&str]) {
+    let (got, msg, _) = expect_format_error(path);
     assert_eq!(got, field);
     for want in wants {
         assert!(msg.contains(want), "{want:?} in {msg}");
@@ -257,9 +264,9 @@ fn empty_dataset_is_rejected() {
         ("action_2", Array3::<f32>::zeros((0, L, 1)).into_dyn()),
         ("label", Array1::<f32>::zeros(0).into_dyn()),
     ];
-    let (field, msg, _) = format_error(dir.path(), "empty.npz", &arrays);
-    assert_eq!(field, "obs_1");
-    assert!(msg.contains("N ≥ 1"), "{msg}");
+    let path = dir.path().join("empty.npz");
+    write_f32(&path, &arrays);
+    assert_format_error(&path, "obs_1", &["N ≥ 1"]);
 }
 
 #[test]
@@ -269,9 +276,7 @@ fn truncated_zip_is_a_whole_file_format_error() {
     write_f32(&path, &valid_arrays());
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-    let (field, msg, _) = expect_format_error(&path);
-    assert_eq!(field, "-");
-    assert!(msg.contains("zip"), "{msg}");
+    assert_format_error(&path, "-", &["zip"]);
 
     // Not a zip at all.
     std::fs::write(&path, b"obs_1,obs_2\n1,2\n").unwrap();
@@ -292,9 +297,7 @@ fn integer_arrays_are_rejected_naming_the_dtype() {
         }
     }
     npz.finish().unwrap();
-    let (field, msg, _) = expect_format_error(&path);
-    assert_eq!(field, "label");
-    assert!(msg.contains("float32 or float64"), "{msg}");
+    assert_format_error(&path, "label", &["float32 or float64"]);
 }
 
 #[test]
@@ -358,12 +361,7 @@ fn a_header_declaring_more_than_the_file_holds_is_refused_before_allocating() {
     zip.write_all(&npy_declaring("(1000000000, 100, 11)", 1024))
         .unwrap();
     zip.finish().unwrap();
-    let (field, msg, _) = expect_format_error(&path);
-    assert_eq!(field, "obs_1");
-    assert!(
-        msg.contains("declares shape [1000000000, 100, 11]"),
-        "{msg}"
-    );
+    assert_format_error(&path, "obs_1", &["declares shape [1000000000, 100, 11]"]);
     // A declared shape that matches its bytes passes this check (and fails later on content).
     let ok = dir.path().join("small.npz");
     let mut zip = zip6::ZipWriter::new(File::create(&ok).unwrap());
@@ -386,12 +384,9 @@ fn zero_wide_observations_or_actions_are_refused_as_no_learner_takes_them() {
                 *a = empty(0);
             }
         }
-        let (field, msg, _) = format_error(dir.path(), &format!("{key}0.npz"), &arrays);
-        assert_eq!(field, name);
-        assert!(
-            msg.contains("obs_dim and act_dim must be positive"),
-            "{msg}"
-        );
+        let path = dir.path().join(format!("{key}0.npz"));
+        write_f32(&path, &arrays);
+        assert_format_error(&path, name, &["obs_dim and act_dim must be positive"]);
     }
     // the transition and ranking readers say the same
     let t = ipl_data::TransitionDataset::new(
