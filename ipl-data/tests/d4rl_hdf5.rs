@@ -9,6 +9,7 @@ use ipl_data::{
     read_d4rl_episodes, read_d4rl_qlearning, summarize_d4rl, D4rlArrays, D4rlOptions, ACTION_CLIP,
 };
 use ndarray::{array, Array1, Array2};
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// 10 rows, obs [r, −r], actions ±1.5·… ; episodes: rows 0..=2 end by terminal, 3..=6 by
@@ -24,6 +25,22 @@ fn arrays(with_next: bool) -> D4rlArrays {
     timeouts[6] = true;
     let next = with_next.then(|| obs.mapv(|v| v + 100.0));
     D4rlArrays::new(obs, act, rew, terminals, timeouts, next).unwrap()
+}
+
+/// [`arrays`] written to `name` in a fresh directory, returned with it (which must outlive
+/// the file's use).
+fn written_arrays(with_next: bool, name: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    arrays(with_next).write(&path).unwrap();
+    (dir, path)
+}
+
+/// The message of the error that reading `path`'s episodes (default options) must give.
+fn episodes_error(path: &Path) -> String {
+    read_d4rl_episodes(path, &D4rlOptions::default())
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
@@ -80,9 +97,7 @@ fn episode_view_splits_masks_clips_and_drops_the_trailing_episode() {
 #[test]
 fn episode_view_rejects_bad_options_and_files_without_episodes() {
     let _children = common::hdf5_io();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("d.hdf5");
-    arrays(true).write(&path).unwrap();
+    let (dir, path) = written_arrays(true, "d.hdf5");
     let err = read_d4rl_episodes(
         &path,
         &D4rlOptions {
@@ -96,18 +111,21 @@ fn episode_view_rejects_bad_options_and_files_without_episodes() {
         "{err}"
     );
 
+    // Two rows, ending one episode (a terminal last row) or none.
+    let two_rows = |terminals: Vec<bool>| {
+        D4rlArrays::new(
+            array![[0.0], [1.0]],
+            array![[0.0], [0.0]],
+            array![1.0, 2.0],
+            terminals,
+            vec![false, false],
+            None,
+        )
+        .unwrap()
+    };
     // One episode only: max − min = 0.
-    let one = D4rlArrays::new(
-        array![[0.0], [1.0]],
-        array![[0.0], [0.0]],
-        array![1.0, 2.0],
-        vec![false, true],
-        vec![false, false],
-        None,
-    )
-    .unwrap();
     let p1 = dir.path().join("one.hdf5");
-    one.write(&p1).unwrap();
+    two_rows(vec![false, true]).write(&p1).unwrap();
     let err = read_d4rl_episodes(
         &p1,
         &D4rlOptions {
@@ -121,27 +139,16 @@ fn episode_view_rejects_bad_options_and_files_without_episodes() {
         "{err}"
     );
 
-    let none = D4rlArrays::new(
-        array![[0.0], [1.0]],
-        array![[0.0], [0.0]],
-        array![1.0, 2.0],
-        vec![false, false],
-        vec![false, false],
-        None,
-    )
-    .unwrap();
     let p2 = dir.path().join("none.hdf5");
-    none.write(&p2).unwrap();
-    let err = read_d4rl_episodes(&p2, &D4rlOptions::default()).unwrap_err();
-    assert!(err.to_string().contains("no complete episode"), "{err}");
+    two_rows(vec![false, false]).write(&p2).unwrap();
+    let err = episodes_error(&p2);
+    assert!(err.contains("no complete episode"), "{err}");
 }
 
 #[test]
 fn qlearning_view_skips_timeout_rows_and_the_last_row() {
     let _children = common::hdf5_io();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("d.hdf5");
-    arrays(true).write(&path).unwrap();
+    let (_dir, path) = written_arrays(true, "d.hdf5");
     let q = read_d4rl_qlearning(&path).unwrap();
     // range(N − 1) = 0..9 without the timeout row 6: 8 rows.
     assert_eq!(q.source_rows, vec![0, 1, 2, 3, 4, 5, 7, 8]);
@@ -280,9 +287,7 @@ fn python_written_d4rl_file_reads_with_bool_flags_and_ignored_infos() {
 #[test]
 fn a_soft_link_that_loops_or_an_external_link_to_a_missing_file_is_named_as_a_link() {
     let _children = common::hdf5_io();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("links.hdf5");
-    arrays(false).write(&path).unwrap();
+    let (_dir, path) = written_arrays(false, "links.hdf5");
     {
         let f = hdf5::File::open_rw(&path).unwrap();
         // observations → itself; actions → an object of a file that is not there
@@ -291,9 +296,7 @@ fn a_soft_link_that_loops_or_an_external_link_to_a_missing_file_is_named_as_a_li
         f.unlink("actions").unwrap();
         f.link_external("gone.hdf5", "/actions", "actions").unwrap();
     }
-    let err = read_d4rl_episodes(&path, &D4rlOptions::default())
-        .unwrap_err()
-        .to_string();
+    let err = episodes_error(&path);
     assert!(
         err.contains("observations")
             && err.contains("a soft link to `/observations` that cannot be followed")
@@ -310,9 +313,7 @@ fn a_soft_link_that_loops_or_an_external_link_to_a_missing_file_is_named_as_a_li
             .create("observations")
             .unwrap();
     }
-    let err = read_d4rl_episodes(&path, &D4rlOptions::default())
-        .unwrap_err()
-        .to_string();
+    let err = episodes_error(&path);
     assert!(
         err.contains("actions")
             && err.contains("an external link to `/actions` in the file gone.hdf5")
