@@ -9,6 +9,11 @@ pub(super) fn rng() -> Rng {
     Rng::seed_from_u64(7)
 }
 
+/// A network with an identity output and [`rng`]'s initial weights.
+fn identity_net(dev: &Cpu, ensemble: usize, dims: &[usize]) -> Mlp {
+    Mlp::new(dev, ensemble, dims, OutputActivation::Identity, &mut rng()).unwrap()
+}
+
 /// Loss used for the MLP check: Σ c ⊙ f(x) with a fixed random `c`, so every output matters.
 fn mlp_loss<T: dfdx::tensor::Tape<f32, Cpu>>(net: &Mlp, x: T3<T>, c: &T3) -> T0<T> {
     net.forward(x).unwrap().try_mul(c.clone()).unwrap().sum()
@@ -168,7 +173,7 @@ fn adam_steps_by_the_learning_rate_it_was_last_set_to() {
     // Adam's first step is lr·g/(|g| + ε) per entry: a change of lr in magnitude wherever the
     // gradient is far above ε, so the step shows which learning rate the optimiser used.
     let dev = Cpu::default();
-    let mut net = Mlp::new(&dev, 1, &[2, 3, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let mut net = identity_net(&dev, 1, &[2, 3, 1]);
     let mut opt = Adam::new(&dev, 0.1, &net.params().iter().collect::<Vec<_>>()).unwrap();
     assert_eq!((opt.lr(), opt.steps()), (0.1, 0));
     opt.set_lr(0.003);
@@ -199,7 +204,7 @@ fn adam_steps_by_the_learning_rate_it_was_last_set_to() {
 #[test]
 fn adam_state_that_does_not_fit_is_refused() {
     let dev = Cpu::default();
-    let net = Mlp::new(&dev, 1, &[2, 3, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let net = identity_net(&dev, 1, &[2, 3, 1]);
     let mut opt = Adam::new(&dev, 0.1, &net.params().iter().collect::<Vec<_>>()).unwrap();
     let fit: Vec<Vec<f32>> = net
         .params()
@@ -235,7 +240,7 @@ fn checkpoint_round_trip_restores_params_moments_and_rng() {
     let path = dir.join("a.safetensors");
     w.write(&path).unwrap();
     let rd = CheckpointReader::open(&path).unwrap();
-    let mut other = Mlp::new(&dev, 2, &[3, 4, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let mut other = identity_net(&dev, 2, &[3, 4, 1]);
     rd.mlp("critic", &mut other).unwrap();
     for (a, b) in net.params().iter().zip(other.params()) {
         assert_eq!(a.as_vec(), b.as_vec());
@@ -243,7 +248,7 @@ fn checkpoint_round_trip_restores_params_moments_and_rng() {
     let mut restored = rd.rng("rng").unwrap();
     assert_eq!(restored.next_u64(), r.next_u64());
     // a net of another shape is refused with the tensor named
-    let mut wrong = Mlp::new(&dev, 2, &[3, 5, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let mut wrong = identity_net(&dev, 2, &[3, 5, 1]);
     let err = rd.mlp("critic", &mut wrong).unwrap_err().to_string();
     assert!(err.contains("critic.0") && err.contains("shape"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
@@ -273,7 +278,7 @@ fn actor_counts_its_parameters() {
 #[test]
 fn inverted_dropout_is_unbiased_seeded_and_off_at_zero() {
     let dev = Cpu::default();
-    let net = Mlp::new(&dev, 1, &[3, 64, 2], OutputActivation::Identity, &mut rng()).unwrap();
+    let net = identity_net(&dev, 1, &[3, 64, 2]);
     let x = net.shared_input(&dev, &[0.3, -0.7, 1.1], 1).unwrap();
     let plain = net.forward(x.clone()).unwrap().as_vec();
     let zero = net
@@ -315,14 +320,7 @@ fn dropout_draws_one_uniform_per_hidden_unit_and_no_more() {
     // The RNG moves on by exactly E·B·(hidden widths) draws, layer by layer: the output layer has
     // no mask, and a run's later draws from the same RNG (the next batch's masks) must not shift.
     let dev = Cpu::default();
-    let net = Mlp::new(
-        &dev,
-        2,
-        &[3, 4, 5, 2],
-        OutputActivation::Identity,
-        &mut rng(),
-    )
-    .unwrap();
+    let net = identity_net(&dev, 2, &[3, 4, 5, 2]);
     let x = net
         .shared_input(&dev, &[0.3, -0.7, 1.1, 0.2, 0.4, -0.1], 2)
         .unwrap();
@@ -338,7 +336,7 @@ fn dropout_draws_one_uniform_per_hidden_unit_and_no_more() {
 #[test]
 fn an_input_of_the_wrong_ensemble_or_width_is_rejected() {
     let dev = Cpu::default();
-    let net = Mlp::new(&dev, 2, &[3, 4, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let net = identity_net(&dev, 2, &[3, 4, 1]);
     assert!(net
         .forward(t3(&dev, vec![0.0; 2 * 3], (2, 1, 3)).unwrap())
         .is_ok());
@@ -353,7 +351,7 @@ fn an_input_of_the_wrong_ensemble_or_width_is_rejected() {
 #[test]
 fn leaky_relu_hidden_layers_pass_negative_inputs_scaled() {
     let dev = Cpu::default();
-    let relu = Mlp::new(&dev, 1, &[1, 8, 1], OutputActivation::Identity, &mut rng()).unwrap();
+    let relu = identity_net(&dev, 1, &[1, 8, 1]);
     let leaky = relu
         .clone()
         .with_hidden_activation(HiddenActivation::LeakyRelu(0.01));
@@ -581,14 +579,7 @@ fn sgemm_counts_flops_and_refuses_operands_that_do_not_fit() {
 #[test]
 fn buffer_pool_stays_bounded_when_batch_sizes_keep_changing_and_is_reused_when_they_do_not() {
     let dev = Cpu::default();
-    let net = Mlp::new(
-        &dev,
-        2,
-        &[5, 64, 64, 1],
-        OutputActivation::Identity,
-        &mut rng(),
-    )
-    .unwrap();
+    let net = identity_net(&dev, 2, &[5, 64, 64, 1]);
     // one forward and backward on `rows` rows; the values the pool holds afterwards
     let step = |rows: usize| {
         let x = net.shared_input(&dev, &vec![0.5; rows * 5], rows).unwrap();
