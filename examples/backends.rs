@@ -7,6 +7,8 @@
 //! cargo run --release --example backends [-- --steps N]
 //! ```
 
+mod common;
+
 use anyhow::{bail, Context, Result};
 use ipl::algos::config::{
     AwacConfig, IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig, XqlConfig,
@@ -22,12 +24,7 @@ const USAGE: &str = "usage: backends [--steps N (4000)]";
 fn main() -> Result<()> {
     let mut steps: u64 = 4000;
     let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        if flag == "--help" || flag == "-h" {
-            println!("{USAGE}");
-            return Ok(());
-        }
-        let value = it.next().with_context(|| format!("{flag} needs a value"))?;
+    while let Some((flag, value)) = common::next_flag(&mut it, USAGE)? {
         match flag.as_str() {
             "--steps" => steps = value.parse().context("--steps")?,
             _ => bail!("unknown flag {flag}\n{USAGE}"),

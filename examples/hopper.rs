@@ -12,6 +12,8 @@
 //! `--method` is a TOML file holding one `MethodConfig` (the `[method]` table of a run config);
 //! the checkpoint must come from that method with this task's observation and action sizes.
 
+mod common;
+
 use anyhow::{bail, Context, Result};
 use ipl::algos::MethodConfig;
 use ipl::core::AgentInit;
@@ -37,12 +39,7 @@ fn main() -> Result<()> {
     let (mut task, mut episodes, mut checkpoint, mut method) =
         (LocomotionTask::Hopper, 10usize, None, None);
     let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        if flag == "--help" || flag == "-h" {
-            println!("{USAGE}");
-            return Ok(());
-        }
-        let value = it.next().with_context(|| format!("{flag} needs a value"))?;
+    while let Some((flag, value)) = common::next_flag(&mut it, USAGE)? {
         match flag.as_str() {
             "--task" => {
                 task = match value.as_str() {

@@ -10,6 +10,8 @@
 //!     --end-after-successes 25 (none: full 500-step episodes)]
 //! ```
 
+mod common;
+
 use anyhow::{bail, Context, Result};
 use ipl::envs::metaworld::{self, DatasetConfig, ExpertPolicy, PAPER_TASKS};
 use ipl::envs::{evaluate, Env};
@@ -24,12 +26,7 @@ fn main() -> Result<()> {
     let (mut task, mut episodes, mut out) = ("drawer-open".to_string(), 20usize, None);
     let mut data = DatasetConfig::default();
     let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        if flag == "--help" || flag == "-h" {
-            println!("{USAGE}");
-            return Ok(());
-        }
-        let value = it.next().with_context(|| format!("{flag} needs a value"))?;
+    while let Some((flag, value)) = common::next_flag(&mut it, USAGE)? {
         match flag.as_str() {
             "--task" => task = value,
             "--episodes" => episodes = value.parse().context("--episodes")?,

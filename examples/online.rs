@@ -231,9 +231,14 @@ fn main() -> Result<()> {
     let args = parse_args()?;
     let env_cfg = PointReachConfig::default();
     let env = PointReach::new(env_cfg.clone())?;
-    let (obs_dim, act_dim) = (ipl::envs::OBS_DIM, ipl::envs::ACT_DIM);
-    let o = &args.online;
+    let (expert, random) = reference_evals(&env_cfg, &args.online)?;
+    let rows = run_methods(&args, &env)?;
+    print_table(&args, &rows, &expert, &random)
+}
 
+/// The scripted expert's and a uniform random policy's evaluations, the table's reference rows.
+fn reference_evals(env_cfg: &PointReachConfig, o: &OnlineConfig) -> Result<(EvalStats, EvalStats)> {
+    let act_dim = ipl::envs::ACT_DIM;
     let mut eval_env = PointReach::new(env_cfg.clone())?;
     let expert = evaluate(
         &mut eval_env,
@@ -249,7 +254,13 @@ fn main() -> Result<()> {
         o.eval_episodes,
         o.eval_seed,
     )?;
+    Ok((expert, random))
+}
 
+/// Trains every method `args.methods` names, each on every seed.
+fn run_methods(args: &Args, env: &PointReach) -> Result<Vec<Row>> {
+    let (obs_dim, act_dim) = (ipl::envs::OBS_DIM, ipl::envs::ACT_DIM);
+    let o = &args.online;
     // every method here is SAC, whose policy is the squashed actor (docs/algorithm.md §3.4)
     let network = NetworkConfig {
         hidden: vec![args.hidden, args.hidden],
@@ -298,7 +309,7 @@ fn main() -> Result<()> {
                     seed,
                 },
             )?;
-            train("IPL-SAC", &mut agent, &env, o, seed)
+            train("IPL-SAC", &mut agent, env, o, seed)
         })?;
     }
     if wants("pebble") {
@@ -324,7 +335,7 @@ fn main() -> Result<()> {
                     seed,
                 },
             )?;
-            train("PEBBLE", &mut agent, &env, o, seed)
+            train("PEBBLE", &mut agent, env, o, seed)
         })?;
     }
     if wants("oracle") {
@@ -339,10 +350,15 @@ fn main() -> Result<()> {
                 |c, _, _| Sac::new(args.sac.clone(), act_dim, c.network.lr),
                 |_| Ok(OracleReward),
             )?;
-            train("SAC", &mut agent, &env, o, seed)
+            train("SAC", &mut agent, env, o, seed)
         })?;
     }
+    Ok(rows)
+}
 
+/// Prints the run's settings and the results table (Markdown), reference rows last.
+fn print_table(args: &Args, rows: &[Row], expert: &EvalStats, random: &EvalStats) -> Result<()> {
+    let o = &args.online;
     println!(
         "\nPointReach, seeds {:?}, {} env steps ({} random), query budget {} ({} per round every \
          {} steps, segments of {}, first round uniform then disagreement among {}× candidates), \
@@ -368,7 +384,7 @@ fn main() -> Result<()> {
          curve (step) | per-seed final returns | wall time (s) |"
     );
     println!("|---|---:|---:|---:|---:|---:|---|---:|");
-    for r in &rows {
+    for r in rows {
         let finals: Vec<f64> = r.runs.iter().map(|x| x.final_eval.mean_return).collect();
         let success: Vec<f64> = r.runs.iter().map(|x| x.final_eval.success_rate).collect();
         let ((m, s), (sm, ss)) = (mean_std(&finals), mean_std(&success));
@@ -395,7 +411,7 @@ fn main() -> Result<()> {
             e.mean_return, e.std_return, e.success_rate
         );
     };
-    line("scripted expert", &expert);
-    line("uniform random", &random);
+    line("scripted expert", expert);
+    line("uniform random", random);
     Ok(())
 }

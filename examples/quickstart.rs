@@ -6,6 +6,8 @@
 //! cargo run --release --example quickstart [-- --steps N --seed S --hidden W --eval-episodes N]
 //! ```
 
+mod common;
+
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use ipl::algos::config::{IplConfig, IqlConfig, NetworkConfig, RewardModelConfig, TdConfig};
@@ -35,12 +37,7 @@ fn parse_args() -> Result<Args> {
         eval_episodes: 50,
     };
     let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        if flag == "--help" || flag == "-h" {
-            println!("{USAGE}");
-            std::process::exit(0);
-        }
-        let value = it.next().with_context(|| format!("{flag} needs a value"))?;
+    while let Some((flag, value)) = common::next_flag(&mut it, USAGE)? {
         match flag.as_str() {
             "--steps" => a.steps = value.parse().context("--steps")?,
             "--seed" => a.seed = value.parse().context("--seed")?,
