@@ -7,7 +7,7 @@ mod common;
 use common::tomls;
 use ipl::experiment::config;
 use ipl::experiment::lock::WriterLock;
-use ipl::experiment::run::{self, TrainOptions};
+use ipl::experiment::run::{self, BuiltinSource, FilesSource, TrainOptions};
 use ipl::experiment::sweep::{expand, Manifest};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -40,8 +40,8 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
         let cfg = config::load(f, &["eval.env=\"none\"".to_string()]).unwrap();
         // A checkout that has generated or converted a preset's data (docs/RESULTS.md) would
         // train it here instead: only a preset whose file is missing can be checked for it.
-        if let config::DataConfig::Files { preferences, .. } = &cfg.data {
-            if preferences.exists() {
+        if let Some(files) = cfg.data.view::<FilesSource>("files") {
+            if files.preferences.exists() {
                 continue;
             }
             let tmp = tempfile::tempdir().unwrap();
@@ -129,10 +129,8 @@ fn manifests_cross_grid_keys_and_zip_paired_keys() {
         .iter()
         .map(|r| {
             let c = config::load(&r.config, &r.set).unwrap();
-            let config::DataConfig::Builtin { task, .. } = c.data else {
-                panic!()
-            };
-            (c.train.seed, task.pairs, c.sampler.pref_batch)
+            let builtin: BuiltinSource = c.data.view("builtin").expect("built-in data");
+            (c.train.seed, builtin.task.pairs, c.sampler.pref_batch)
         })
         .collect();
     assert_eq!(combos, [(1, 40, 4), (1, 60, 8), (2, 40, 4), (2, 60, 8)]);

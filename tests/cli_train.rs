@@ -1,8 +1,9 @@
 //! `ipl train`: configs and overrides, logs, checkpoints, exact resume, divergence, eval/report.
 
 use ipl::core::AgentInit;
-use ipl::experiment::config::{self, DataConfig};
+use ipl::experiment::config;
 use ipl::experiment::run::{self, TrainOptions};
+use ipl::experiment::source::BuiltinSource;
 use ipl::experiment::tensorboard::read_scalars;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -60,11 +61,9 @@ fn overrides_apply_and_unknown_keys_suggest_the_nearest() {
     assert_eq!(cfg.train.seed, 7);
     assert_eq!(cfg.train.steps, 60);
     assert_eq!(cfg.name.as_deref(), Some("x y"));
-    let DataConfig::Builtin { task, replay } = &cfg.data else {
-        panic!("builtin data expected")
-    };
-    assert!(*replay);
-    assert_eq!(task.pairs, 60);
+    let builtin: BuiltinSource = cfg.data.view("builtin").expect("builtin data expected");
+    assert!(builtin.replay);
+    assert_eq!(builtin.task.pairs, 60);
     // The resolved config re-parses to itself.
     assert_eq!(config::parse(&cfg.to_toml().unwrap(), &[]).unwrap(), cfg);
 

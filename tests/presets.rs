@@ -8,7 +8,7 @@ use common::tomls;
 use ipl::algos::LearnerConfig;
 use ipl::core::nn::ActorKind;
 use ipl::core::AgentInit;
-use ipl::experiment::config::{self, DataConfig, RunConfig};
+use ipl::experiment::config::{self, RunConfig};
 use std::path::{Path, PathBuf};
 
 /// Every run preset (not the sweeps), parsed without building its evaluation simulator (the
@@ -28,11 +28,13 @@ fn presets() -> Vec<(PathBuf, RunConfig)> {
         .collect()
 }
 
+/// The data set's name of an offline preset (`data.env`).
 fn data_env(cfg: &RunConfig) -> Option<&str> {
-    match &cfg.data {
-        DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. } => env.as_deref(),
-        DataConfig::Builtin { .. } | DataConfig::Online { .. } => None,
-    }
+    cfg.data
+        .online()
+        .is_none()
+        .then(|| cfg.data.env_name())
+        .flatten()
 }
 
 /// (obs, act) of a data set: D4RL hopper 11/3, walker2d 17/6; robomimic lift 49/7, can 53/7
@@ -213,10 +215,14 @@ fn methods_compared_in_one_table_share_their_backend_hyper_parameters() {
 fn online_metaworld_presets_follow_the_papers_online_setting() {
     let mut checked = 0;
     for (path, cfg) in presets() {
-        let DataConfig::Online { env, .. } = &cfg.data else {
+        if cfg.data.online().is_none() {
             continue;
-        };
-        if !env.as_deref().is_some_and(|e| e.starts_with("metaworld/")) {
+        }
+        if !cfg
+            .data
+            .env_name()
+            .is_some_and(|e| e.starts_with("metaworld/"))
+        {
             continue;
         }
         // docs/algorithm.md §7.3: feedback every 5,000 steps, 20,000 queries in all

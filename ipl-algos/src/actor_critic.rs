@@ -53,10 +53,7 @@ impl ActorCritic {
         let dev = Cpu::default();
         let mut rng = Rng::seed_from_u64(seed);
         let actor = Actor::new(cfg.actor, &dev, obs_dim, &cfg.hidden, act_dim, &mut rng)?;
-        let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
-            .chain(cfg.hidden.iter().copied())
-            .chain(std::iter::once(1))
-            .collect();
+        let dims = ipl_core::nn::layer_dims(obs_dim + act_dim, &cfg.hidden, 1);
         let critic = Mlp::new(
             &dev,
             cfg.critic_ensemble,
@@ -323,3 +320,26 @@ impl RowWeights<'_> {
         }
     }
 }
+
+/// The [`ipl_core::OfflineRL`] methods a learner answers from its `ActorCritic` field `ac`
+/// (acting, widths, update count): written once for both learners.
+macro_rules! forward_to_actor_critic {
+    () => {
+        fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
+            self.ac.act(obs, deterministic)
+        }
+
+        fn obs_dim(&self) -> usize {
+            self.ac.obs_dim()
+        }
+
+        fn act_dim(&self) -> usize {
+            self.ac.act_dim()
+        }
+
+        fn steps(&self) -> u64 {
+            self.ac.steps
+        }
+    };
+}
+pub(crate) use forward_to_actor_critic;

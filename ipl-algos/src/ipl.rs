@@ -167,20 +167,15 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
         let (nets, rng) = ac.nets_rng();
         backend.target_and_current_value(&step, &nets, rng)?
     };
-    if cfg.target_clipping {
-        clip_next_value(&mut v_next, &flat.discount, cfg.lambda);
-    }
+    clip_targets(cfg, &mut v_next, &flat.discount);
 
     // 4. Critic: implicit rewards r_e = Q_e(s, a) − γ·V_targ(s'); V_targ is a constant here,
     //    so the gradient flows only into Q. Loss = preference loss + λ·ψ(r), no TD term.
-    let gv: Vec<f32> = (0..e)
-        .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
-        .collect();
     let q = ac.critic_taped(&sa, n)?;
     let q_values = q.as_vec();
     let q_mean = q_values.iter().map(|v| *v as f64).sum::<f64>() / (e * n) as f64;
     let q_online = reduce_ensemble(&q_values, n, Reduction::Mean);
-    let r = q.try_sub(t2(&ac.dev, gv, e, n)?).map_err(backend_err)?;
+    let r = implicit_rewards(ac, q, &flat.discount, &v_next)?;
     let r_values = r.as_vec();
     let (pref_loss, pref_metrics) = objective(r.with_empty_tape(), &layout)?;
     let reg = regularizer.penalty(r, &layout)?;
@@ -228,6 +223,28 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     }
     check_finite(&m, ac.steps)?;
     Ok(m)
+}
+
+/// `V_targ(s')` clipped to ±1/(λ(1−γ)) when the config asks for it (docs/algorithm.md §2.4).
+fn clip_targets(cfg: &IplConfig, v_next: &mut [f32], discount: &[f32]) {
+    if cfg.target_clipping {
+        clip_next_value(v_next, discount, cfg.lambda);
+    }
+}
+
+/// The implicit rewards `r_e = Q_e(s, a) − γ·V_targ(s')` `[E, N]` from the taped critics `q`;
+/// `V_targ` is a constant, so a loss on `r` reaches the critics only.
+fn implicit_rewards(
+    ac: &ActorCritic,
+    q: T2<GradTape>,
+    discount: &[f32],
+    v_next: &[f32],
+) -> Result<T2<GradTape>> {
+    let (e, n) = *q.shape();
+    let gv: Vec<f32> = (0..e)
+        .flat_map(|_| discount.iter().zip(v_next).map(|(g, v)| g * v))
+        .collect();
+    q.try_sub(t2(&ac.dev, gv, e, n)?).map_err(backend_err)
 }
 
 /// The mean of |x| in f64 (0 for no values).
@@ -278,24 +295,10 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
         )
     }
 
-    fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
-        self.ac.act(obs, deterministic)
-    }
-
-    fn obs_dim(&self) -> usize {
-        self.ac.obs_dim()
-    }
-
-    fn act_dim(&self) -> usize {
-        self.ac.act_dim()
-    }
+    crate::actor_critic::forward_to_actor_critic!();
 
     fn num_params(&self) -> usize {
         self.ac.num_params() + self.backend.num_params()
-    }
-
-    fn steps(&self) -> u64 {
-        self.ac.steps
     }
 
     fn save(&self, path: &Path) -> Result<()> {
@@ -331,17 +334,9 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             let (nets, rng) = self.ac.nets_rng();
             self.backend.target_value(&step, &nets, rng)?
         };
-        if self.cfg.target_clipping {
-            clip_next_value(&mut v_next, &flat.discount, self.cfg.lambda);
-        }
-        let gv: Vec<f32> = (0..e)
-            .flat_map(|_| flat.discount.iter().zip(&v_next).map(|(g, v)| g * v))
-            .collect();
-        let r = self
-            .ac
-            .critic_taped(&sa, n)?
-            .try_sub(t2(&self.ac.dev, gv, e, n)?)
-            .map_err(backend_err)?;
+        clip_targets(&self.cfg, &mut v_next, &flat.discount);
+        let q = self.ac.critic_taped(&sa, n)?;
+        let r = implicit_rewards(&self.ac, q, &flat.discount, &v_next)?;
         let dummy = vec![0.5; pairs.pairs()];
         let (_, logits) = self.preference.loss(r, &layout, &dummy)?;
         Ok((e, logits))

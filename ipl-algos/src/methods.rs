@@ -7,7 +7,7 @@ use crate::config::{
     SacConfig, TdConfig, XqlConfig,
 };
 use crate::ipl::InversePreference;
-use crate::plugin::{Accepts, Plugin, PreferenceSpec, Registry, RegularizerSpec};
+use crate::plugin::{Plugin, PreferenceSpec, RegularizerSpec};
 use crate::reward::{MarkovianReward, OracleReward, RewardEnsemble};
 use crate::sac::Sac;
 use crate::td::TwoPhase;
@@ -104,15 +104,7 @@ impl BackendSpec for SacConfig {
     }
 }
 
-impl Registry for dyn BackendSpec {
-    const TAG: &'static str = "name";
-}
-
-impl<B: BackendSpec + 'static> Accepts<B> for dyn BackendSpec {
-    fn boxed(b: B) -> Box<Self> {
-        Box::new(b)
-    }
-}
+ipl_core::registry!(BackendSpec, "name");
 
 fn bradley_terry() -> Plugin<dyn PreferenceSpec> {
     Plugin::of(BradleyTerry)

@@ -69,25 +69,9 @@ impl PreferenceSpec for PlackettLuce {
 #[typetag::serde(name = "l2")]
 impl RegularizerSpec for L2 {}
 
-impl Registry for dyn PreferenceSpec {
-    const TAG: &'static str = "name";
-}
+ipl_core::registry!(PreferenceSpec, "name");
 
-impl Registry for dyn RegularizerSpec {
-    const TAG: &'static str = "name";
-}
-
-impl<P: PreferenceSpec + 'static> Accepts<P> for dyn PreferenceSpec {
-    fn boxed(p: P) -> Box<Self> {
-        Box::new(p)
-    }
-}
-
-impl<R: RegularizerSpec + 'static> Accepts<R> for dyn RegularizerSpec {
-    fn boxed(r: R) -> Box<Self> {
-        Box::new(r)
-    }
-}
+ipl_core::registry!(RegularizerSpec, "name");
 
 #[cfg(test)]
 mod tests {

@@ -122,10 +122,7 @@ impl MarkovianReward {
     ) -> Result<Self> {
         cfg.validate()?;
         let dev = Cpu::default();
-        let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
-            .chain(cfg.hidden.iter().copied())
-            .chain(std::iter::once(1))
-            .collect();
+        let dims = ipl_core::nn::layer_dims(obs_dim + act_dim, &cfg.hidden, 1);
         let net = Mlp::new(&dev, 1, &dims, OutputActivation::Identity, rng)?;
         let opt = Adam::new(&dev, cfg.lr, &net.params().iter().collect::<Vec<_>>())?;
         Ok(Self { cfg, net, opt, dev })
@@ -222,10 +219,7 @@ impl RewardEnsemble {
     ) -> Result<Self> {
         cfg.validate()?;
         let dev = Cpu::default();
-        let dims: Vec<usize> = std::iter::once(obs_dim + act_dim)
-            .chain(cfg.hidden.iter().copied())
-            .chain(std::iter::once(1))
-            .collect();
+        let dims = ipl_core::nn::layer_dims(obs_dim + act_dim, &cfg.hidden, 1);
         let output = if cfg.tanh_output {
             OutputActivation::Tanh
         } else {

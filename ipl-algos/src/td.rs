@@ -199,24 +199,10 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         Ok(m)
     }
 
-    fn act(&mut self, obs: &[f32], deterministic: bool) -> Result<Vec<f32>> {
-        self.ac.act(obs, deterministic)
-    }
-
-    fn obs_dim(&self) -> usize {
-        self.ac.obs_dim()
-    }
-
-    fn act_dim(&self) -> usize {
-        self.ac.act_dim()
-    }
+    crate::actor_critic::forward_to_actor_critic!();
 
     fn num_params(&self) -> usize {
         self.ac.num_params() + self.backend.num_params() + self.reward.num_params()
-    }
-
-    fn steps(&self) -> u64 {
-        self.ac.steps
     }
 
     fn save(&self, path: &Path) -> Result<()> {

@@ -38,10 +38,7 @@ impl<L: ValueLoss> ValueNet<L> {
     /// A value network `obs_dim → hidden → 1` and its Adam, drawn from `rng`.
     pub fn new(loss: L, obs_dim: usize, hidden: &[usize], lr: f64, rng: &mut Rng) -> Result<Self> {
         let dev = Cpu::default();
-        let dims: Vec<usize> = std::iter::once(obs_dim)
-            .chain(hidden.iter().copied())
-            .chain(std::iter::once(1))
-            .collect();
+        let dims = ipl_core::nn::layer_dims(obs_dim, hidden, 1);
         let value = Mlp::new(&dev, 1, &dims, OutputActivation::Identity, rng)?;
         let opt = Adam::new(&dev, lr, &value.params().iter().collect::<Vec<_>>())?;
         Ok(Self {

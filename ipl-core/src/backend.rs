@@ -63,39 +63,29 @@ impl Nets<'_> {
         self.actor.mean_action(self.dev, obs, n)
     }
 
-    /// `mean_e Q̄_e(s, a)` of the target critics at `(obs, actions)` rows, without gradient.
-    pub fn target_q_mean(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+    /// The target critics `Q̄_e(s, a)` at `(obs, actions)` rows reduced over the ensemble
+    /// (`Reduction::Mean` or `Min`), without gradient.
+    pub fn target_q(&self, obs: &[f32], actions: &[f32], how: Reduction) -> Result<Vec<f32>> {
         q_at(
             self.dev,
             self.target_critic,
             self.actor.obs_dim(),
             obs,
             actions,
-            Reduction::Mean,
+            how,
         )
     }
 
-    /// `min_e Q̄_e(s, a)` of the target critics at `(obs, actions)` rows, without gradient.
-    pub fn target_q_min(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
-        q_at(
-            self.dev,
-            self.target_critic,
-            self.actor.obs_dim(),
-            obs,
-            actions,
-            Reduction::Min,
-        )
-    }
-
-    /// `mean_e Q_e(s, a)` of the online critics at `(obs, actions)` rows, without gradient.
-    pub fn critic_q_mean(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+    /// The online critics `Q_e(s, a)` at `(obs, actions)` rows reduced over the ensemble,
+    /// without gradient.
+    pub fn critic_q(&self, obs: &[f32], actions: &[f32], how: Reduction) -> Result<Vec<f32>> {
         q_at(
             self.dev,
             self.critic,
             self.actor.obs_dim(),
             obs,
             actions,
-            Reduction::Mean,
+            how,
         )
     }
 }
@@ -269,7 +259,9 @@ impl PolicyExtraction<'_> {
 /// ```
 /// use ipl_core::losses::awr_weights;
 /// use ipl_core::nn::Rng;
-/// use ipl_core::{AdvantageWeighted, Known, Nets, PolicyExtraction, Result, StepData, ValueUpdate};
+/// use ipl_core::{
+///     AdvantageWeighted, Known, Nets, PolicyExtraction, Reduction, Result, StepData, ValueUpdate,
+/// };
 ///
 /// #[derive(Debug, Clone)]
 /// struct MeanQ {
@@ -282,7 +274,7 @@ impl PolicyExtraction<'_> {
 ///     }
 ///     // V_targ(s') = mean_e Q̄_e(s', μ(s'))
 ///     fn target_value(&mut self, s: &StepData<'_>, nets: &Nets<'_>, _: &mut Rng) -> Result<Vec<f32>> {
-///         nets.target_q_mean(s.next_obs, &nets.policy_mean(s.next_obs)?)
+///         nets.target_q(s.next_obs, &nets.policy_mean(s.next_obs)?, Reduction::Mean)
 ///     }
 ///     fn policy(&mut self) -> PolicyExtraction<'_> {
 ///         PolicyExtraction::WeightedLikelihood(self)
@@ -292,7 +284,7 @@ impl PolicyExtraction<'_> {
 /// impl AdvantageWeighted for MeanQ {
 ///     // A(s, a) = q̂(s, a) − mean_e Q̄_e(s, μ(s))
 ///     fn advantage(&mut self, s: &StepData<'_>, nets: &Nets<'_>, _: Known<'_>, _: &mut Rng) -> Result<Vec<f32>> {
-///         let v = nets.target_q_mean(s.obs, &nets.policy_mean(s.obs)?)?;
+///         let v = nets.target_q(s.obs, &nets.policy_mean(s.obs)?, Reduction::Mean)?;
 ///         Ok(s.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
 ///     }
 ///     fn weights(&self, advantages: &[f32]) -> Vec<f32> {

@@ -4,8 +4,7 @@
 //! Arrays are `ndarray` in row-major layout; the learners copy them into tensors once per step.
 
 use crate::error::{IplError, Result};
-use crate::ranking::RankingBatch;
-use ndarray::{Array1, Array2, Array3};
+use ndarray::{Array1, Array2, Array3, Array4};
 
 /// A batch of transitions `(s, a, s', γ·(1 − terminal))`, optionally with rewards.
 #[derive(Debug, Clone, PartialEq)]
@@ -239,6 +238,58 @@ impl Batch {
                     (r.obs_dim(), r.act_dim()),
                 ));
             }
+        }
+        Ok(())
+    }
+}
+
+/// A batch of K-way rankings: `B` queries of `K` segments each, with the order a teacher gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RankingBatch {
+    /// Observations `[B, K, S, obs_dim]`.
+    pub obs: Array4<f32>,
+    /// Actions `[B, K, S, act_dim]`.
+    pub action: Array4<f32>,
+    /// `order[[b, k]]` = index of the segment of query `b` ranked `k`-th, best first `[B, K]`.
+    pub order: Array2<usize>,
+    /// The constant discount inside segments.
+    pub discount: f32,
+}
+
+impl RankingBatch {
+    /// Checks shapes, that each row of `order` is a permutation of `0..K`, and finiteness.
+    pub fn validate(&self) -> Result<()> {
+        let [b, k, s, _] = *self.obs.shape() else {
+            unreachable!("Array4 has four axes")
+        };
+        if self.action.shape()[..3] != [b, k, s] {
+            return Err(IplError::shape(
+                "ranking batch action",
+                format!("[{b}, {k}, {s}, act_dim]"),
+                self.action.shape(),
+            ));
+        }
+        if self.order.shape() != [b, k] || k < 2 || s < 2 {
+            return Err(IplError::shape(
+                "ranking batch order",
+                format!("[{b}, {k}] with K ≥ 2 and S ≥ 2"),
+                self.order.shape(),
+            ));
+        }
+        for (q, row) in self.order.rows().into_iter().enumerate() {
+            let mut seen = vec![false; k];
+            for &i in row {
+                if i >= k || std::mem::replace(&mut seen[i], true) {
+                    return Err(IplError::InvalidValue {
+                        what: "ranking batch order".into(),
+                        index: q,
+                        reason: format!("row {q} is not a permutation of 0..{k}: {row}"),
+                    });
+                }
+            }
+        }
+        for (what, a) in [("obs", &self.obs), ("action", &self.action)] {
+            check_finite(&format!("ranking batch {what}"), a)?;
         }
         Ok(())
     }

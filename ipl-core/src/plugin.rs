@@ -18,12 +18,42 @@ pub trait Registry {
 }
 
 /// `dyn Spec: Accepts<P>` for every `P: Spec`: lets [`Plugin::of`] box any implementor of a
-/// registry trait. Each registry implements it once, generically (`impl<P: Spec + 'static>
-/// Accepts<P> for dyn Spec { fn boxed(p: P) -> Box<Self> { Box::new(p) } }`); a `From` impl
-/// cannot do this across crates (it would overlap with `From<T> for T`).
+/// registry trait ([`registry!`] implements it); a `From` impl cannot do this across crates (it
+/// would overlap with `From<T> for T`).
 pub trait Accepts<U>: Registry {
     /// `u` boxed as the trait object.
     fn boxed(u: U) -> Box<Self>;
+}
+
+/// Makes the trait `$spec` a registry whose tables name the type by `$tag`: implements
+/// [`Registry`] and [`Accepts`] for `dyn $spec`. Next to the trait's
+/// `#[typetag::serde(tag = "…")]`, with the same tag:
+///
+/// ```
+/// #[typetag::serde(tag = "name")]
+/// pub trait ColorSpec: std::fmt::Debug {}
+/// ipl_core::registry!(ColorSpec, "name");
+///
+/// #[derive(Debug, serde::Serialize, serde::Deserialize)]
+/// struct Red;
+/// #[typetag::serde(name = "red")]
+/// impl ColorSpec for Red {}
+///
+/// assert_eq!(ipl_core::Plugin::<dyn ColorSpec>::of(Red).name(), "red");
+/// ```
+#[macro_export]
+macro_rules! registry {
+    ($spec:ident, $tag:literal) => {
+        impl $crate::Registry for dyn $spec {
+            const TAG: &'static str = $tag;
+        }
+
+        impl<S: $spec + 'static> $crate::Accepts<S> for dyn $spec {
+            fn boxed(spec: S) -> Box<Self> {
+                Box::new(spec)
+            }
+        }
+    };
 }
 
 /// A registered trait object held by a config: deserialised from a bare name (`"iql"`) or a
@@ -58,6 +88,20 @@ impl<T: ?Sized + Serialize + Registry> Plugin<T> {
         match self.as_value().get(T::TAG) {
             Some(serde_json::Value::String(s)) => s.clone(),
             _ => String::new(),
+        }
+    }
+}
+
+impl<T: ?Sized + Serialize + Registry> Plugin<T> {
+    /// A copy of the held config as the registered type `U` of `name` (its fields), or `None`
+    /// when another type is held: a look inside a trait object for code that knows the type
+    /// (tests, tools), without a downcast method on every registered type.
+    pub fn view<U: DeserializeOwned>(&self, name: &str) -> Option<U> {
+        let mut value = self.as_value();
+        let table = value.as_object_mut()?;
+        match table.remove(T::TAG) {
+            Some(serde_json::Value::String(n)) if n == name => serde_json::from_value(value).ok(),
+            _ => None,
         }
     }
 }

@@ -4,8 +4,19 @@ use crate::error::{IplError, Result};
 use crate::layout::Layout;
 use crate::losses::bce_with_logits_mean;
 use crate::nn::{backend_err, t2, GradTape, T0, T2};
-use crate::ranking::RankingModel;
 use dfdx::prelude::*;
+
+/// A preference model over rankings.
+pub trait RankingModel {
+    /// Mean negative log-likelihood of the rankings `order` (`[B·K]`, row-major as in
+    /// [`RankingBatch::order`]) under per-step rewards `[E, N]` laid out as `layout`.
+    fn ranking_loss(
+        &self,
+        rewards: T2<GradTape>,
+        layout: &Layout,
+        order: &[usize],
+    ) -> Result<T0<GradTape>>;
+}
 
 /// A preference model turns per-step (implicit) rewards into a loss against the labels.
 ///

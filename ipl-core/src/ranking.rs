@@ -1,77 +1,13 @@
 //! Rankings over K segments: the Plackett-Luce model of the paper's appendix "IPL with
 //! Rankings", and the batch type that carries rankings.
 
-use crate::batch::check_finite;
+pub use crate::batch::RankingBatch;
 use crate::error::{IplError, Result};
 use crate::layout::Layout;
 use crate::nn::{backend_err, t2, t3, GradTape, T0, T2};
 use crate::preference::PreferenceModel;
+pub use crate::preference::RankingModel;
 use dfdx::prelude::*;
-use ndarray::{Array2, Array4};
-
-/// A batch of K-way rankings: `B` queries of `K` segments each, with the order a teacher gave.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RankingBatch {
-    /// Observations `[B, K, S, obs_dim]`.
-    pub obs: Array4<f32>,
-    /// Actions `[B, K, S, act_dim]`.
-    pub action: Array4<f32>,
-    /// `order[[b, k]]` = index of the segment of query `b` ranked `k`-th, best first `[B, K]`.
-    pub order: Array2<usize>,
-    /// The constant discount inside segments.
-    pub discount: f32,
-}
-
-impl RankingBatch {
-    /// Checks shapes, that each row of `order` is a permutation of `0..K`, and finiteness.
-    pub fn validate(&self) -> Result<()> {
-        let [b, k, s, _] = *self.obs.shape() else {
-            unreachable!("Array4 has four axes")
-        };
-        if self.action.shape()[..3] != [b, k, s] {
-            return Err(IplError::shape(
-                "ranking batch action",
-                format!("[{b}, {k}, {s}, act_dim]"),
-                self.action.shape(),
-            ));
-        }
-        if self.order.shape() != [b, k] || k < 2 || s < 2 {
-            return Err(IplError::shape(
-                "ranking batch order",
-                format!("[{b}, {k}] with K ≥ 2 and S ≥ 2"),
-                self.order.shape(),
-            ));
-        }
-        for (q, row) in self.order.rows().into_iter().enumerate() {
-            let mut seen = vec![false; k];
-            for &i in row {
-                if i >= k || std::mem::replace(&mut seen[i], true) {
-                    return Err(IplError::InvalidValue {
-                        what: "ranking batch order".into(),
-                        index: q,
-                        reason: format!("row {q} is not a permutation of 0..{k}: {row}"),
-                    });
-                }
-            }
-        }
-        for (what, a) in [("obs", &self.obs), ("action", &self.action)] {
-            check_finite(&format!("ranking batch {what}"), a)?;
-        }
-        Ok(())
-    }
-}
-
-/// A preference model over rankings.
-pub trait RankingModel {
-    /// Mean negative log-likelihood of the rankings `order` (`[B·K]`, row-major as in
-    /// [`RankingBatch::order`]) under per-step rewards `[E, N]` laid out as `layout`.
-    fn ranking_loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        order: &[usize],
-    ) -> Result<T0<GradTape>>;
-}
 
 /// Plackett-Luce over undiscounted segment sums R:
 /// `P(τ) = Π_k exp(R_{τ_k}) / Σ_{j ≥ k} exp(R_{τ_j})`. For `K = 2` this is Bradley-Terry.
@@ -198,6 +134,7 @@ mod tests {
     use super::*;
     use crate::nn::Cpu;
     use crate::BradleyTerry;
+    use ndarray::{Array2, Array4};
     use rand::{Rng, SeedableRng};
 
     fn rewards(e: usize, n: usize, seed: u64) -> Vec<f32> {

@@ -39,7 +39,7 @@
 
 pub use crate::metric::{Metric, D4RL_REFERENCE_RETURNS};
 use crate::point_reach::{PointReach, PointReachConfig};
-use ipl_core::{Accepts, Env, IplError, Plugin, Registry, Result};
+use ipl_core::{Env, IplError, Plugin, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -66,15 +66,7 @@ pub trait EnvSpec: fmt::Debug + Send + Sync {
     }
 }
 
-impl Registry for dyn EnvSpec {
-    const TAG: &'static str = "name";
-}
-
-impl<E: EnvSpec + 'static> Accepts<E> for dyn EnvSpec {
-    fn boxed(e: E) -> Box<Self> {
-        Box::new(e)
-    }
-}
+ipl_core::registry!(EnvSpec, "name");
 
 /// An environment as a config holds it (a registered [`EnvSpec`]).
 pub type EvalTask = Plugin<dyn EnvSpec>;

@@ -2,16 +2,15 @@
 //! is a pure function of (config, seed). `--set key.path=value` overrides any field, and unknown
 //! keys are refused with the nearest valid key suggested.
 
-use crate::builtin::BuiltinData;
-use crate::online::{OnlineConfig, OnlineSchedule};
+pub use super::source::DataConfig;
+use crate::online::OnlineConfig;
 use anyhow::{anyhow, bail, Context, Result};
 use ipl_algos::MethodConfig;
-use ipl_core::Plugin;
 use ipl_data::SamplerConfig;
 use ipl_envs::registry::{check_built, default_task_for_data, parse_task, TASK_NAMES};
 use ipl_envs::EvalTask;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A whole run: method × data × sampler × schedule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,74 +54,12 @@ pub struct EvalConfig {
     pub lanes: Option<usize>,
 }
 
-/// The data source, tagged by `source`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "source", rename_all = "lowercase", deny_unknown_fields)]
-pub enum DataConfig {
-    /// The built-in PointReach task, generated and labelled from the run's seed; evaluated on
-    /// the same task.
-    Builtin {
-        /// The task recipe.
-        #[serde(default)]
-        task: BuiltinData,
-        /// Sample D_o (all generated transitions) besides D_p.
-        #[serde(default = "yes")]
-        replay: bool,
-    },
-    /// Files: a preference npz (`ipl data convert` writes them) and an optional transition npz.
-    Files {
-        /// The preference pairs (`.npz`).
-        preferences: PathBuf,
-        /// The unlabelled replay data D_o (`.npz`); none: D_o = D_p.
-        #[serde(default)]
-        replay: Option<PathBuf>,
-        /// Keep only the first N pairs (the MetaWorld data-scaling experiment).
-        #[serde(default)]
-        capacity: Option<usize>,
-        /// The data set's name (e.g. `hopper-medium-expert-v2`); it picks the evaluation task
-        /// when `eval.env` is unset ([`default_task_for_data`]).
-        #[serde(default)]
-        env: Option<String>,
-    },
-    /// Files: a K-way ranking npz (`ipl_data::write_rankings_npz` writes them; keys `obs`,
-    /// `action`, `order`) and an optional transition npz. Learned by a preference model with a
-    /// ranking form (`[method.learner] preference = "plackett_luce"`).
-    Rankings {
-        /// The rankings (`.npz`).
-        rankings: PathBuf,
-        /// The unlabelled replay data D_o (`.npz`); none: D_o = D_p.
-        #[serde(default)]
-        replay: Option<PathBuf>,
-        /// Keep only the first N queries.
-        #[serde(default)]
-        capacity: Option<usize>,
-        /// The data set's name; it picks the evaluation task when `eval.env` is unset.
-        #[serde(default)]
-        env: Option<String>,
-    },
-    /// No data: the agent collects its own in the environment (docs/algorithm.md §4.3) while a scripted
-    /// teacher labels segment pairs of its replay buffer. `train.steps` counts environment
-    /// steps, `train.eval_every` / `train.log_every` too; `sampler` gives the replay and
-    /// preference batch sizes, the subsample window and γ.
-    Online {
-        /// The task trained on by short name ([`ipl_envs::registry::TASK_NAMES`]), unless an
-        /// `[env]` table gives it; evaluated on too unless `eval.env` says otherwise.
-        #[serde(default)]
-        env: Option<String>,
-        /// The loop's schedule: random steps, feedback rounds, the query budget.
-        #[serde(default)]
-        online: OnlineSchedule,
-    },
-}
-
 impl RunConfig {
     /// The online loop's config of an online run (`None` for offline data): the schedule,
     /// `train`'s steps and evaluations, `sampler`'s batches, and evaluation seeds from
     /// `eval_seed` (the same start states as offline runs).
     pub fn online(&self, eval_seed: u64) -> Option<OnlineConfig> {
-        let DataConfig::Online { online: o, .. } = &self.data else {
-            return None;
-        };
+        let o = self.data.online()?;
         let t = &self.train;
         Some(OnlineConfig {
             total_steps: t.steps,
@@ -133,10 +70,6 @@ impl RunConfig {
             eval_seed,
         })
     }
-}
-
-fn yes() -> bool {
-    true
 }
 
 /// The schedule (docs/algorithm.md D3: step ids 0..steps−1; evaluation after step 0, at every multiple
@@ -187,15 +120,15 @@ impl RunConfig {
         if self.env.is_some() {
             return self.train_env().map(Some);
         }
-        match &self.data {
-            DataConfig::Builtin { task, .. } => Ok(Some(Plugin::of(task.env.clone()))),
-            DataConfig::Online { .. } => self.train_env().map(Some),
-            DataConfig::Files { env, .. } | DataConfig::Rankings { env, .. } => {
-                match env.as_deref().and_then(default_task_for_data) {
-                    Some(name) => self.named_task(&name).map(Some),
-                    None => Ok(None),
-                }
-            }
+        if self.data.online().is_some() {
+            return self.train_env().map(Some);
+        }
+        if let Some(task) = self.data.own_task() {
+            return Ok(Some(task));
+        }
+        match self.data.env_name().and_then(default_task_for_data) {
+            Some(name) => self.named_task(&name).map(Some),
+            None => Ok(None),
         }
     }
 
@@ -206,10 +139,8 @@ impl RunConfig {
             check_built(task, &task.name())?;
             return Ok(task.clone());
         }
-        match &self.data {
-            DataConfig::Online {
-                env: Some(name), ..
-            } => self.named_task(name),
+        match (self.data.online(), self.data.env_name()) {
+            (Some(_), Some(name)) => self.named_task(name),
             _ => bail!(
                 "no environment: give an `[env]` table (`name = \"…\"` and its fields) or, for \
                  an online run, `data.env = \"<task>\"` ({TASK_NAMES})"
@@ -219,8 +150,8 @@ impl RunConfig {
 
     /// The task a short name stands for; `builtin` with built-in data is the data's own task.
     fn named_task(&self, name: &str) -> Result<EvalTask> {
-        match (name, &self.data) {
-            ("builtin", DataConfig::Builtin { task, .. }) => Ok(Plugin::of(task.env.clone())),
+        match self.data.own_task() {
+            Some(task) if name == "builtin" => Ok(task),
             _ => Ok(parse_task(name, self.eval.horizon)?),
         }
     }

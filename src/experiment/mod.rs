@@ -7,16 +7,16 @@
 //!
 //! - [`run`]: the entry points (`train`, `train_with`, `eval_run`), which pick a loop;
 //! - `offline`, `online`: the two training loops;
-//! - `data` (the sampler and evaluation task of a run), [`evaluator`], `metric_window`;
+//! - [`data`] (the sampler and evaluation task of a run), [`evaluator`], `metric_window`;
 //! - [`run_dir`]: the run directory's files, lock, checkpoints and atomic writes;
-//! - [`config`]: what a TOML run config holds.
+//! - [`config`]: what a TOML run config holds; [`source`]: the data sources it names.
 
 #[cfg(feature = "cli")]
 pub mod cli;
 #[cfg(feature = "cli")]
 pub mod command;
 pub mod config;
-mod data;
+pub mod data;
 pub mod evaluator;
 #[cfg(all(unix, feature = "hdf5"))]
 pub mod isolate;
@@ -32,6 +32,7 @@ pub mod report;
 pub mod run;
 pub mod run_dir;
 pub mod seeds;
+pub mod source;
 pub mod sweep;
 pub mod tensorboard;
 

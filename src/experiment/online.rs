@@ -4,7 +4,7 @@
 //! RNGs), taken at the first episode boundary at or after each evaluation, so `--resume`
 //! continues bit-identically from there.
 
-use super::config::{DataConfig, RunConfig};
+use super::config::RunConfig;
 use super::evaluator::{EvalRow, Evaluator, EVAL_SEED};
 use super::log_check::{check_rows, rows_meta};
 use super::metric_window::MetricsWindow;
@@ -26,9 +26,9 @@ pub(super) fn train_online(
     opts: &TrainOptions,
     make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
 ) -> Result<RunSummary> {
-    let DataConfig::Online { .. } = &cfg.data else {
+    if cfg.data.online().is_none() {
         bail!("not an online run: data.source is not \"online\"");
-    };
+    }
     let (t, seed, dir) = (&cfg.train, cfg.train.seed, &opts.out);
     let online = cfg
         .online(EVAL_SEED)

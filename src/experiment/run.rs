@@ -3,7 +3,7 @@
 //! checkpoint ([`eval_run`]). The loops live in [`super::offline`] and [`super::online`]; the
 //! run directory's files and checkpoints in [`super::run_dir`], re-exported here.
 
-use super::config::{DataConfig, RunConfig};
+use super::config::RunConfig;
 use super::data::run_widths;
 use anyhow::{anyhow, bail, Result};
 use ipl_core::{AgentInit, OfflineRL};
@@ -15,6 +15,9 @@ pub use super::run_dir::{
     checkpoint_meta, git_revision, save_checkpoint, save_checkpoint_with, write_atomic, RunSummary,
     TrainOptions, BEST_CKPT, CONFIG_FILE, DONE_FILE, EVAL_FILE, FEEDBACK_FILE, GIT_FILE, LAST_CKPT,
     METRICS_FILE,
+};
+pub use super::source::{
+    BuiltinSource, DataSource, FilesSource, Loaded, OnlineSource, RankingsSource,
 };
 
 /// Runs (or resumes) `cfg` with seed `cfg.train.seed` into `opts.out`.
@@ -32,9 +35,9 @@ pub fn train_with(
     opts: &TrainOptions,
     make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
 ) -> Result<RunSummary> {
-    match &cfg.data {
-        DataConfig::Online { .. } => super::online::train_online(cfg, opts, make),
-        _ => super::offline::train_offline(cfg, opts, make),
+    match cfg.data.online() {
+        Some(_) => super::online::train_online(cfg, opts, make),
+        None => super::offline::train_offline(cfg, opts, make),
     }
 }
 

@@ -15,8 +15,8 @@ use ipl::algos::{BackendSpec, LearnerConfig};
 use ipl::core::losses::awr_weights;
 use ipl::core::nn::Rng;
 use ipl::core::{
-    AdvantageWeighted, AgentInit, Known, Nets, OfflineRL, PolicyExtraction, Result, StepData,
-    ValueUpdate,
+    AdvantageWeighted, AgentInit, Known, Nets, OfflineRL, PolicyExtraction, Reduction, Result,
+    StepData, ValueUpdate,
 };
 use serde::{Deserialize, Serialize};
 
@@ -38,7 +38,7 @@ impl ValueUpdate for MeanQ {
         _: &mut Rng,
     ) -> Result<Vec<f32>> {
         let mu = nets.policy_mean(step.next_obs)?;
-        nets.target_q_mean(step.next_obs, &mu)
+        nets.target_q(step.next_obs, &mu, Reduction::Mean)
     }
 
     fn policy(&mut self) -> PolicyExtraction<'_> {
@@ -54,7 +54,7 @@ impl AdvantageWeighted for MeanQ {
         _: Known<'_>,
         _: &mut Rng,
     ) -> Result<Vec<f32>> {
-        let v = nets.target_q_mean(step.obs, &nets.policy_mean(step.obs)?)?;
+        let v = nets.target_q(step.obs, &nets.policy_mean(step.obs)?, Reduction::Mean)?;
         Ok(step.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
     }
 

@@ -31,10 +31,7 @@ impl GaussianActor {
         act_dim: usize,
         rng: &mut impl Rng,
     ) -> Result<Self> {
-        let dims: Vec<usize> = std::iter::once(obs_dim)
-            .chain(hidden.iter().copied())
-            .chain(std::iter::once(act_dim))
-            .collect();
+        let dims = super::mlp::layer_dims(obs_dim, hidden, act_dim);
         Ok(Self {
             mean: Mlp::new(dev, 1, &dims, OutputActivation::Tanh, rng)?,
             log_std: zeros3(dev, (1, 1, act_dim)),

@@ -18,8 +18,7 @@ use safetensors::tensor::{Dtype, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-/// The random generator every ipl component uses: ChaCha8, seeded, portable, serialisable.
-pub type Rng = rand_chacha::ChaCha8Rng;
+pub use super::tensor::Rng;
 
 /// The metadata key of the tensors' checksum (FNV-1a 64 over names, shapes and bytes, hex).
 pub const CHECKSUM_KEY: &str = "checksum.fnv1a64";

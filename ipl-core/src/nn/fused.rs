@@ -6,8 +6,8 @@
 //! kernels per layer (`∂x += g·Wᵀ`, `∂W += xᵀ·g`, `∂b += Σ_rows g`) with the activation's
 //! derivative applied in place (docs/performance.md).
 
+use super::activation::{HiddenActivation, OutputActivation};
 use super::gemm::{sgemm, MatRef};
-use super::mlp::{HiddenActivation, OutputActivation};
 use super::scratch::Scratch;
 use super::tensor::{backend_err, Cpu, T3};
 use super::wide::wide_fn;

@@ -1,5 +1,6 @@
 //! Runtime-sized ensemble MLP: `E` independent networks evaluated as one batched matmul.
 
+pub use super::activation::{HiddenActivation, OutputActivation};
 use super::fused::{mlp_forward, Plan};
 use super::init::orthogonal;
 use super::tensor::{t3, zeros3, Cpu, T3};
@@ -11,22 +12,13 @@ use rand::Rng;
 /// any network of the paper, whose largest is under 1 M).
 pub const MAX_NETWORK_BYTES: u64 = 2 << 30;
 
-/// What the last layer's output goes through.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum OutputActivation {
-    /// Nothing (critics, values, rewards).
-    Identity,
-    /// `tanh` (the actor's mean).
-    Tanh,
-}
-
-/// What every hidden layer's output goes through.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum HiddenActivation {
-    /// `max(0, x)` (every network of the reference but PEBBLE's reward ensemble).
-    Relu,
-    /// `max(0, x) + slope·min(0, x)` (PEBBLE's reward ensemble, slope 0.01 as PyTorch's default).
-    LeakyRelu(f32),
+/// The layer widths `input → hidden… → output` of a network ([`Mlp::new`]'s `dims`).
+pub fn layer_dims(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    let mut dims = Vec::with_capacity(hidden.len() + 2);
+    dims.push(input);
+    dims.extend_from_slice(hidden);
+    dims.push(output);
+    dims
 }
 
 /// An ensemble of `E` MLPs with ReLU (or leaky ReLU) hidden layers, weights `[E, in, out]`,
@@ -158,7 +150,7 @@ impl Mlp {
     /// Parameters enter through `retaped`, so they keep their ids and their gradients land in
     /// the gradients of whatever tape `x` carries.
     pub fn forward<T: Tape<f32, Cpu>>(&self, x: T3<T>) -> Result<T3<T>> {
-        self.forward_impl(x, None::<(f32, &mut super::checkpoint::Rng)>)
+        self.forward_impl(x, None::<(f32, &mut super::tensor::Rng)>)
     }
 
     /// [`Mlp::forward`] in training mode with dropout: every hidden unit is zeroed with

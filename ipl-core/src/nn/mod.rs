@@ -18,6 +18,7 @@
 //! the twin critics run as one batched matmul. A faster kernel source can replace dfdx here
 //! without touching the algorithms (docs/algorithm.md §11.1).
 
+mod activation;
 mod actor;
 mod adam;
 mod checkpoint;
@@ -33,10 +34,10 @@ mod wide;
 
 pub use actor::{gaussian_nll, GaussianActor, LOG_STD_MAX, LOG_STD_MIN};
 pub use adam::Adam;
-pub use checkpoint::{CheckpointReader, CheckpointWriter, Rng};
+pub use checkpoint::{CheckpointReader, CheckpointWriter};
 pub use gemm::{matmul_flops, sgemm, MatRef};
 pub use init::orthogonal;
-pub use mlp::{HiddenActivation, Mlp, OutputActivation};
+pub use mlp::{layer_dims, HiddenActivation, Mlp, OutputActivation};
 pub use policy::{Actor, ActorKind};
 pub use squashed::SquashedActor;
 pub use tensor::*;

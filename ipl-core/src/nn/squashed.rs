@@ -46,10 +46,7 @@ impl SquashedActor {
         act_dim: usize,
         rng: &mut impl Rng,
     ) -> Result<Self> {
-        let dims: Vec<usize> = std::iter::once(obs_dim)
-            .chain(hidden.iter().copied())
-            .chain(std::iter::once(2 * act_dim))
-            .collect();
+        let dims = super::mlp::layer_dims(obs_dim, hidden, 2 * act_dim);
         Ok(Self {
             net: Mlp::new(dev, 1, &dims, OutputActivation::Identity, rng)?,
         })

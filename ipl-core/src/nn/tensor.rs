@@ -56,3 +56,6 @@ pub fn t3(dev: &Cpu, values: Vec<f32>, shape: (usize, usize, usize)) -> Result<T
 pub fn zeros3(dev: &Cpu, shape: (usize, usize, usize)) -> T3 {
     dev.zeros_like(&shape)
 }
+
+/// The random generator every ipl component uses: ChaCha8, seeded, portable, serialisable.
+pub type Rng = rand_chacha::ChaCha8Rng;
