@@ -154,6 +154,22 @@ fn with_lr(method: &MethodConfig, lr: f64) -> MethodConfig {
     m
 }
 
+/// The agent of `method` built from `seed` after `updates` updates on random batches from `rng`.
+fn trained(
+    method: &MethodConfig,
+    seed: u64,
+    updates: usize,
+    rng: &mut impl Rng,
+) -> Box<dyn OfflineRL + Send> {
+    let mut agent = build(method, seed);
+    for _ in 0..updates {
+        agent
+            .update(&random_batch(rng, 4, 6, 32))
+            .unwrap_or_else(|e| panic!("{}: update: {e}", method.label()));
+    }
+    agent
+}
+
 fn one_update_changes_every_tensor_and_targets_only_by_polyak(method: &MethodConfig) {
     let label = method.label();
     let mut agent = build(method, 1);
@@ -227,12 +243,7 @@ fn a_second_update_on_the_same_batch_has_a_lower_critic_loss(method: &MethodConf
 fn save_load_round_trip_gives_identical_actions_and_next_update(method: &MethodConfig) {
     let label = method.label();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let mut agent = build(method, 4);
-    for _ in 0..3 {
-        agent
-            .update(&random_batch(&mut rng, 4, 6, 32))
-            .expect("update");
-    }
+    let mut agent = trained(method, 4, 3, &mut rng);
     let path = scratch_path();
     agent.save(&path).expect("save");
     let mut restored = build(method, 99);
@@ -437,12 +448,7 @@ pub fn steps_follow_the_gradient_of_their_reported_losses(method: &MethodConfig)
     const STEPS: [f32; 3] = [1e-3, 3e-4, 1e-4];
     let label = method.label();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
-    let mut agent = build(method, 21);
-    for _ in 0..2 {
-        agent
-            .update(&random_batch(&mut rng, 4, 6, 32))
-            .unwrap_or_else(|e| panic!("{label}: update: {e}"));
-    }
+    let agent = trained(method, 21, 2, &mut rng);
     let batch = random_batch(&mut rng, 4, 6, 32);
     let start = scratch_path();
     agent.save(&start).expect("save");

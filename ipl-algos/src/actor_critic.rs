@@ -8,7 +8,8 @@ use ipl_core::nn::{
     OutputActivation, Rng, T2,
 };
 use ipl_core::{
-    reduce_ensemble, IplError, Known, Metrics, Nets, PolicyExtraction, Reduction, Result, StepData,
+    reduce_ensemble, AgentInit, IplError, Known, Metrics, Nets, PolicyExtraction, Reduction,
+    Result, StepData, ValueUpdate,
 };
 use rand::{Rng as _, SeedableRng};
 use rand_distr::StandardNormal;
@@ -75,6 +76,21 @@ impl ActorCritic {
             obs_dim,
             actor_dropout: cfg.actor_dropout,
         })
+    }
+
+    /// The networks for `init` and the backend `make` builds from the observation width and
+    /// the learner's RNG (after the actor and critics, so one seed fixes every initial
+    /// parameter), checked against the actor ([`ActorCritic::check_policy`]).
+    pub fn with_backend<V: ValueUpdate>(
+        cfg: &NetworkConfig,
+        init: AgentInit,
+        make: impl FnOnce(usize, &mut Rng) -> Result<V>,
+    ) -> Result<(Self, V)> {
+        let mut ac = Self::new(cfg, init.obs_dim, init.act_dim, init.seed)?;
+        let mut backend = make(init.obs_dim, &mut ac.rng)?;
+        let name = backend.name();
+        ac.check_policy(&backend.policy(), name)?;
+        Ok((ac, backend))
     }
 
     /// Refuses a backend whose policy extraction the actor cannot serve: SAC's reparameterised

@@ -36,10 +36,8 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
         regularizer: R,
     ) -> Result<Self> {
         cfg.validate()?;
-        let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
-        let mut backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
-        let name = backend.name();
-        ac.check_policy(&backend.policy(), name)?;
+        let (ac, backend) =
+            ActorCritic::with_backend(&cfg.network, init, |obs, rng| make_backend(&cfg, obs, rng))?;
         Ok(Self {
             cfg,
             ac,
@@ -124,14 +122,8 @@ impl<V: ValueUpdate, P: PreferenceModel, R: Regularizer> InversePreference<V, P,
             );
             Ok((loss, m))
         };
-        train_step(
-            &self.cfg,
-            &mut self.ac,
-            &mut self.backend,
-            &self.regularizer,
-            &flat,
-            objective,
-        )
+        let (ac, backend) = (&mut self.ac, &mut self.backend);
+        train_step(&self.cfg, ac, backend, &self.regularizer, &flat, objective)
     }
 }
 
@@ -285,14 +277,8 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
             m.insert("logit_abs".into(), mean_abs(&logits));
             Ok((loss, m))
         };
-        train_step(
-            &self.cfg,
-            &mut self.ac,
-            &mut self.backend,
-            &self.regularizer,
-            &flat,
-            objective,
-        )
+        let (ac, backend) = (&mut self.ac, &mut self.backend);
+        train_step(&self.cfg, ac, backend, &self.regularizer, &flat, objective)
     }
 
     crate::actor_critic::forward_to_actor_critic!();

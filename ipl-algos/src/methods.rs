@@ -8,7 +8,7 @@ use crate::config::{
 };
 use crate::ipl::InversePreference;
 use crate::plugin::{Plugin, PreferenceSpec, RegularizerSpec};
-use crate::reward::{MarkovianReward, OracleReward, RewardEnsemble};
+use crate::reward::{MarkovianReward, OracleReward, RewardEnsemble, RewardSource};
 use crate::sac::Sac;
 use crate::td::TwoPhase;
 use crate::value_net::{Iql, Xql};
@@ -255,26 +255,36 @@ impl LearnerConfig {
                 )?;
                 Box::new(agent)
             }
-            LearnerConfig::Mr { td, reward } => Box::new(TwoPhase::new(
-                td.clone(),
-                init,
-                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
-                |rng| MarkovianReward::new(reward.clone(), init.obs_dim, init.act_dim, rng),
-            )?),
-            LearnerConfig::Pebble { td, reward } => Box::new(TwoPhase::new(
-                td.clone(),
-                init,
-                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
-                |rng| RewardEnsemble::new(reward.clone(), init.obs_dim, init.act_dim, rng),
-            )?),
-            LearnerConfig::Oracle { td } => Box::new(TwoPhase::new(
-                td.clone(),
-                init,
-                |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
-                |_| Ok(OracleReward),
-            )?),
+            LearnerConfig::Mr { td, reward } => two_phase(td, init, make, |rng| {
+                MarkovianReward::new(reward.clone(), init.obs_dim, init.act_dim, rng)
+            })?,
+            LearnerConfig::Pebble { td, reward } => two_phase(td, init, make, |rng| {
+                RewardEnsemble::new(reward.clone(), init.obs_dim, init.act_dim, rng)
+            })?,
+            LearnerConfig::Oracle { td } => two_phase(td, init, make, |_| Ok(OracleReward))?,
         })
     }
+}
+
+/// The TD learner of `td` around the backend `make` builds and the reward source
+/// `make_reward` draws (the MR, PEBBLE and oracle arms of [`LearnerConfig::build_with`]).
+fn two_phase<V, S>(
+    td: &TdConfig,
+    init: AgentInit,
+    make: impl FnOnce(&[usize], f64, &mut Rng) -> Result<V>,
+    make_reward: impl FnOnce(&mut Rng) -> Result<S>,
+) -> Result<Box<dyn OfflineRL + Send>>
+where
+    V: ValueUpdate + Clone + Send + 'static,
+    S: RewardSource + Clone + Send + 'static,
+{
+    let learner = TwoPhase::new(
+        td.clone(),
+        init,
+        |c, _, rng| make(&c.network.hidden, c.network.lr, rng),
+        make_reward,
+    )?;
+    Ok(Box::new(learner))
 }
 
 /// IPL-IQL with Bradley-Terry preferences and the L2 regulariser `regularizer`.

@@ -35,10 +35,8 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         make_reward: impl FnOnce(&mut Rng) -> Result<S>,
     ) -> Result<Self> {
         cfg.validate()?;
-        let mut ac = ActorCritic::new(&cfg.network, init.obs_dim, init.act_dim, init.seed)?;
-        let mut backend = make_backend(&cfg, init.obs_dim, &mut ac.rng)?;
-        let name = backend.name();
-        ac.check_policy(&backend.policy(), name)?;
+        let (mut ac, backend) =
+            ActorCritic::with_backend(&cfg.network, init, |obs, rng| make_backend(&cfg, obs, rng))?;
         let reward = make_reward(&mut ac.rng)?;
         Ok(Self {
             cfg,

@@ -37,6 +37,8 @@ pub use error::{IplError, Result};
 pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
 pub use plugin::{Accepts, Plugin, Registry};
-pub use preference::{bce_by_label_kind, label_accuracy, BradleyTerry, PreferenceModel};
+pub use preference::{
+    bce_by_label_kind, label_accuracy, BradleyTerry, PreferenceLoss, PreferenceModel,
+};
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

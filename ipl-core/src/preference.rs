@@ -18,6 +18,10 @@ pub trait RankingModel {
     ) -> Result<T0<GradTape>>;
 }
 
+/// What [`PreferenceModel::loss`] returns: the taped mean loss and the per-member logits
+/// `[E·B]` (row-major).
+pub type PreferenceLoss = Result<(T0<GradTape>, Vec<f32>)>;
+
 /// A preference model turns per-step (implicit) rewards into a loss against the labels.
 ///
 /// Bradley-Terry with a temperature, written on top of [`BradleyTerry`]: the learner hands the
@@ -26,18 +30,13 @@ pub trait RankingModel {
 /// ```
 /// use ipl_core::nn::dfdx::prelude::*;
 /// use ipl_core::nn::{backend_err, t2, GradTape, T0, T2};
-/// use ipl_core::{BradleyTerry, Layout, PreferenceModel, Result};
+/// use ipl_core::{BradleyTerry, Layout, PreferenceLoss, PreferenceModel};
 ///
 /// /// `P(2 ≻ 1) = σ((R₂ − R₁) / T)`.
 /// struct Tempered(f32);
 ///
 /// impl PreferenceModel for Tempered {
-///     fn loss(
-///         &self,
-///         rewards: T2<GradTape>,
-///         layout: &Layout,
-///         labels: &[f32],
-///     ) -> Result<(T0<GradTape>, Vec<f32>)> {
+///     fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
 ///         let scaled = rewards.try_mul(1.0 / self.0).map_err(backend_err)?;
 ///         BradleyTerry.loss(scaled, layout, labels)
 ///     }
@@ -55,12 +54,7 @@ pub trait PreferenceModel {
     /// Loss of `rewards` `[E, N]` (one row per critic, columns as in `layout`) against the labels
     /// `y = P(segment 2 preferred)` `[B]`. Returns the taped mean loss and the per-critic logits
     /// `[E·B]` (row-major) for metrics.
-    fn loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        labels: &[f32],
-    ) -> Result<(T0<GradTape>, Vec<f32>)>;
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss;
 
     /// The same model over K-way rankings, when it has one ([`crate::PlackettLuce`] does):
     /// learners train on ranking batches only through this.
@@ -70,12 +64,7 @@ pub trait PreferenceModel {
 }
 
 impl<P: PreferenceModel + ?Sized> PreferenceModel for Box<P> {
-    fn loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        labels: &[f32],
-    ) -> Result<(T0<GradTape>, Vec<f32>)> {
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
         (**self).loss(rewards, layout, labels)
     }
 
@@ -145,12 +134,7 @@ impl BradleyTerry {
 }
 
 impl PreferenceModel for BradleyTerry {
-    fn loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        labels: &[f32],
-    ) -> Result<(T0<GradTape>, Vec<f32>)> {
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
         let (e, n) = *rewards.shape();
         if n != layout.len() || labels.len() != layout.queries || layout.segments != 2 {
             return Err(IplError::shape(

@@ -5,8 +5,8 @@ pub use crate::batch::RankingBatch;
 use crate::error::{IplError, Result};
 use crate::layout::Layout;
 use crate::nn::{backend_err, t2, t3, GradTape, T0, T2};
-use crate::preference::PreferenceModel;
 pub use crate::preference::RankingModel;
+use crate::preference::{PreferenceLoss, PreferenceModel};
 use dfdx::prelude::*;
 
 /// Plackett-Luce over undiscounted segment sums R:
@@ -98,12 +98,7 @@ impl PreferenceModel for PlackettLuce {
 
     /// Pairs as 2-way rankings: a soft label `y` mixes the two orders,
     /// `y·(−log P(2 ≻ 1)) + (1 − y)·(−log P(1 ≻ 2))`.
-    fn loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        labels: &[f32],
-    ) -> Result<(T0<GradTape>, Vec<f32>)> {
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
         let b = layout.queries;
         if layout.segments != 2 || labels.len() != b {
             return Err(IplError::shape(

@@ -5,7 +5,9 @@
 use ipl::algos::{PreferenceSpec, RegularizerSpec};
 use ipl::core::nn::dfdx::prelude::*;
 use ipl::core::nn::{backend_err, GradTape, T0, T2};
-use ipl::core::{BradleyTerry, IplError, Layout, PreferenceModel, Regularizer, Result};
+use ipl::core::{
+    BradleyTerry, IplError, Layout, PreferenceLoss, PreferenceModel, Regularizer, Result,
+};
 use serde::{Deserialize, Serialize};
 
 /// Bradley-Terry with a temperature: `P(2 ≻ 1) = σ((R₂ − R₁) / T)`.
@@ -17,12 +19,7 @@ pub struct TemperedBradleyTerry {
 }
 
 impl PreferenceModel for TemperedBradleyTerry {
-    fn loss(
-        &self,
-        rewards: T2<GradTape>,
-        layout: &Layout,
-        labels: &[f32],
-    ) -> Result<(T0<GradTape>, Vec<f32>)> {
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
         if !(self.temperature > 0.0 && self.temperature.is_finite()) {
             return Err(IplError::config(
                 "method.learner.preference.temperature",
