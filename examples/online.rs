@@ -267,6 +267,11 @@ fn reference_evals(env_cfg: &PointReachConfig, o: &OnlineConfig) -> Result<(Eval
 /// Trains every method `args.methods` names, each on every seed.
 fn run_methods(args: &Args, env: &PointReach) -> Result<Vec<Row>> {
     let (obs_dim, act_dim) = (ipl::envs::OBS_DIM, ipl::envs::ACT_DIM);
+    let init = |seed| AgentInit {
+        obs_dim,
+        act_dim,
+        seed,
+    };
     let o = &args.online;
     // every method here is SAC, whose policy is the squashed actor (docs/algorithm.md §3.4)
     let network = NetworkConfig {
@@ -306,16 +311,7 @@ fn run_methods(args: &Args, env: &PointReach) -> Result<Vec<Row>> {
             ..IplConfig::default()
         };
         each_seed("IPL-SAC", true, &mut |seed| {
-            let mut agent = ipl_sac(
-                cfg.clone(),
-                args.sac.clone(),
-                args.regularizer,
-                AgentInit {
-                    obs_dim,
-                    act_dim,
-                    seed,
-                },
-            )?;
+            let mut agent = ipl_sac(cfg.clone(), args.sac.clone(), args.regularizer, init(seed))?;
             train("IPL-SAC", &mut agent, env, o, seed)
         })?;
     }
@@ -336,11 +332,7 @@ fn run_methods(args: &Args, env: &PointReach) -> Result<Vec<Row>> {
                 pebble_td.clone(),
                 pebble_sac.clone(),
                 reward.clone(),
-                AgentInit {
-                    obs_dim,
-                    act_dim,
-                    seed,
-                },
+                init(seed),
             )?;
             train("PEBBLE", &mut agent, env, o, seed)
         })?;
@@ -349,11 +341,7 @@ fn run_methods(args: &Args, env: &PointReach) -> Result<Vec<Row>> {
         each_seed("SAC (true reward)", false, &mut |seed| {
             let mut agent = TwoPhase::new(
                 td.clone(),
-                AgentInit {
-                    obs_dim,
-                    act_dim,
-                    seed,
-                },
+                init(seed),
                 |c, _, _| Sac::new(args.sac.clone(), act_dim, c.network.lr),
                 |_| Ok(OracleReward),
             )?;

@@ -39,27 +39,20 @@ fn methods(width: usize) -> Vec<MethodConfig> {
         actor_cosine_steps: Some(10_000),
         ..TdConfig::default()
     };
+    // IPL with each shipped preference model, the L2 regulariser weighting D_o by 0.5
+    let ipl = |preference| LearnerConfig::Ipl {
+        ipl: IplConfig {
+            network: network(width),
+            ..IplConfig::default()
+        },
+        preference,
+        regularizer: Plugin::of(L2 {
+            replay_weight: Some(0.5),
+        }),
+    };
     let learners = [
-        LearnerConfig::Ipl {
-            ipl: IplConfig {
-                network: network(width),
-                ..IplConfig::default()
-            },
-            preference: Plugin::of(BradleyTerry),
-            regularizer: Plugin::of(L2 {
-                replay_weight: Some(0.5),
-            }),
-        },
-        LearnerConfig::Ipl {
-            ipl: IplConfig {
-                network: network(width),
-                ..IplConfig::default()
-            },
-            preference: Plugin::of(PlackettLuce),
-            regularizer: Plugin::of(L2 {
-                replay_weight: Some(0.5),
-            }),
-        },
+        ipl(Plugin::of(BradleyTerry)),
+        ipl(Plugin::of(PlackettLuce)),
         LearnerConfig::Mr {
             td: td.clone(),
             reward: RewardModelConfig {

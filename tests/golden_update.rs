@@ -32,12 +32,14 @@ fn flat(v: &Value) -> Vec<f32> {
     }
 }
 
+/// A fixture's list of sizes (small whole numbers, exact in f32).
 fn usizes(v: &Value) -> Vec<usize> {
-    v.as_array()
-        .expect("an array of sizes")
-        .iter()
-        .map(|d| d.as_u64().expect("a size") as usize)
-        .collect()
+    let sizes = flat(v);
+    assert!(
+        sizes.iter().all(|d| d.fract() == 0.0 && *d >= 0.0),
+        "sizes: {v}"
+    );
+    sizes.into_iter().map(|d| d as usize).collect()
 }
 
 fn array3(v: &Value) -> Array3<f32> {

@@ -7,8 +7,8 @@ use ipl::algos::methods::{ipl_iql, mr_iql, IplIql};
 use ipl::core::nn::dfdx::shapes::HasShape;
 use ipl::core::nn::Mlp;
 use ipl::core::{
-    AdvantageWeighted, AgentInit, Batch, IplError, Known, OfflineRL, PolicyExtraction, StepData,
-    ValueUpdate, L2,
+    AdvantageWeighted, AgentInit, Batch, Call, IplError, Known, OfflineRL, PolicyExtraction,
+    StepData, ValueUpdate, L2,
 };
 use ipl::testing::random_batch_shaped;
 use rand::{Rng, SeedableRng};
@@ -25,19 +25,15 @@ fn ipl_with(hidden: Vec<usize>, obs: usize, act: usize, seed: u64) -> IplIql {
         network: net(hidden),
         ..IplConfig::default()
     };
-    ipl_iql(
-        cfg,
-        IqlConfig::default(),
-        ipl::core::L2 {
-            replay_weight: Some(0.5),
-        },
-        AgentInit {
-            obs_dim: obs,
-            act_dim: act,
-            seed,
-        },
-    )
-    .unwrap()
+    let init = AgentInit {
+        obs_dim: obs,
+        act_dim: act,
+        seed,
+    };
+    let l2 = L2 {
+        replay_weight: Some(0.5),
+    };
+    ipl_iql(cfg, IqlConfig::default(), l2, init).unwrap()
 }
 
 #[test]
@@ -258,7 +254,12 @@ fn one_update_moves_what_it_should_and_nothing_else() {
         q_target: &q_target,
     };
     let mut rng2 = old.rng.clone();
-    iql.update_value(&step, &old.nets(), &mut rng2).unwrap();
+    let mut call = Call {
+        step: &step,
+        nets: old.nets(),
+        rng: &mut rng2,
+    };
+    iql.update_value(&mut call).unwrap();
     assert_eq!(
         params(iql.value()),
         params(agent.backend().value()),
@@ -451,12 +452,8 @@ impl ValueUpdate for AdvantageSpy {
         "spy"
     }
 
-    fn target_value(
-        &mut self,
-        step: &StepData<'_>,
-        _: &ipl::core::Nets<'_>,
-        _: &mut ipl::core::nn::Rng,
-    ) -> ipl::core::Result<Vec<f32>> {
+    fn target_value(&mut self, call: &mut Call<'_>) -> ipl::core::Result<Vec<f32>> {
+        let step = call.step;
         // V_targ(s') = the sum of s' (a row-dependent value, so that γ·V does not cancel in
         // the difference of two segments' returns)
         let n = step.len();
@@ -474,13 +471,8 @@ impl ValueUpdate for AdvantageSpy {
 }
 
 impl AdvantageWeighted for AdvantageSpy {
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        _: &ipl::core::Nets<'_>,
-        known: Known<'_>,
-        _: &mut ipl::core::nn::Rng,
-    ) -> ipl::core::Result<Vec<f32>> {
+    fn advantage(&mut self, call: &mut Call<'_>, known: Known<'_>) -> ipl::core::Result<Vec<f32>> {
+        let step = call.step;
         self.seen = Some(Seen {
             obs: step.obs.to_vec(),
             action: step.action.to_vec(),

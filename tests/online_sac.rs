@@ -8,7 +8,7 @@ use ipl::algos::config::{IplConfig, NetworkConfig, RewardEnsembleConfig, SacConf
 use ipl::algos::{ActorCritic, Sac};
 use ipl::core::nn::{ActorKind, Rng, LOG_STD_MAX, LOG_STD_MIN};
 use ipl::core::{
-    AgentInit, Layout, OfflineRL, PolicyExtraction, Reparameterized, StepData, ValueUpdate,
+    AgentInit, Call, Layout, OfflineRL, PolicyExtraction, Reparameterized, StepData, ValueUpdate,
 };
 use ipl::data::SamplerConfig;
 use ipl::envs::{evaluate, BoxSpace, PointReach, PointReachConfig, ACT_DIM, OBS_DIM};
@@ -95,7 +95,12 @@ fn sac_soft_value_target_matches_hand_computation() {
         assert!((sac.alpha() - 0.2).abs() < 1e-6);
         let mut rng = Rng::seed_from_u64(3);
         let mut hand_rng = rng.clone();
-        let v = sac.target_value(&step, &ac.nets(), &mut rng).unwrap();
+        let mut call = Call {
+            step: &step,
+            nets: ac.nets(),
+            rng: &mut rng,
+        };
+        let v = sac.target_value(&mut call).unwrap();
         for (i, s) in next_obs.iter().enumerate() {
             let eps: f32 = hand_rng.sample(StandardNormal);
             let u = 0.3 + sigma * eps;
@@ -341,6 +346,14 @@ fn short_run<A: OfflineRL>(mut agent: A, seed: u64, cfg: OnlineConfig) -> (Onlin
     (run, agent)
 }
 
+/// [`short_run`], checked against the schedule and for the teacher's labels.
+fn scheduled_run<A: OfflineRL>(agent: A, seed: u64, cfg: &OnlineConfig) -> (OnlineRun, A) {
+    let (run, agent) = short_run(agent, seed, cfg.clone());
+    check_schedule(&run, cfg);
+    check_labels(&run, cfg.schedule.segment_len);
+    (run, agent)
+}
+
 fn check_schedule(run: &OnlineRun, cfg: &OnlineConfig) {
     let steps: Vec<u64> = run.rounds.iter().map(|r| r.step).collect();
     assert_eq!(steps, vec![100, 200, 300, 400, 500]);
@@ -415,9 +428,7 @@ fn check_labels(run: &OnlineRun, len: usize) {
 #[test]
 fn ipl_sac_query_schedule_budget_and_teacher_labels() {
     let cfg = schedule_config();
-    let (run, _) = short_run(ipl_agent(1), 1, cfg.clone());
-    check_schedule(&run, &cfg);
-    check_labels(&run, cfg.schedule.segment_len);
+    let (run, _) = scheduled_run(ipl_agent(1), 1, &cfg);
     // IPL's rounds report nothing of their own; the learner reports its temperature
     assert!(run.rounds.iter().all(|r| r.metrics.is_empty()));
     assert!(
@@ -428,9 +439,7 @@ fn ipl_sac_query_schedule_budget_and_teacher_labels() {
 #[test]
 fn pebble_query_schedule_budget_teacher_labels_and_reward_training() {
     let cfg = schedule_config();
-    let (run, agent) = short_run(pebble_agent(2), 2, cfg.clone());
-    check_schedule(&run, &cfg);
-    check_labels(&run, cfg.schedule.segment_len);
+    let (run, agent) = scheduled_run(pebble_agent(2), 2, &cfg);
     for r in &run.rounds {
         let epochs = r.metrics["reward_epochs"];
         assert!((1.0..=5.0).contains(&epochs), "reward epochs {epochs}");
@@ -448,9 +457,7 @@ fn a_query_window_keeps_candidates_among_the_newest_transitions() {
     // rounds at steps 100..500 (= replay length then); a window of 60 is 6 segments of 10
     let mut cfg = schedule_config();
     cfg.schedule.query_window = Some(60);
-    let (run, _) = short_run(ipl_agent(3), 3, cfg.clone());
-    check_schedule(&run, &cfg);
-    check_labels(&run, cfg.schedule.segment_len);
+    let (run, _) = scheduled_run(ipl_agent(3), 3, &cfg);
     for q in &run.queries {
         let newest = run.rounds[q.round].step as usize;
         for s in [q.start_1, q.start_2] {
@@ -713,42 +720,32 @@ fn a_learner_refuses_an_actor_its_backend_cannot_train() {
         network: tanh_mean.clone(),
         ..IplConfig::default()
     };
-    let err = ipl_sac(cfg, SacConfig::default(), ipl::core::L2::default(), init)
-        .map(|_| ())
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("network.actor") && err.contains("\"squashed\""),
-        "{err}"
-    );
-    let err = pebble(
-        TdConfig::pebble(tanh_mean),
+    // the learner's error, which must name the actor setting and the kind it needs
+    let refused = |built: ipl::core::Result<()>, needs: &str| {
+        let err = built.unwrap_err().to_string();
+        assert!(
+            err.contains("network.actor") && err.contains(needs),
+            "{err}"
+        );
+    };
+    let ipl = ipl_sac(cfg, SacConfig::default(), ipl::core::L2::default(), init);
+    refused(ipl.map(|_| ()), "\"squashed\"");
+    let td = TdConfig::pebble(tanh_mean);
+    let pebble = pebble(
+        td,
         SacConfig::pebble(),
         RewardEnsembleConfig::default(),
         init,
-    )
-    .map(|_| ())
-    .unwrap_err()
-    .to_string();
-    assert!(err.contains("network.actor"), "{err}");
+    );
+    refused(pebble.map(|_| ()), "\"squashed\"");
     // weighted likelihood (IQL) on the squashed actor
     let cfg = IplConfig {
         network: small_net(2),
         ..IplConfig::default()
     };
-    let err = ipl::algos::methods::ipl_iql(
-        cfg,
-        ipl::algos::config::IqlConfig::default(),
-        ipl::core::L2::default(),
-        init,
-    )
-    .map(|_| ())
-    .unwrap_err()
-    .to_string();
-    assert!(
-        err.contains("network.actor") && err.contains("\"tanh_mean\""),
-        "{err}"
-    );
+    let iql = ipl::algos::config::IqlConfig::default();
+    let ipl = ipl::algos::methods::ipl_iql(cfg, iql, ipl::core::L2::default(), init);
+    refused(ipl.map(|_| ()), "\"tanh_mean\"");
     // dropout only acts in the weighted-likelihood step
     let dropout = NetworkConfig {
         actor_dropout: 0.1,

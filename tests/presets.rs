@@ -326,8 +326,7 @@ fn the_deprecated_regulariser_weight_key_reads_as_the_regularizer_table() {
         })
         .unwrap_err();
     let msg = format!("{err:#}");
-    assert!(
-        msg.contains("chi2_replay_weight") && msg.contains("replay_weight = 0.25"),
-        "{msg}"
-    );
+    for named in ["chi2_replay_weight", "replay_weight = 0.25"] {
+        assert!(msg.contains(named), "{named} in {msg}");
+    }
 }

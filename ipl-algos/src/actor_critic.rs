@@ -8,7 +8,7 @@ use ipl_core::nn::{
     OutputActivation, Rng, T2,
 };
 use ipl_core::{
-    reduce_ensemble, AgentInit, IplError, Known, Metrics, Nets, PolicyExtraction, Reduction,
+    reduce_ensemble, AgentInit, Call, IplError, Known, Metrics, Nets, PolicyExtraction, Reduction,
     Result, StepData, ValueUpdate,
 };
 use rand::{Rng as _, SeedableRng};
@@ -132,17 +132,18 @@ impl ActorCritic {
         }
     }
 
-    /// The networks and the RNG at once (disjoint borrows), for backend calls that draw samples.
-    pub fn nets_rng(&mut self) -> (Nets<'_>, &mut Rng) {
-        (
-            Nets {
+    /// A backend call on `step`: the networks and the learner's RNG (disjoint borrows).
+    pub fn call<'a>(&'a mut self, step: &'a StepData<'a>) -> Call<'a> {
+        Call {
+            step,
+            nets: Nets {
                 dev: &self.dev,
                 critic: &self.critic,
                 target_critic: &self.target_critic,
                 actor: &self.actor,
             },
-            &mut self.rng,
-        )
+            rng: &mut self.rng,
+        }
     }
 
     /// Trainable parameters of critics and actor (targets excluded).
@@ -193,10 +194,7 @@ impl ActorCritic {
     ) -> Result<(f64, Metrics)> {
         match policy {
             PolicyExtraction::WeightedLikelihood(backend) => {
-                let adv = {
-                    let (nets, rng) = self.nets_rng();
-                    backend.advantage(step, &nets, known, rng)?
-                };
+                let adv = backend.advantage(&mut self.call(step), known)?;
                 let coeffs = rows.scale(&backend.weights(&adv));
                 let loss = self.actor_step(step.obs, step.action, coeffs)?;
                 Ok((loss, Metrics::new()))

@@ -6,9 +6,9 @@
 use crate::config::AwacConfig;
 use crate::flatten::concat_rows;
 use ipl_core::losses::awr_weights;
-use ipl_core::nn::{Mlp, Rng};
+use ipl_core::nn::Mlp;
 use ipl_core::{
-    reduce_ensemble, AdvantageWeighted, Known, Nets, PolicyExtraction, Reduction, Result, StepData,
+    reduce_ensemble, AdvantageWeighted, Call, Known, Nets, PolicyExtraction, Reduction, Result,
     ValueUpdate,
 };
 
@@ -38,12 +38,8 @@ impl ValueUpdate for Awac {
         "awac"
     }
 
-    fn target_value(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn target_value(&mut self, call: &mut Call<'_>) -> Result<Vec<f32>> {
+        let (step, nets, rng) = (call.step, &call.nets, &mut *call.rng);
         // one stochastic sample a' ~ π(·|s'), not clipped, as the reference
         let n = step.len();
         let obs_dim = step.obs.len() / n;
@@ -59,13 +55,8 @@ impl ValueUpdate for Awac {
 
 impl AdvantageWeighted for Awac {
     /// `mean_e Q_e(s, a) − mean_e Q_e(s, a_π)` at one sample `a_π ~ π(s)`.
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        known: Known<'_>,
-        rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn advantage(&mut self, call: &mut Call<'_>, known: Known<'_>) -> Result<Vec<f32>> {
+        let (step, nets, rng) = (call.step, &call.nets, &mut *call.rng);
         let n = step.len();
         let (obs_dim, act_dim) = (step.obs.len() / n, nets.actor.act_dim());
         // Q(s, a) with the critics before their step when the learner kept it (docs/algorithm.md §9 Q5)
@@ -102,8 +93,9 @@ mod tests {
     //! Q(s, a_data) − Q(s, a_π) (sign and which action), with the pre-step critic values when
     //! the learner passes them; and weights exp(β·A) clipped above.
     use super::*;
-    use ipl_core::nn::{Actor, ActorKind, Cpu, OutputActivation};
+    use ipl_core::nn::{Actor, ActorKind, Cpu, OutputActivation, Rng};
     use ipl_core::Layout;
+    use ipl_core::StepData;
     use rand::SeedableRng;
 
     const OBS: usize = 3;
@@ -164,6 +156,14 @@ mod tests {
         }
     }
 
+    fn call<'a>(f: &'a Fixture, step: &'a StepData<'a>, rng: &'a mut Rng) -> Call<'a> {
+        Call {
+            step,
+            nets: nets(f),
+            rng,
+        }
+    }
+
     fn nets(f: &Fixture) -> Nets<'_> {
         Nets {
             dev: &f.dev,
@@ -188,7 +188,9 @@ mod tests {
             let mut awac = Awac::new(cfg).unwrap();
             let mut rng = Rng::seed_from_u64(3);
             let mut same_draws = rng.clone();
-            let v = awac.target_value(&step(&f), &nets(&f), &mut rng).unwrap();
+            let v = awac
+                .target_value(&mut call(&f, &step(&f), &mut rng))
+                .unwrap();
             let a_next = f
                 .actor
                 .sample(&f.dev, &f.next_obs, N, &mut same_draws)
@@ -234,7 +236,7 @@ mod tests {
         let mut rng = Rng::seed_from_u64(5);
         let mut same_draws = rng.clone();
         let adv = awac
-            .advantage(&step(&f), &nets(&f), Known::default(), &mut rng)
+            .advantage(&mut call(&f, &step(&f), &mut rng), Known::default())
             .unwrap();
         let a_pi = f.actor.sample(&f.dev, &f.obs, N, &mut same_draws).unwrap();
         let q_pi = mean(members(&f.critic, &f.dev, &f.obs, &a_pi));
@@ -253,7 +255,7 @@ mod tests {
         };
         let mut rng = Rng::seed_from_u64(5);
         let adv = awac
-            .advantage(&step(&f), &nets(&f), known, &mut rng)
+            .advantage(&mut call(&f, &step(&f), &mut rng), known)
             .unwrap();
         let want: Vec<f32> = kept.iter().zip(&q_pi).map(|(a, b)| a - b).collect();
         assert!(close(&adv, &want), "{adv:?} vs {want:?}");
@@ -289,7 +291,9 @@ mod tests {
         assert_eq!(awac.num_params(), 0);
         let mut rng = Rng::seed_from_u64(1);
         let before = rng.clone();
-        let s = awac.update_value(&step(&f), &nets(&f), &mut rng).unwrap();
+        let s = awac
+            .update_value(&mut call(&f, &step(&f), &mut rng))
+            .unwrap();
         assert!(s.v_before.is_none() && s.metrics.is_empty());
         assert_eq!(rng, before);
     }

@@ -148,17 +148,11 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     let step = flat.step_data(&q_target);
 
     // 2. The backend's value step (IQL: expectile regression of V on q̂).
-    let value = {
-        let (nets, rng) = ac.nets_rng();
-        backend.update_value(&step, &nets, rng)?
-    };
+    let value = backend.update_value(&mut ac.call(&step))?;
 
     // 3. V_targ(s') from the just-updated backend, optionally clipped to ±1/(λ(1−γ)); with it,
     //    from the same pass where the backend has one, the updated V(s) the actor reads in 5.
-    let (mut v_next, v_now) = {
-        let (nets, rng) = ac.nets_rng();
-        backend.target_and_current_value(&step, &nets, rng)?
-    };
+    let (mut v_next, v_now) = backend.target_and_current_value(&mut ac.call(&step))?;
     clip_targets(cfg, &mut v_next, &flat.discount);
 
     // 4. Critic: implicit rewards r_e = Q_e(s, a) − γ·V_targ(s'); V_targ is a constant here,
@@ -316,10 +310,7 @@ impl<V: ValueUpdate + Clone, P: PreferenceModel, R: Regularizer> OfflineRL
         let sa = flat.obs_action();
         let q_target = self.ac.target_min(&sa, n)?;
         let step = flat.step_data(&q_target);
-        let mut v_next = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.target_value(&step, &nets, rng)?
-        };
+        let mut v_next = self.backend.target_value(&mut self.ac.call(&step))?;
         clip_targets(&self.cfg, &mut v_next, &flat.discount);
         let q = self.ac.critic_taped(&sa, n)?;
         let r = implicit_rewards(&self.ac, q, &flat.discount, &v_next)?;

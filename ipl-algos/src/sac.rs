@@ -14,8 +14,8 @@ use ipl_core::nn::{
     backend_err, t3, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, Rng, T3,
 };
 use ipl_core::{
-    reduce_ensemble, IplError, Metrics, Nets, PolicyExtraction, Reduction, Reparameterized, Result,
-    StepData, ValueUpdate,
+    reduce_ensemble, Call, IplError, Metrics, Nets, PolicyExtraction, Reduction, Reparameterized,
+    Result, ValueUpdate,
 };
 
 /// SAC: soft policy evaluation, reparameterised policy improvement, learned temperature.
@@ -118,12 +118,8 @@ impl ValueUpdate for Sac {
         usize::from(self.cfg.learn_alpha)
     }
 
-    fn target_value(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn target_value(&mut self, call: &mut Call<'_>) -> Result<Vec<f32>> {
+        let (step, nets, rng) = (call.step, &call.nets, &mut *call.rng);
         let n = step.len();
         if n == 0 {
             return Ok(Vec::new());

@@ -115,10 +115,7 @@ impl<V: ValueUpdate, S: RewardSource> TwoPhase<V, S> {
         reward: &[f32],
     ) -> Result<(f64, f64)> {
         let (n, e) = (flat.layout.len(), self.ac.critic.ensemble());
-        let v_next = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.target_value(step, &nets, rng)?
-        };
+        let v_next = self.backend.target_value(&mut self.ac.call(step))?;
         let y: Vec<f32> = (0..e)
             .flat_map(|_| (0..n).map(|i| reward[i] + flat.discount[i] * v_next[i]))
             .collect();
@@ -162,10 +159,7 @@ impl<V: ValueUpdate + Clone, S: RewardSource + Clone> OfflineRL for TwoPhase<V, 
         // 1. Value step against the target-critic minimum.
         let q_target = self.ac.target_min(&sa, n)?;
         let step = flat.step_data(&q_target);
-        let value = {
-            let (nets, rng) = self.ac.nets_rng();
-            self.backend.update_value(&step, &nets, rng)?
-        };
+        let value = self.backend.update_value(&mut self.ac.call(&step))?;
 
         // 2–3. Actor and critic: by default the actor first, with the pre-update V
         //      (docs/algorithm.md Q8), then TD on the updated V; PEBBLE steps the critics first.

@@ -9,7 +9,7 @@ use ipl_core::nn::{
     Rng, T0, T1,
 };
 use ipl_core::{
-    AdvantageWeighted, Known, Metrics, Nets, PolicyExtraction, Result, StepData, ValueStep,
+    AdvantageWeighted, Call, Known, Metrics, PolicyExtraction, Result, TargetAndCurrent, ValueStep,
     ValueUpdate,
 };
 
@@ -75,12 +75,8 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
         self.value.num_params()
     }
 
-    fn update_value(
-        &mut self,
-        step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        _rng: &mut Rng,
-    ) -> Result<ValueStep> {
+    fn update_value(&mut self, call: &mut Call<'_>) -> Result<ValueStep> {
+        let step = call.step;
         let n = step.len();
         let x = self
             .value
@@ -109,22 +105,14 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
         })
     }
 
-    fn target_value(
-        &mut self,
-        step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        _rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn target_value(&mut self, call: &mut Call<'_>) -> Result<Vec<f32>> {
+        let step = call.step;
         self.values(step.next_obs, step.len())
     }
 
     /// One forward of `V` on the distinct rows of `s` and `s'` ([`distinct_rows`]).
-    fn target_and_current_value(
-        &mut self,
-        step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        _rng: &mut Rng,
-    ) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
+    fn target_and_current_value(&mut self, call: &mut Call<'_>) -> Result<TargetAndCurrent> {
+        let step = call.step;
         let n = step.len();
         let (rows, count, next_row) = distinct_rows(step.obs, step.next_obs, n);
         let v = self.values(&rows, count)?;
@@ -149,13 +137,8 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
 
 impl<L: ValueLoss> AdvantageWeighted for ValueNet<L> {
     /// `q̂(s, a) − V(s)`, with the `V(s)` the learner knows, else the current one.
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        _nets: &Nets<'_>,
-        known: Known<'_>,
-        _rng: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn advantage(&mut self, call: &mut Call<'_>, known: Known<'_>) -> Result<Vec<f32>> {
+        let step = call.step;
         let v = match known.v {
             Some(v) => v.to_vec(),
             None => self.values(step.obs, step.len())?,
@@ -277,6 +260,7 @@ mod tests {
     use crate::config::{IqlConfig, XqlConfig};
     use ipl_core::nn::{Actor, ActorKind, OutputActivation};
     use ipl_core::Layout;
+    use ipl_core::{Nets, StepData};
     use rand::SeedableRng;
 
     #[test]
@@ -359,10 +343,13 @@ mod tests {
             layout: Layout::pairs(0, 0, n),
             q_target: &[0.5; 8],
         };
-        let (v_next, v_now) = iql
-            .target_and_current_value(&step, &nets, &mut rng)
-            .unwrap();
-        let want_next = iql.target_value(&step, &nets, &mut rng).unwrap();
+        let mut call = Call {
+            step: &step,
+            nets,
+            rng: &mut rng,
+        };
+        let (v_next, v_now) = iql.target_and_current_value(&mut call).unwrap();
+        let want_next = iql.target_value(&mut call).unwrap();
         let want_now = iql.values(&obs, n).unwrap();
         let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6);
         assert!(close(&v_next, &want_next), "{v_next:?} vs {want_next:?}");
@@ -370,20 +357,12 @@ mod tests {
         assert!(close(&v_now, &want_now), "{v_now:?} vs {want_now:?}");
         assert_eq!((v_next.len(), v_now.len()), (n, n));
         // the advantage takes the shared V(s) as it would its own
-        let given = iql
-            .advantage(
-                &step,
-                &nets,
-                Known {
-                    v: Some(&v_now),
-                    q: None,
-                },
-                &mut rng,
-            )
-            .unwrap();
-        let own = iql
-            .advantage(&step, &nets, Known::default(), &mut rng)
-            .unwrap();
+        let known = Known {
+            v: Some(&v_now),
+            q: None,
+        };
+        let given = iql.advantage(&mut call, known).unwrap();
+        let own = iql.advantage(&mut call, Known::default()).unwrap();
         assert!(close(&given, &own));
         assert!(want_now
             .iter()

@@ -161,6 +161,21 @@ impl StepData<'_> {
     }
 }
 
+/// One backend call: this step's transitions, the learner's networks, and the learner's RNG
+/// (every random draw of a backend comes from it, so a run stays a pure function of its seed).
+pub struct Call<'a> {
+    /// The transitions.
+    pub step: &'a StepData<'a>,
+    /// The networks, for evaluations without gradient.
+    pub nets: Nets<'a>,
+    /// The learner's random stream.
+    pub rng: &'a mut Rng,
+}
+
+/// What [`ValueUpdate::target_and_current_value`] returns: `V_targ(s')` and, when the backend
+/// has it from the same pass, `V(s)`.
+pub type TargetAndCurrent = (Vec<f32>, Option<Vec<f32>>);
+
 /// What a value step reports back.
 #[derive(Debug, Clone, Default)]
 pub struct ValueStep {
@@ -189,13 +204,7 @@ pub struct Known<'a> {
 pub trait AdvantageWeighted {
     /// Advantages `A(s, a)` of the step's transitions, from the estimates in `known` where
     /// given.
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        known: Known<'_>,
-        rng: &mut Rng,
-    ) -> Result<Vec<f32>>;
+    fn advantage(&mut self, call: &mut Call<'_>, known: Known<'_>) -> Result<Vec<f32>>;
     /// Per-transition weights of the log-likelihood for `advantages`.
     fn weights(&self, advantages: &[f32]) -> Vec<f32>;
 }
@@ -258,10 +267,7 @@ impl PolicyExtraction<'_> {
 ///
 /// ```
 /// use ipl_core::losses::awr_weights;
-/// use ipl_core::nn::Rng;
-/// use ipl_core::{
-///     AdvantageWeighted, Known, Nets, PolicyExtraction, Reduction, Result, StepData, ValueUpdate,
-/// };
+/// use ipl_core::{AdvantageWeighted, Call, Known, PolicyExtraction, Reduction, Result, ValueUpdate};
 ///
 /// #[derive(Debug, Clone)]
 /// struct MeanQ {
@@ -273,7 +279,8 @@ impl PolicyExtraction<'_> {
 ///         "meanq"
 ///     }
 ///     // V_targ(s') = mean_e Q̄_e(s', μ(s'))
-///     fn target_value(&mut self, s: &StepData<'_>, nets: &Nets<'_>, _: &mut Rng) -> Result<Vec<f32>> {
+///     fn target_value(&mut self, call: &mut Call<'_>) -> Result<Vec<f32>> {
+///         let (s, nets) = (call.step, call.nets);
 ///         nets.target_q(s.next_obs, &nets.policy_mean(s.next_obs)?, Reduction::Mean)
 ///     }
 ///     fn policy(&mut self) -> PolicyExtraction<'_> {
@@ -283,7 +290,8 @@ impl PolicyExtraction<'_> {
 ///
 /// impl AdvantageWeighted for MeanQ {
 ///     // A(s, a) = q̂(s, a) − mean_e Q̄_e(s, μ(s))
-///     fn advantage(&mut self, s: &StepData<'_>, nets: &Nets<'_>, _: Known<'_>, _: &mut Rng) -> Result<Vec<f32>> {
+///     fn advantage(&mut self, call: &mut Call<'_>, _: Known<'_>) -> Result<Vec<f32>> {
+///         let (s, nets) = (call.step, call.nets);
 ///         let v = nets.target_q(s.obs, &nets.policy_mean(s.obs)?, Reduction::Mean)?;
 ///         Ok(s.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
 ///     }
@@ -302,34 +310,19 @@ pub trait ValueUpdate {
     }
     /// Trains the backend's value function on this step's transitions. The default, for
     /// backends without one (AWAC, SAC, a bootstrap from the target critics), does nothing.
-    fn update_value(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        rng: &mut Rng,
-    ) -> Result<ValueStep> {
-        let _ = (step, nets, rng);
+    fn update_value(&mut self, call: &mut Call<'_>) -> Result<ValueStep> {
+        let _ = call;
         Ok(ValueStep::default())
     }
     /// `V_targ(s')` for every transition, without gradient.
-    fn target_value(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        rng: &mut Rng,
-    ) -> Result<Vec<f32>>;
+    fn target_value(&mut self, call: &mut Call<'_>) -> Result<Vec<f32>>;
     /// [`ValueUpdate::target_value`] and, optionally, the backend's current `V(s)` at the
     /// transitions' observations from the same pass, which inverse preference learning hands
     /// back as [`Known::v`] to the advantage. Only a backend with a value network gains from
     /// overriding it (one pass on the distinct rows of `s` and `s'`: inside a segment `s'` of
     /// one step is `s` of the next). The default calls `target_value` and returns no `V(s)`.
-    fn target_and_current_value(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        rng: &mut Rng,
-    ) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
-        Ok((self.target_value(step, nets, rng)?, None))
+    fn target_and_current_value(&mut self, call: &mut Call<'_>) -> Result<TargetAndCurrent> {
+        Ok((self.target_value(call)?, None))
     }
     /// The policy part of the backend (usually `PolicyExtraction::WeightedLikelihood(self)`).
     fn policy(&mut self) -> PolicyExtraction<'_>;

@@ -28,8 +28,8 @@ pub mod regularizer;
 
 pub use agent::{AgentInit, Metrics, OfflineRL};
 pub use backend::{
-    reduce_ensemble, AdvantageWeighted, Known, Nets, PolicyExtraction, Reduction, Reparameterized,
-    StepData, ValueStep, ValueUpdate,
+    reduce_ensemble, AdvantageWeighted, Call, Known, Nets, PolicyExtraction, Reduction,
+    Reparameterized, StepData, TargetAndCurrent, ValueStep, ValueUpdate,
 };
 pub use batch::{Batch, PreferenceBatch, Transitions};
 pub use env::{BoxSpace, Env, Step};

@@ -13,14 +13,14 @@ pub mod models;
 
 use ipl::algos::{BackendSpec, LearnerConfig};
 use ipl::core::losses::awr_weights;
-use ipl::core::nn::Rng;
 use ipl::core::{
-    AdvantageWeighted, AgentInit, Known, Nets, OfflineRL, PolicyExtraction, Reduction, Result,
-    StepData, ValueUpdate,
+    AdvantageWeighted, AgentInit, Call, Known, OfflineRL, PolicyExtraction, Reduction, Result,
+    ValueUpdate,
 };
 use serde::{Deserialize, Serialize};
 
-/// The backend: stateless, everything it needs comes through [`Nets`] and [`StepData`].
+/// The backend: stateless, everything it needs comes through the [`Call`] (transitions and
+/// networks).
 #[derive(Debug, Clone)]
 pub struct MeanQ {
     beta: f32,
@@ -31,12 +31,8 @@ impl ValueUpdate for MeanQ {
         "meanq"
     }
 
-    fn target_value(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        _: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn target_value(&mut self, call: &mut Call<'_>) -> Result<Vec<f32>> {
+        let (step, nets) = (call.step, &call.nets);
         let mu = nets.policy_mean(step.next_obs)?;
         nets.target_q(step.next_obs, &mu, Reduction::Mean)
     }
@@ -47,13 +43,8 @@ impl ValueUpdate for MeanQ {
 }
 
 impl AdvantageWeighted for MeanQ {
-    fn advantage(
-        &mut self,
-        step: &StepData<'_>,
-        nets: &Nets<'_>,
-        _: Known<'_>,
-        _: &mut Rng,
-    ) -> Result<Vec<f32>> {
+    fn advantage(&mut self, call: &mut Call<'_>, _: Known<'_>) -> Result<Vec<f32>> {
+        let (step, nets) = (call.step, &call.nets);
         let v = nets.target_q(step.obs, &nets.policy_mean(step.obs)?, Reduction::Mean)?;
         Ok(step.q_target.iter().zip(&v).map(|(q, v)| q - v).collect())
     }
