@@ -9,9 +9,9 @@ use dfdx::prelude::*;
 use ipl_core::losses::clip_next_value;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, GradTape, Rng, T0, T2};
 use ipl_core::{
-    bce_by_label_kind, label_accuracy, reduce_ensemble, AgentInit, Batch, IplError, Known, Layout,
-    Metrics, OfflineRL, PreferenceBatch, PreferenceModel, RankingBatch, Reduction, Regularizer,
-    Result, Transitions, ValueUpdate,
+    bce_by_label_kind, check_finite, label_accuracy, reduce_ensemble, AgentInit, Batch, IplError,
+    Known, Layout, Metrics, OfflineRL, PreferenceBatch, PreferenceModel, RankingBatch, Reduction,
+    Regularizer, Result, Transitions, ValueUpdate,
 };
 use std::path::Path;
 
@@ -344,18 +344,6 @@ fn replay_reward_correlation(r: &[f32], e: usize, n: usize, flat: &Flat) -> Opti
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
     let (sxy, sxx, syy) = (dot(&dx, &dy), dot(&dx, &dx), dot(&dy, &dy));
     (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
-}
-
-/// Turns a non-finite metric into [`IplError::Diverged`] naming it and the step.
-pub(crate) fn check_finite(m: &Metrics, step: u64) -> Result<()> {
-    match m.iter().find(|(_, v)| !v.is_finite()) {
-        Some((k, v)) => Err(IplError::Diverged {
-            metric: k.clone(),
-            value: *v,
-            step,
-        }),
-        None => Ok(()),
-    }
 }
 
 #[cfg(test)]

@@ -8,7 +8,9 @@ use ipl_core::nn::{
     backend_err, Adam, CheckpointReader, CheckpointWriter, Cpu, GradTape, HiddenActivation, Mlp,
     OutputActivation, Rng,
 };
-use ipl_core::{Batch, BradleyTerry, IplError, Metrics, PreferenceBatch, PreferenceModel, Result};
+use ipl_core::{
+    label_counts, Batch, BradleyTerry, IplError, Metrics, PreferenceBatch, PreferenceModel, Result,
+};
 use ipl_data::PreferenceDataset;
 use rand::seq::SliceRandom;
 use rand::{Rng as _, SeedableRng};
@@ -289,13 +291,8 @@ impl RewardEnsemble {
                 let (loss, logits) = BradleyTerry.loss(r, &layout, &labels)?;
                 // mean over (member, pair) × E = Σ_members mean_pairs BCE
                 let loss = loss.try_mul(e as f32).map_err(backend_err)?;
-                for (i, l) in logits.iter().enumerate() {
-                    let y = labels[i % labels.len()];
-                    if y != 0.5 {
-                        decided += 1;
-                        correct += usize::from((*l > 0.0) == (y > 0.5));
-                    }
-                }
+                let (c, d) = label_counts(&logits, &labels);
+                (correct, decided) = (correct + c, decided + d);
                 loss_sum += loss.array() as f64;
                 batches += 1;
                 let mut grads = loss.backward();

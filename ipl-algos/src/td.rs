@@ -4,13 +4,12 @@
 use crate::actor_critic::{ActorCritic, RowWeights};
 use crate::config::TdConfig;
 use crate::flatten::{flatten, Flat};
-use crate::ipl::check_finite;
 use crate::reward::RewardSource;
 use dfdx::prelude::*;
 use ipl_core::nn::{backend_err, t2, CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{
-    AgentInit, Batch, IplError, Known, Metrics, OfflineRL, PreferenceBatch, Result, StepData,
-    ValueUpdate,
+    check_finite, AgentInit, Batch, IplError, Known, Metrics, OfflineRL, PreferenceBatch, Result,
+    StepData, ValueUpdate,
 };
 use std::path::Path;
 

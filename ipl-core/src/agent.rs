@@ -22,6 +22,20 @@ pub struct AgentInit {
 /// Scalar training metrics of one update, by name (`preference_loss`, `regularizer`, `td_loss`, `actor_loss`, …).
 pub type Metrics = BTreeMap<String, f64>;
 
+/// [`IplError::Diverged`] naming the first non-finite metric of `m` and `step`; `Ok` when every
+/// metric is finite. Learners end an update with it, and the run loop checks an agent's
+/// metrics with it whatever the agent.
+pub fn check_finite(m: &Metrics, step: u64) -> Result<()> {
+    match m.iter().find(|(_, v)| !v.is_finite()) {
+        Some((k, v)) => Err(IplError::Diverged {
+            metric: k.clone(),
+            value: *v,
+            step,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// An agent that learns from batches and acts (the interface of every learner in ipl).
 ///
 /// Code that trains and measures an agent needs nothing else: here a generic loop that stops

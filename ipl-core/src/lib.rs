@@ -26,7 +26,7 @@ pub mod preference;
 pub mod ranking;
 pub mod regularizer;
 
-pub use agent::{AgentInit, Metrics, OfflineRL};
+pub use agent::{check_finite, AgentInit, Metrics, OfflineRL};
 pub use backend::{
     reduce_ensemble, AdvantageWeighted, Call, Known, Nets, PolicyExtraction, Reduction,
     Reparameterized, StepData, TargetAndCurrent, ValueStep, ValueUpdate,
@@ -38,7 +38,7 @@ pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
 pub use plugin::{Accepts, Plugin, Registry};
 pub use preference::{
-    bce_by_label_kind, label_accuracy, BradleyTerry, PreferenceLoss, PreferenceModel,
+    bce_by_label_kind, label_accuracy, label_counts, BradleyTerry, PreferenceLoss, PreferenceModel,
 };
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

@@ -77,9 +77,16 @@ impl<P: PreferenceModel + ?Sized> PreferenceModel for Box<P> {
 /// side, over every row of `logits` (`[E·B]`, row-major, `B = labels.len()`); `None` when no
 /// pair is decided. Soft labels count for the side they lean to.
 pub fn label_accuracy(logits: &[f32], labels: &[f32]) -> Option<f64> {
+    let (correct, decided) = label_counts(logits, labels);
+    (decided > 0).then(|| correct as f64 / decided as f64)
+}
+
+/// The counts behind [`label_accuracy`]: `(correct, decided)` over the `[E·B]` logits, for
+/// callers that pool several batches (a reward model's epoch).
+pub fn label_counts(logits: &[f32], labels: &[f32]) -> (usize, usize) {
     let b = labels.len();
     if b == 0 {
-        return None;
+        return (0, 0);
     }
     let (mut correct, mut decided) = (0usize, 0usize);
     for (i, l) in logits.iter().enumerate() {
@@ -89,7 +96,7 @@ pub fn label_accuracy(logits: &[f32], labels: &[f32]) -> Option<f64> {
             correct += usize::from((*l > 0.0) == (y > 0.5));
         }
     }
-    (decided > 0).then(|| correct as f64 / decided as f64)
+    (correct, decided)
 }
 
 /// The BCE-with-logits loss of `logits` (`[E·B]`, row-major, as [`label_accuracy`] takes

@@ -14,7 +14,7 @@ use super::run_dir::{
 };
 use super::tensorboard::EventWriter;
 use anyhow::{anyhow, bail, Context, Result};
-use ipl_core::{AgentInit, IplError, Metrics, OfflineRL};
+use ipl_core::{check_finite, AgentInit, IplError, Metrics, OfflineRL};
 use ipl_data::SamplerState;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -188,17 +188,11 @@ impl OfflineRun<'_> {
     /// checkpoint (which stays as it was).
     fn update(&mut self, i: u64, bar: &indicatif::ProgressBar) -> Result<Metrics> {
         let batch = self.prep.sampler.next_batch();
-        let m =
-            self.agent
-                .update(&batch)
-                .and_then(|m| match m.iter().find(|(_, v)| !v.is_finite()) {
-                    Some((k, v)) => Err(IplError::Diverged {
-                        metric: k.clone(),
-                        value: *v,
-                        step: i,
-                    }),
-                    None => Ok(m),
-                });
+        // every agent's metrics, a plugin's too: a non-finite one ends the run
+        let m = self
+            .agent
+            .update(&batch)
+            .and_then(|m| check_finite(&m, i).map(|()| m));
         match m {
             Ok(m) => Ok(m),
             Err(IplError::Diverged { metric, value, .. }) => {
