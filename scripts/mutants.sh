@@ -39,7 +39,8 @@ declare -A scope=(
   [ipl-algos/src/awac.rs]="ipl-algos,ipl|--lib --test conformance"
   [ipl-algos/src/sac.rs]="ipl-algos,ipl|--lib --test conformance --test online_sac"
   [ipl-algos/src/reward.rs]="ipl-algos,ipl|--lib --test ipl_learner --test conformance --test online_sac"
-  [ipl-algos/src/actor_critic.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance"
+  # online_sac: the actor a backend's policy extraction needs is checked at construction (check_policy)
+  [ipl-algos/src/actor_critic.rs]="ipl-algos,ipl|--lib --test golden_update --test ipl_learner --test conformance --test online_sac"
 )
 files=(
   ipl-core/src/losses.rs ipl-core/src/preference.rs ipl-core/src/regularizer.rs
