@@ -234,14 +234,20 @@ impl EnvSpec for GymSpec {
     }
 }
 
-/// The error of a simulator this binary was built without.
+/// The error of a simulator this binary was built without (`make` of a spec whose feature is
+/// off).
 #[allow(dead_code)] // unused when every simulator feature is on
 fn not_built(feature: &str) -> IplError {
+    feature_missing("this environment", feature)
+}
+
+/// `subject` needs `feature`, which this binary lacks: the error, with the build command.
+fn feature_missing(subject: &str, feature: &str) -> IplError {
     IplError::config(
         "eval.env",
         format!(
-            "this environment needs the `{feature}` feature, which this binary was built \
-             without; build with `cargo build --release --features {feature}` after \
+            "{subject} needs the `{feature}` feature, which this binary was built without; \
+             build with `cargo build --release --features {feature}` after \
              `scripts/setup-python.sh` and `source .sim/env.sh` (see the README's simulators \
              section)"
         ),
@@ -289,15 +295,7 @@ pub fn parse_task(name: &str, horizon: Option<usize>) -> Result<EvalTask> {
 pub fn check_built(task: &EvalTask, name: &str) -> Result<()> {
     match task.missing_feature() {
         None => Ok(()),
-        Some(feature) => Err(IplError::config(
-            "eval.env",
-            format!(
-                "evaluating in {name:?} needs the `{feature}` feature, which this binary was \
-                 built without; build with `cargo build --release --features {feature}` after \
-                 `scripts/setup-python.sh` and `source .sim/env.sh` (see the README's \
-                 simulators section)"
-            ),
-        )),
+        Some(feature) => Err(feature_missing(&format!("evaluating in {name:?}"), feature)),
     }
 }
 
