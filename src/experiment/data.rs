@@ -21,13 +21,7 @@ pub struct Prepared {
 /// Builds the data and the sampler of `cfg` from `seed`.
 pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
     let eval_task = cfg.eval_task()?;
-    let loaded = cfg.data.load(seed)?;
-    let Some((obs_dim, act_dim)) = loaded.dims() else {
-        bail!(
-            "data source {:?} yields neither feedback nor replay data",
-            cfg.data.name()
-        );
-    };
+    let (sampler, obs_dim, act_dim) = load_sampler(cfg, seed)?;
     if eval_task.is_none() && cfg.eval.env.is_none() {
         eprintln!(
             "note: data.env {:?} names no known simulator and eval.env is unset; \
@@ -36,16 +30,32 @@ pub fn prepare(cfg: &RunConfig, seed: u64) -> Result<Prepared> {
         );
     }
     Ok(Prepared {
-        sampler: Sampler::with_feedback(loaded.feedback, loaded.replay, cfg.sampler.clone(), seed)?,
+        sampler,
         obs_dim,
         act_dim,
         eval_task,
     })
 }
 
+/// The data of an offline `cfg` under its sampler, with the data's observation and action
+/// widths: [`prepare`] without the evaluation task (what a learner trained outside `ipl
+/// train` needs, e.g. from Python).
+pub fn load_sampler(cfg: &RunConfig, seed: u64) -> Result<(Sampler, usize, usize)> {
+    let loaded = cfg.data.load(seed)?;
+    let Some((obs_dim, act_dim)) = loaded.dims() else {
+        bail!(
+            "data source {:?} yields neither feedback nor replay data",
+            cfg.data.name()
+        );
+    };
+    let sampler =
+        Sampler::with_feedback(loaded.feedback, loaded.replay, cfg.sampler.clone(), seed)?;
+    Ok((sampler, obs_dim, act_dim))
+}
+
 /// The observation and action widths of a run's data (an online run's: its environment's) and
 /// its evaluation task.
-pub(super) fn run_widths(cfg: &RunConfig) -> Result<(usize, usize, Option<EvalTask>)> {
+pub fn run_widths(cfg: &RunConfig) -> Result<(usize, usize, Option<EvalTask>)> {
     let seed = cfg.train.seed;
     if cfg.data.online().is_some() {
         let e = cfg.train_env()?.make(seed)?;

@@ -211,11 +211,16 @@ impl DataSource for OnlineSource {
 fn need_file(p: &Path, key: &str) -> Result<()> {
     match std::fs::metadata(p) {
         Ok(_) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
-            "missing data file {} ({key}); download or convert it first (`ipl data convert`), \
-             or point {key} at it with --set {key}=PATH",
-            p.display()
-        ),
+        // an I/O error of kind NotFound, so callers (the Python bindings) can tell it apart
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(std::io::Error::new(
+            e.kind(),
+            format!(
+                "missing data file {} ({key}); download or convert it first (`ipl data \
+                 convert`), or point {key} at it with --set {key}=PATH",
+                p.display()
+            ),
+        )
+        .into()),
         // a symlink loop, a permission: not "missing"
         Err(e) => bail!("data file {} ({key}) cannot be read: {e}", p.display()),
     }
