@@ -1,7 +1,7 @@
 //! MetaWorld (v3) from Rust (feature `metaworld`): evaluates the scripted expert and uniform
 //! random actions in an MT1 task (docs/algorithm.md §6.1: 500-step episodes, success = any successful
 //! step, the task sequence seeded with 0), and with `--generate DIR` writes the data-scaling
-//! datasets of docs/algorithm.md §5.5 for the paper's five tasks.
+//! datasets of docs/algorithm.md §5.5 for the paper's five tasks (or, with `--task`, for one).
 //!
 //! ```text
 //! scripts/setup-python.sh && source .sim/env.sh
@@ -19,16 +19,18 @@ use rand::SeedableRng;
 
 const USAGE: &str =
     "usage: metaworld [--task NAME (drawer-open)] [--episodes N (20)] | --generate DIR \
-                     [--episodes-per-kind N (100)] [--pairs N (10000)] \
+                     [--task NAME (default: every task of the paper)] [--episodes-per-kind N (100)] [--pairs N (10000)] \
                      [--end-after-successes N (25) | none]";
 
 fn main() -> Result<()> {
     let (mut task, mut episodes, mut out) = ("drawer-open".to_string(), 20usize, None);
+    // with --generate: only this task's data, else every task of the paper
+    let mut only_task = false;
     let mut data = DatasetConfig::default();
     let mut it = std::env::args().skip(1);
     while let Some((flag, value)) = common::next_flag(&mut it, USAGE)? {
         match flag.as_str() {
-            "--task" => task = value,
+            "--task" => (task, only_task) = (value, true),
             "--episodes" => episodes = value.parse().context("--episodes")?,
             "--generate" => out = Some(std::path::PathBuf::from(value)),
             "--episodes-per-kind" => data.episodes_per_kind = value.parse().context("count")?,
@@ -45,7 +47,11 @@ fn main() -> Result<()> {
     if let Some(dir) = out {
         println!("| task | kind | episodes | success | mean length | mean return |");
         println!("|---|---|---:|---:|---:|---:|");
-        for task in PAPER_TASKS {
+        let tasks: Vec<&str> = match only_task {
+            true => vec![task.as_str()],
+            false => PAPER_TASKS.to_vec(),
+        };
+        for task in tasks {
             let (report, _) = metaworld::generate_dataset(task, &data, 0, &dir)?;
             for k in &report.kinds {
                 println!(

@@ -113,8 +113,9 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         checked += 1;
     }
     // 12 D4RL (+ 2 labels-only, 2 IPL-XQL, 3 labels-only ablations) + 12 robomimic (+ 2
-    // labels-only, 2 IPL-XQL) + 40 MetaWorld + 20 parameter-efficiency presets.
-    assert_eq!(checked, 95);
+    // labels-only, 2 IPL-XQL, 3 lift labels-only ablations) + 40 MetaWorld + 20
+    // parameter-efficiency presets.
+    assert_eq!(checked, 98);
 }
 
 /// A field of the backend's table, as written in the config (`name`, `beta`, …).
