@@ -94,6 +94,7 @@ fn every_paper_preset_has_the_papers_parameter_count() {
             .replace("_labels_only", "")
             .replace("_no_aug", "")
             .replace("_lambda0", "")
+            .replace("_logit_l2", "")
             .replace("ipl_xql", "ipl_iql");
         let (obs, act) = dims(env);
         let agent = cfg
@@ -112,10 +113,10 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         );
         checked += 1;
     }
-    // 12 D4RL (+ 2 labels-only, 2 IPL-XQL, 3 labels-only ablations) + 12 robomimic (+ 2
-    // labels-only, 2 IPL-XQL, 3 lift labels-only ablations) + 40 MetaWorld + 20
-    // parameter-efficiency presets.
-    assert_eq!(checked, 98);
+    // 12 D4RL (+ 2 labels-only, 2 IPL-XQL, 3 labels-only ablations, 1 logit L2) + 12
+    // robomimic (+ 2 labels-only, 2 IPL-XQL, 3 lift labels-only ablations, 1 logit L2) + 40
+    // MetaWorld + 20 parameter-efficiency presets.
+    assert_eq!(checked, 100);
 }
 
 /// A field of the backend's table, as written in the config (`name`, `beta`, …).

@@ -32,12 +32,13 @@
 //! ```
 
 pub use ipl_core::plugin::{Accepts, Plugin, Registry};
-use ipl_core::{BradleyTerry, PlackettLuce, PreferenceModel, Regularizer, L2};
+use ipl_core::{BradleyTerry, LogitPenalty, PlackettLuce, PreferenceModel, Regularizer, L2};
 use std::fmt;
 
 /// A preference model selectable by name: `[method.learner] preference = "…"` (a bare name, or
 /// a table `{ name = "…", … }` whose other keys are the type's fields). Registered here:
-/// `bradley_terry` (the default) and `plackett_luce`.
+/// `bradley_terry` (the default), `plackett_luce` and `logit_l2` (Bradley-Terry with an L2
+/// penalty on the segment-sum logit, `{ name = "logit_l2", weight = 0.01 }`).
 #[typetag::serde(tag = "name")]
 pub trait PreferenceSpec: PreferenceModel + fmt::Debug + Send + Sync {
     /// How method labels name it (`IPL-IQL (Plackett-Luce)`); by default the registered name.
@@ -66,6 +67,13 @@ impl PreferenceSpec for PlackettLuce {
     }
 }
 
+#[typetag::serde(name = "logit_l2")]
+impl PreferenceSpec for LogitPenalty {
+    fn label(&self) -> String {
+        format!("logit L2 {}", self.weight)
+    }
+}
+
 #[typetag::serde(name = "l2")]
 impl RegularizerSpec for L2 {}
 
@@ -85,6 +93,10 @@ mod tests {
         assert_eq!(bare, table);
         assert_eq!(bare.name(), "plackett_luce");
         assert!(bare.as_ranking().is_some());
+        let penalty: Plugin<dyn PreferenceSpec> =
+            serde_json::from_str(r#"{"name": "logit_l2", "weight": 0.01}"#).unwrap();
+        assert_eq!(penalty.label(), "logit L2 0.01");
+        assert!(penalty.as_ranking().is_none());
         assert_ne!(bare, Plugin::of(BradleyTerry));
         let l2: Plugin<dyn RegularizerSpec> =
             serde_json::from_str(r#"{"name": "l2", "replay_weight": 0.5}"#).unwrap();

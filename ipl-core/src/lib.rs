@@ -38,7 +38,8 @@ pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};
 pub use layout::Layout;
 pub use plugin::{Accepts, Plugin, Registry};
 pub use preference::{
-    bce_by_label_kind, label_accuracy, label_counts, BradleyTerry, PreferenceLoss, PreferenceModel,
+    bce_by_label_kind, label_accuracy, label_counts, BradleyTerry, LogitPenalty, PreferenceLoss,
+    PreferenceModel,
 };
 pub use ranking::{PlackettLuce, RankingBatch, RankingModel};
 pub use regularizer::{Regularizer, L2};

@@ -3,7 +3,7 @@
 use crate::error::{IplError, Result};
 use crate::layout::Layout;
 use crate::losses::bce_with_logits_mean;
-use crate::nn::{backend_err, t2, GradTape, T0, T2};
+use crate::nn::{backend_err, t2, GradTape, T0, T1, T2};
 use dfdx::prelude::*;
 
 /// A preference model over rankings.
@@ -140,8 +140,14 @@ impl BradleyTerry {
     }
 }
 
-impl PreferenceModel for BradleyTerry {
-    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
+impl BradleyTerry {
+    /// The taped logits `[E·B]` (row-major) of `rewards` `[E, N]`, their values, and the
+    /// labels repeated once per row.
+    fn logits(
+        rewards: T2<GradTape>,
+        layout: &Layout,
+        labels: &[f32],
+    ) -> Result<(T1<GradTape>, Vec<f32>, Vec<f32>)> {
         let (e, n) = *rewards.shape();
         if n != layout.len() || labels.len() != layout.queries || layout.segments != 2 {
             return Err(IplError::shape(
@@ -161,13 +167,168 @@ impl PreferenceModel for BradleyTerry {
         let logit_values = logits.as_vec();
         let y: Vec<f32> = (0..e).flat_map(|_| labels.iter().copied()).collect();
         let flat = logits.try_reshape_like(&(e * b,)).map_err(backend_err)?;
-        Ok((bce_with_logits_mean(flat, &y, &dev)?, logit_values))
+        Ok((flat, logit_values, y))
+    }
+}
+
+impl PreferenceModel for BradleyTerry {
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
+        let dev = rewards.device().clone();
+        let (flat, logits, y) = Self::logits(rewards, layout, labels)?;
+        Ok((bce_with_logits_mean(flat, &y, &dev)?, logits))
+    }
+}
+
+/// Bradley-Terry plus an L2 penalty on the segment-sum logit: `BCE(z, y) + weight · z²`,
+/// averaged over critics and pairs (an opt-in against the drift of docs/RESULTS.md §4).
+///
+/// Why the logit: a tie's BCE grows like |z|/2 once |z| is large, even while every decided pair
+/// is right, and nothing but λ·ψ(r) on single steps bounds a sum of S implicit rewards. The
+/// penalty's pull `2·weight·z` meets a decided pair's BCE gradient `1 − σ(|z|)` at a finite
+/// logit (weight 0.01: |z| ≈ 2.8, P ≈ 0.94), and a tie's at `z = 0`. `weight = 0` is
+/// [`BradleyTerry`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, try_from = "LogitPenaltyFields")]
+pub struct LogitPenalty {
+    /// The penalty's weight, ≥ 0 and finite.
+    pub weight: f32,
+}
+
+/// [`LogitPenalty`] as written, before its check.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LogitPenaltyFields {
+    weight: f32,
+}
+
+impl TryFrom<LogitPenaltyFields> for LogitPenalty {
+    type Error = IplError;
+
+    fn try_from(f: LogitPenaltyFields) -> Result<Self> {
+        LogitPenalty::new(f.weight)
+    }
+}
+
+impl LogitPenalty {
+    /// The model with `weight` (≥ 0 and finite, else [`IplError::InvalidConfig`] naming
+    /// `preference.weight`).
+    pub fn new(weight: f32) -> Result<Self> {
+        if !(weight >= 0.0 && weight.is_finite()) {
+            return Err(IplError::config(
+                "preference.weight",
+                format!("must be finite and at least 0, got {weight}"),
+            ));
+        }
+        Ok(Self { weight })
+    }
+}
+
+impl PreferenceModel for LogitPenalty {
+    fn loss(&self, rewards: T2<GradTape>, layout: &Layout, labels: &[f32]) -> PreferenceLoss {
+        let dev = rewards.device().clone();
+        let (flat, logits, y) = BradleyTerry::logits(rewards, layout, labels)?;
+        let penalty = flat
+            .with_empty_tape()
+            .try_square()
+            .and_then(|z2| z2.try_mean())
+            .and_then(|m| m.try_mul(self.weight))
+            .map_err(backend_err)?;
+        let bce = bce_with_logits_mean(flat, &y, &dev)?;
+        Ok((bce.try_add(penalty).map_err(backend_err)?, logits))
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{bce_by_label_kind, label_accuracy};
+    use super::{bce_by_label_kind, label_accuracy, BradleyTerry, LogitPenalty, PreferenceModel};
+    use crate::layout::Layout;
+    use crate::nn::{t2, Cpu, GradTape};
+    use dfdx::prelude::*;
+
+    /// Rewards `[2, N]` for two pairs of 2-step segments, placed by `Layout::column`: critic 0
+    /// has segment sums (1, 3) → z = 2 on pair 0 and (0, −1) → z = −1 on pair 1; critic 1 is
+    /// all zeros (z = 0, 0).
+    fn two_critics() -> (Vec<f32>, Layout) {
+        let layout = Layout::pairs(2, 2, 0);
+        let n = layout.len();
+        let mut r = vec![0f32; 2 * n];
+        for (pair, seg, step, v) in [
+            (0, 0, 0, 0.5),
+            (0, 0, 1, 0.5),
+            (0, 1, 0, 1.0),
+            (0, 1, 1, 2.0),
+            (1, 1, 1, -1.0),
+        ] {
+            r[layout.column(pair, seg, step)] = v;
+        }
+        (r, layout)
+    }
+
+    #[test]
+    fn logit_penalty_is_bce_plus_weight_times_the_mean_squared_logit() {
+        let dev = Cpu::default();
+        let (r, layout) = two_critics();
+        let n = layout.len();
+        let labels = [1.0, 0.5];
+        let rewards = t2(&dev, r, 2, n).unwrap();
+        let (loss, logits) = LogitPenalty::new(0.1)
+            .unwrap()
+            .loss(rewards.retaped::<GradTape>(), &layout, &labels)
+            .unwrap();
+        assert_eq!(logits, vec![2.0, -1.0, 0.0, 0.0]);
+        // by hand: BCE(z, y) = log(1 + e^z) − z·y per entry, the mean over the 4 entries
+        let bce = |z: f64, y: f64| (1.0 + z.exp()).ln() - z * y;
+        let mean_bce = (bce(2.0, 1.0) + bce(-1.0, 0.5) + bce(0.0, 1.0) + bce(0.0, 0.5)) / 4.0;
+        let want = mean_bce + 0.1 * (4.0 + 1.0) / 4.0;
+        assert!(
+            (f64::from(loss.array()) - want).abs() < 1e-6,
+            "{} vs {want}",
+            loss.array()
+        );
+        // the gradient at critic 0's first step of pair 0, segment 2 (∂z/∂r = 1):
+        // (σ(z) − y)/4 + 0.1·2z/4; at critic 1's (z = 0): (½ − 1)/4
+        let g = loss.backward().get(&rewards).as_vec();
+        let sigma = |z: f64| 1.0 / (1.0 + (-z).exp());
+        let at = layout.column(0, 1, 0);
+        let want0 = (sigma(2.0) - 1.0) / 4.0 + 0.1 * 2.0 * 2.0 / 4.0;
+        assert!(
+            (f64::from(g[at]) - want0).abs() < 1e-6,
+            "{} vs {want0}",
+            g[at]
+        );
+        assert!((f64::from(g[n + at]) + 0.125).abs() < 1e-6, "{}", g[n + at]);
+    }
+
+    #[test]
+    fn logit_penalty_of_weight_zero_is_bradley_terry_and_a_negative_weight_is_refused() {
+        let dev = Cpu::default();
+        let (r, layout) = two_critics();
+        let n = layout.len();
+        let labels = [0.0, 1.0];
+        let bt = BradleyTerry
+            .loss(
+                t2(&dev, r.clone(), 2, n).unwrap().retaped::<GradTape>(),
+                &layout,
+                &labels,
+            )
+            .unwrap();
+        let zero = LogitPenalty::new(0.0)
+            .unwrap()
+            .loss(
+                t2(&dev, r, 2, n).unwrap().retaped::<GradTape>(),
+                &layout,
+                &labels,
+            )
+            .unwrap();
+        assert_eq!((bt.0.array(), bt.1), (zero.0.array(), zero.1));
+        let e = serde_json::from_str::<LogitPenalty>(r#"{"weight": -0.5}"#).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`preference.weight` must be finite and at least 0, got -0.5"),
+            "{e}"
+        );
+        assert!(LogitPenalty::new(f32::INFINITY).is_err());
+    }
 
     #[test]
     fn bce_splits_decided_pairs_from_ties() {
