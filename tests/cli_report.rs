@@ -45,8 +45,9 @@ fn report_gives_final_value_and_max_of_the_seed_mean_with_std() {
     assert_eq!(a.final_value(), Some((20, 3.0, 1.0)));
     assert_eq!(a.max_of_mean(), Some((10, 4.0, 2.0)));
     let table = report(&dirs).unwrap();
+    // the built-in IPL-IQL preset's parameters, for the built-in data's widths (6 / 2)
     assert!(
-        table.contains("| A | 2 | d4rl_score | 3.00 ± 1.00 | 4.00 ± 2.00 | 10 |"),
+        table.contains("| A | 2 | d4rl_score | 3.00 ± 1.00 | 4.00 ± 2.00 | 10 | 70791 |"),
         "{table}"
     );
     // B's mean is 1 at both steps: the maximum is reported at the first step that reaches it.

@@ -61,12 +61,16 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
             );
         }
     }
-    // 3 built-in + 19 D4RL + 16 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
+    // 3 built-in + 20 D4RL + 20 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
     // 2 built-in + 4 MetaWorld online ones.
-    assert_eq!(presets, 104);
-    assert_eq!(sweeps, 10);
+    assert_eq!(presets, 109);
+    assert_eq!(sweeps, 12);
     let ablations = Path::new("configs/sweeps/ablations_hopper_labels.toml");
     assert_eq!(expand(ablations, None).unwrap().runs.len(), 3 * 3);
+    let lift_ablations = Path::new("configs/sweeps/ablations_lift_labels.toml");
+    assert_eq!(expand(lift_ablations, None).unwrap().runs.len(), 3 * 3);
+    let efficiency = Path::new("configs/sweeps/parameter_efficiency_short.toml");
+    assert_eq!(expand(efficiency, None).unwrap().runs.len(), 6 * 2 * 3);
     let lift = Path::new("configs/sweeps/lift_ph_labels.toml");
     assert_eq!(expand(lift, None).unwrap().runs.len(), 2 * 3);
     let lambda = expand(Path::new("configs/sweeps/lambda_robomimic.toml"), None).unwrap();

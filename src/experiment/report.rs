@@ -87,6 +87,9 @@ pub struct Aggregate {
     pub metric: String,
     /// (step, mean, std) at every step present in every run.
     pub curve: Vec<(u64, f64, f64)>,
+    /// Trainable parameters of the group's method for its data's widths, when [`report`]
+    /// could read them (`None` from [`aggregate`]).
+    pub parameters: Option<usize>,
 }
 
 impl Aggregate {
@@ -132,6 +135,7 @@ pub fn aggregate(curves: &[Curve]) -> Vec<Aggregate> {
                 seeds: cs.len(),
                 metric: cs[0].metric.clone(),
                 curve,
+                parameters: None,
             }
         })
         .collect()
@@ -140,8 +144,8 @@ pub fn aggregate(curves: &[Curve]) -> Vec<Aggregate> {
 /// The Markdown table of [`aggregate`]d runs.
 pub fn markdown(aggs: &[Aggregate]) -> String {
     let mut s = String::from(
-        "| method | seeds | metric | final (mean ± std) | max of seed mean (± std) | at step |\n\
-         |---|---|---|---|---|---|\n",
+        "| method | seeds | metric | final (mean ± std) | max of seed mean (± std) | at step | parameters |\n\
+         |---|---|---|---|---|---|---|\n",
     );
     for a in aggs {
         let f = a
@@ -152,19 +156,39 @@ pub fn markdown(aggs: &[Aggregate]) -> String {
             .map_or(("–".into(), "–".into()), |(st, m, sd)| {
                 (format!("{m:.2} ± {sd:.2}"), st.to_string())
             });
+        let p = a.parameters.map_or("–".into(), |p| p.to_string());
         s.push_str(&format!(
-            "| {} | {} | {} | {f} | {mx} | {at} |\n",
+            "| {} | {} | {} | {f} | {mx} | {at} | {p} |\n",
             a.label, a.seeds, a.metric
         ));
     }
     s
 }
 
-/// `ipl report DIR…` as a string.
+/// `ipl report DIR…` as a string, with each group's parameter count (read from its first
+/// run's config and data).
 pub fn report(dirs: &[PathBuf]) -> Result<String> {
     let curves = dirs
         .iter()
         .map(|d| read_curve(d))
         .collect::<Result<Vec<_>>>()?;
-    Ok(markdown(&aggregate(&curves)))
+    let mut aggs = aggregate(&curves);
+    for a in &mut aggs {
+        let first = curves.iter().find(|c| c.label == a.label);
+        a.parameters = first.and_then(|c| parameter_count(&c.dir));
+    }
+    Ok(markdown(&aggs))
+}
+
+/// The trainable parameters of a run's method for its data's widths; `None` where they cannot
+/// be had here (an online run, whose widths are its environment's; a data file gone).
+fn parameter_count(dir: &Path) -> Option<usize> {
+    let cfg = super::config::load(&dir.join(CONFIG_FILE), &[]).ok()?;
+    let (_, obs_dim, act_dim) = super::data::load_sampler(&cfg, cfg.train.seed).ok()?;
+    let init = ipl_core::AgentInit {
+        obs_dim,
+        act_dim,
+        seed: cfg.train.seed,
+    };
+    cfg.method.build(init).ok().map(|a| a.num_params())
 }
