@@ -23,14 +23,14 @@ const USAGE: &str =
                      [--end-after-successes N (25) | none]";
 
 fn main() -> Result<()> {
-    let (mut task, mut episodes, mut out) = ("drawer-open".to_string(), 20usize, None);
-    // with --generate: only this task's data, else every task of the paper
-    let mut only_task = false;
+    // --task: the task evaluated (default drawer-open), or with --generate the one task whose
+    // data is written (default every task of the paper)
+    let (mut task, mut episodes, mut out) = (None, 20usize, None);
     let mut data = DatasetConfig::default();
     let mut it = std::env::args().skip(1);
     while let Some((flag, value)) = common::next_flag(&mut it, USAGE)? {
         match flag.as_str() {
-            "--task" => (task, only_task) = (value, true),
+            "--task" => task = Some(value),
             "--episodes" => episodes = value.parse().context("--episodes")?,
             "--generate" => out = Some(std::path::PathBuf::from(value)),
             "--episodes-per-kind" => data.episodes_per_kind = value.parse().context("count")?,
@@ -47,9 +47,9 @@ fn main() -> Result<()> {
     if let Some(dir) = out {
         println!("| task | kind | episodes | success | mean length | mean return |");
         println!("|---|---|---:|---:|---:|---:|");
-        let tasks: Vec<&str> = match only_task {
-            true => vec![task.as_str()],
-            false => PAPER_TASKS.to_vec(),
+        let tasks: Vec<&str> = match &task {
+            Some(t) => vec![t.as_str()],
+            None => PAPER_TASKS.to_vec(),
         };
         for task in tasks {
             let (report, _) = metaworld::generate_dataset(task, &data, 0, &dir)?;
@@ -71,6 +71,7 @@ fn main() -> Result<()> {
         }
         return Ok(());
     }
+    let task = task.unwrap_or_else(|| "drawer-open".to_string());
     let mut env = metaworld::make(&task, true, 0)?;
     let expert = ExpertPolicy::new(&task)?;
     let space = env.action_space().clone();

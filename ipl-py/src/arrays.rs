@@ -89,7 +89,7 @@ pub fn pairs(
     what: &str,
     discount: f32,
 ) -> PyResult<Option<PreferenceBatch>> {
-    // any key of the layout makes it a pair batch; `required` names the ones missing
+    // any key of the layout makes it a pair batch; `pair_arrays` names the ones missing
     let mut any = false;
     for k in PAIR_KEYS {
         any |= dict.contains(k)?;
@@ -97,15 +97,26 @@ pub fn pairs(
     if !any {
         return Ok(None);
     }
-    let batch = PreferenceBatch {
-        obs_1: required(dict, what, "obs_1", "[B, S, obs_dim]")?,
-        action_1: required(dict, what, "action_1", "[B, S, act_dim]")?,
-        obs_2: required(dict, what, "obs_2", "[B, S, obs_dim]")?,
-        action_2: required(dict, what, "action_2", "[B, S, act_dim]")?,
-        label: required(dict, what, "label", "[B]")?,
+    pair_arrays(dict, what, "B, S", discount).map(Some)
+}
+
+/// The five arrays of the Preference Transformer layout in `dict`, each required; `axes` names
+/// the leading two axes in errors (`B, S` for a batch, `N, L` for a data set).
+pub fn pair_arrays(
+    dict: &Bound<'_, PyDict>,
+    what: &str,
+    axes: &str,
+    discount: f32,
+) -> PyResult<PreferenceBatch> {
+    let rows = axes.split(',').next().unwrap_or(axes);
+    Ok(PreferenceBatch {
+        obs_1: required(dict, what, "obs_1", &format!("[{axes}, obs_dim]"))?,
+        action_1: required(dict, what, "action_1", &format!("[{axes}, act_dim]"))?,
+        obs_2: required(dict, what, "obs_2", &format!("[{axes}, obs_dim]"))?,
+        action_2: required(dict, what, "action_2", &format!("[{axes}, act_dim]"))?,
+        label: required(dict, what, "label", &format!("[{rows}]"))?,
         discount,
-    };
-    Ok(Some(batch))
+    })
 }
 
 /// The replay part of `dict` (`obs`, `action`, `next_obs`: `[N, dim]`; `discount` `[N]`, or
@@ -155,13 +166,25 @@ pub fn transitions(
 /// `pairs` as a dict of numpy arrays (the layout [`pairs`] reads).
 pub fn pairs_dict<'py>(py: Python<'py>, p: &PreferenceBatch) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    put3(&d, "obs_1", p.obs_1.clone())?;
-    put3(&d, "action_1", p.action_1.clone())?;
-    put3(&d, "obs_2", p.obs_2.clone())?;
-    put3(&d, "action_2", p.action_2.clone())?;
-    d.set_item("label", p.label.clone().into_pyarray(py))?;
+    put_pairs(&d, [&p.obs_1, &p.action_1, &p.obs_2, &p.action_2], &p.label)?;
     d.set_item("segment_discount", p.discount)?;
     Ok(d)
+}
+
+/// `obs_1`, `action_1`, `obs_2`, `action_2` (in that order) and `label` into `d`.
+pub fn put_pairs(
+    d: &Bound<'_, PyDict>,
+    segments: [&Array3<f32>; 4],
+    label: &Array1<f32>,
+) -> PyResult<()> {
+    let py = d.py();
+    for (k, a) in ["obs_1", "action_1", "obs_2", "action_2"]
+        .into_iter()
+        .zip(segments)
+    {
+        d.set_item(k, a.clone().into_pyarray(py))?;
+    }
+    d.set_item("label", label.clone().into_pyarray(py))
 }
 
 /// `t` into `d` (the layout [`transitions`] reads).
@@ -175,8 +198,4 @@ pub fn put_transitions(d: &Bound<'_, PyDict>, t: &Transitions) -> PyResult<()> {
         d.set_item("reward", r.clone().into_pyarray(py))?;
     }
     Ok(())
-}
-
-fn put3(d: &Bound<'_, PyDict>, k: &str, a: Array3<f32>) -> PyResult<()> {
-    d.set_item(k, a.into_pyarray(d.py()))
 }

@@ -1,16 +1,17 @@
 //! `ipl.data`: the seeded sampler of `ipl train` over numpy data, and the file readers
 //! returning dicts of numpy arrays.
 
-use crate::arrays::{pairs_dict, put_transitions, required};
+use crate::arrays::{pair_arrays, pairs_dict, put_pairs, put_transitions};
 use crate::config;
 use crate::errors::{chain_err, raise, Kind, OrRaise};
 use ipl::experiment::data::load_sampler;
 use ipl::experiment::run::checkpoint_meta;
+use ipl_core::PreferenceBatch;
 use ipl_data::{
-    read_preferences_npz, read_transitions_npz, PreferenceDataset, SamplerConfig, SamplerState,
-    TransitionDataset, ACTION_CLIP,
+    read_preferences_npz, read_transitions_npz, Feedback, PreferenceDataset, SamplerConfig,
+    SamplerState, TransitionDataset, ACTION_CLIP,
 };
-use ndarray::{Array1, Array3};
+use ndarray::Array1;
 use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -92,19 +93,23 @@ impl Sampler {
 
     /// The next batch as a dict of numpy arrays (what `Learner.update` takes).
     fn next<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let batch = py.detach(|| -> PyResult<_> { Ok(self.inner()?.next_batch()) })?;
+        let batch = py.detach(|| -> PyResult<_> {
+            let mut s = self.inner()?;
+            // refused before drawing, so the streams stay where they were
+            if matches!(s.feedback(), Some(Feedback::Rankings(_))) {
+                return Err(raise(
+                    Kind::Unsupported,
+                    "Sampler.next: ranking batches are not exposed to Python yet",
+                ));
+            }
+            Ok(s.next_batch())
+        })?;
         let d = match &batch.preference {
             Some(p) => pairs_dict(py, p)?,
             None => PyDict::new(py),
         };
         if let Some(t) = &batch.replay {
             put_transitions(&d, t)?;
-        }
-        if batch.rankings.is_some() {
-            return Err(raise(
-                Kind::Unsupported,
-                "Sampler.next: ranking batches are not exposed to Python yet",
-            ));
         }
         Ok(d)
     }
@@ -135,12 +140,14 @@ impl Sampler {
 /// Segment pairs from a dict, checked like a preference file and with actions clipped to
 /// ±`ACTION_CLIP` as `ipl train`'s reader does.
 fn preference_dataset(d: &Bound<'_, PyDict>) -> PyResult<PreferenceDataset> {
-    let what = "prefs";
-    let obs_1: Array3<f32> = required(d, what, "obs_1", "[N, L, obs_dim]")?;
-    let mut action_1: Array3<f32> = required(d, what, "action_1", "[N, L, act_dim]")?;
-    let obs_2: Array3<f32> = required(d, what, "obs_2", "[N, L, obs_dim]")?;
-    let mut action_2: Array3<f32> = required(d, what, "action_2", "[N, L, act_dim]")?;
-    let label: Array1<f32> = required(d, what, "label", "[N]")?;
+    let PreferenceBatch {
+        obs_1,
+        mut action_1,
+        obs_2,
+        mut action_2,
+        label,
+        ..
+    } = pair_arrays(d, "prefs", "N, L", 0.0)?;
     // the finiteness check first: clipping would hide an infinite action
     ipl_core::batch::check_finite("prefs action_1", &action_1).or_raise()?;
     ipl_core::batch::check_finite("prefs action_2", &action_2).or_raise()?;
@@ -165,11 +172,11 @@ fn transition_dataset(d: &Bound<'_, PyDict>, gamma: f32) -> PyResult<TransitionD
 pub fn read_preferences<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     let p = py.detach(|| read_preferences_npz(&path)).or_raise()?;
     let d = PyDict::new(py);
-    d.set_item("obs_1", p.obs_1().clone().into_pyarray(py))?;
-    d.set_item("action_1", p.action_1().clone().into_pyarray(py))?;
-    d.set_item("obs_2", p.obs_2().clone().into_pyarray(py))?;
-    d.set_item("action_2", p.action_2().clone().into_pyarray(py))?;
-    d.set_item("label", p.label().clone().into_pyarray(py))?;
+    put_pairs(
+        &d,
+        [p.obs_1(), p.action_1(), p.obs_2(), p.action_2()],
+        p.label(),
+    )?;
     Ok(d)
 }
 

@@ -216,20 +216,16 @@ impl Learner {
         Ok(a.into_pyarray(py))
     }
 
-    /// The fraction of decided pairs (label ≠ 0.5) whose label the mean logit agrees with;
-    /// `None` when every pair is a tie.
+    /// [`label_accuracy`] of the members' logits: the fraction of (member, decided pair)
+    /// entries, label ≠ 0.5, whose logit has the label's side; `None` when every pair is a tie.
     fn label_accuracy(
         &self,
         py: Python<'_>,
         pairs_dict: &Bound<'_, PyDict>,
     ) -> PyResult<Option<f64>> {
         let p = self.pairs_of(pairs_dict)?;
-        let (e, logits) = self.detached(py, |a| a.preference_logits(&p))?;
-        let b = p.pairs();
-        let mean: Vec<f32> = (0..b)
-            .map(|j| (0..e).map(|i| logits[i * b + j]).sum::<f32>() / e as f32)
-            .collect();
-        Ok(label_accuracy(&mean, &p.label.to_vec()))
+        let (_, logits) = self.detached(py, |a| a.preference_logits(&p))?;
+        Ok(label_accuracy(&logits, &p.label.to_vec()))
     }
 
     /// Actions for observations `[N, obs_dim]` (or one `[obs_dim]`): the policy's mean when
@@ -265,13 +261,10 @@ impl Learner {
             ));
         }
         ipl_core::batch::check_finite("obs", &rows).or_raise()?;
-        let flat = rows
-            .as_standard_layout()
-            .to_owned()
-            .into_raw_vec_and_offset()
-            .0;
-        let actions = self.detached(py, |agent| agent.act(&flat, deterministic))?;
         let n = rows.nrows();
+        // row-major in logical order, whatever the strides the array came with
+        let flat: Vec<f32> = rows.into_iter().collect();
+        let actions = self.detached(py, |agent| agent.act(&flat, deterministic))?;
         match single {
             true => Ok(PyArray1::from_vec(py, actions).into_any()),
             false => Ok(Array2::from_shape_vec((n, a), actions)

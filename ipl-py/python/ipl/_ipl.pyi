@@ -88,8 +88,9 @@ class Learner:
         without a preference model (oracle). Releases the GIL."""
 
     def label_accuracy(self, pairs: Batch) -> Optional[float]:
-        """The fraction of decided pairs (label ≠ 0.5) on which the members' mean logit has
-        the label's sign; ``None`` when every pair is a tie."""
+        """The label accuracy of :meth:`preference_logits`, as ``ipl train`` computes it: the
+        fraction of (member, decided pair) entries, label ≠ 0.5, whose logit has the label's
+        sign; ``None`` when every pair is a tie."""
 
     def act(self, obs: Array, deterministic: bool = True) -> npt.NDArray[np.float32]:
         """Actions for ``obs`` ``[N, obs_dim]`` → ``[N, act_dim]`` (or ``[obs_dim]`` →
