@@ -45,6 +45,7 @@ declare -A scope=(
   # numpy fixtures, hand-worked likelihoods)
   [ipl-algos/src/reward/brex.rs]="ipl-algos|--lib"
   [ipl-algos/src/reward/sequence.rs]="ipl-algos|--lib"
+  [ipl-algos/src/reward/sequence_model.rs]="ipl-algos|--lib"
   [ipl-algos/src/reward/nmr.rs]="ipl-algos|--lib"
   [ipl-algos/src/reward/nmr/net.rs]="ipl-algos|--lib"
   [ipl-algos/src/reward/pt.rs]="ipl-algos|--lib"
@@ -57,7 +58,7 @@ files=(
   ipl-algos/src/ipl.rs ipl-algos/src/td.rs ipl-algos/src/value_net.rs
   ipl-algos/src/awac.rs ipl-algos/src/sac.rs ipl-algos/src/reward.rs ipl-algos/src/actor_critic.rs
   ipl-algos/src/reward/brex.rs ipl-algos/src/reward/sequence.rs ipl-algos/src/reward/nmr.rs
-  ipl-algos/src/reward/nmr/net.rs ipl-algos/src/reward/pt.rs ipl-algos/src/reward/pt/net.rs
+  ipl-algos/src/reward/sequence_model.rs ipl-algos/src/reward/nmr/net.rs ipl-algos/src/reward/pt.rs ipl-algos/src/reward/pt/net.rs
 )
 
 count() { if [[ -f $1 ]]; then grep -c . "$1" || true; else echo 0; fi; }

@@ -24,9 +24,11 @@ mod brex;
 mod nmr;
 mod pt;
 mod sequence;
+mod sequence_model;
 pub use brex::{BrexConfig, BrexReward};
 pub use nmr::{NmrConfig, NmrReward};
 pub use pt::{PtConfig, PtReward};
+pub use sequence_model::{SequenceNet, SequenceReward, SequenceSpec};
 
 /// A reward model selectable by name: `[method.learner.reward] name = "…"` under the `mr`
 /// learner, the rest of the table its fields. A table without `name` is the Markovian MLP

@@ -8,13 +8,11 @@ mod net;
 
 pub use net::{Dims, LstmNet};
 
-use super::sequence::{self, TensorAdam};
-use super::{BoxedReward, RewardSource, RewardSpec};
+use super::sequence_model::{SequenceReward, SequenceSpec};
+use super::{BoxedReward, RewardSpec};
 use crate::config::check;
-use crate::flatten::{segment_steps, Flat};
-use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
-use ipl_core::{Batch, Metrics, PreferenceBatch, Result};
-use rand::{Rng as _, SeedableRng};
+use ipl_core::nn::Rng;
+use ipl_core::Result;
 use serde::{Deserialize, Serialize};
 
 /// NMR's hyper-parameters; the defaults are the Preference Transformer code's (`NMR.py`,
@@ -75,7 +73,7 @@ impl NmrConfig {
 #[typetag::serde(name = "nmr")]
 impl RewardSpec for NmrConfig {
     fn label(&self) -> String {
-        "NMR".into()
+        Self::LABEL.into()
     }
 
     fn build(&self, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<BoxedReward> {
@@ -88,105 +86,51 @@ impl RewardSpec for NmrConfig {
     }
 }
 
-/// The NMR reward source.
-#[derive(Debug, Clone)]
-pub struct NmrReward {
-    cfg: NmrConfig,
-    net: LstmNet,
-    opt: TensorAdam,
-    /// Dropout masks.
-    rng: Rng,
-}
+/// The LSTM over the whole segment, scored by the sum of its per-step rewards (NMR's
+/// `train_type = 'sum'`) and trained by plain Adam at a constant rate.
+impl SequenceSpec for NmrConfig {
+    type Net = LstmNet;
+    const NAME: &'static str = "nmr";
+    const LABEL: &'static str = "NMR";
 
-impl NmrReward {
-    /// The network for `obs_dim + act_dim` inputs, drawn from `rng` (which also seeds the
-    /// dropout masks' own RNG).
-    pub fn new(cfg: NmrConfig, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<Self> {
-        cfg.validate()?;
+    fn validate(&self) -> Result<()> {
+        NmrConfig::validate(self)
+    }
+
+    fn network(&self, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> LstmNet {
         let dims = Dims {
             input: obs_dim + act_dim,
-            embed: cfg.embed.clone(),
-            hidden: cfg.hidden,
-            head: cfg.head.clone(),
+            embed: self.embed.clone(),
+            hidden: self.hidden,
+            head: self.head.clone(),
         };
-        let net = LstmNet::new(dims, rng);
-        let opt = TensorAdam::new(&net.params);
-        let own = Rng::seed_from_u64(rng.gen());
-        Ok(Self {
-            cfg,
-            net,
-            opt,
-            rng: own,
-        })
+        LstmNet::new(dims, rng)
     }
 
-    /// The network.
-    pub fn net(&self) -> &LstmNet {
-        &self.net
+    fn score_scale(&self, _steps: usize) -> f32 {
+        1.0
     }
 
-    /// One Adam step of the Bradley-Terry loss (the mean BCE of the segment-sum logits, soft
-    /// labels) on `pairs`, all S steps of both segments; returns the loss before the step.
-    pub fn train_step(&mut self, pairs: &PreferenceBatch) -> Result<f64> {
-        pairs.validate()?;
-        let (sa, layout) = segment_steps(pairs);
-        let (b, s) = (layout.queries, layout.steps);
-        let dropout = (self.cfg.dropout > 0.0).then_some((self.cfg.dropout, &mut self.rng));
-        let (r, trace) = self.net.forward(&sa, 2 * b, s, dropout)?;
-        let (loss, dr) = sequence::bradley_terry(&r, pairs, s, 1.0);
-        let grads = self.net.backward(&trace, &dr)?;
-        self.opt
-            .update(&mut self.net.params, &grads, self.cfg.lr, 0.0);
-        Ok(loss)
+    fn lr_at(&self, _t: u64) -> f64 {
+        self.lr
+    }
+
+    fn weight_decay(&self) -> f64 {
+        0.0
+    }
+
+    fn dropout(&self) -> f32 {
+        self.dropout
+    }
+
+    fn reward_steps(&self) -> u64 {
+        self.reward_steps
     }
 }
 
-impl RewardSource for NmrReward {
-    fn name(&self) -> &'static str {
-        "nmr"
-    }
-
-    fn num_params(&self) -> usize {
-        self.net.num_params()
-    }
-
-    fn update(&mut self, batch: &Batch, step: u64) -> Result<Metrics> {
-        let mut m = Metrics::new();
-        let Some(pref) = super::training_pairs(batch, step, self.cfg.reward_steps, "NMR")? else {
-            return Ok(m);
-        };
-        m.insert("reward_loss".into(), self.train_step(pref)?);
-        Ok(m)
-    }
-
-    /// The reward of each TD transition from the LSTM run over its segment from the start: the
-    /// window the Preference Transformer code relabels with, cut at the segment's start, which
-    /// with D_o = D_p is the data's start. A replay transition carries no segment: it is read
-    /// as a one-step segment (the LSTM from a zero carry), without context.
-    fn rewards(&self, flat: &Flat, sa: &[f32]) -> Result<Vec<f32>> {
-        sequence::td_rewards(flat, sa, |rows, segments, steps| {
-            Ok(self.net.forward(rows, segments, steps, None)?.0)
-        })
-    }
-
-    fn save(&self, w: &mut CheckpointWriter) {
-        let shapes = self.net.dims.shapes();
-        sequence::save(w, &self.net.params, &shapes, &self.opt, &self.rng);
-    }
-
-    fn load(&mut self, r: &CheckpointReader) -> Result<()> {
-        (self.net.params, self.opt, self.rng) = sequence::load(r, &self.net.dims.shapes())?;
-        Ok(())
-    }
-
-    fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        pairs.validate()?;
-        let (sa, layout) = segment_steps(pairs);
-        let (b, s) = (layout.queries, layout.steps);
-        let (r, _) = self.net.forward(&sa, 2 * b, s, None)?;
-        Ok((1, sequence::pair_scores(&r, b, s, 1.0)))
-    }
-}
+/// The NMR reward source: an LSTM over each segment from its start (the window the Preference
+/// Transformer code relabels with, cut at the segment's start).
+pub type NmrReward = SequenceReward<NmrConfig>;
 
 #[cfg(test)]
 mod tests;

@@ -9,13 +9,11 @@ mod net;
 
 pub use net::{Dims, PtNet};
 
-use super::sequence::{self, TensorAdam};
-use super::{BoxedReward, RewardSource, RewardSpec};
+use super::sequence_model::{SequenceReward, SequenceSpec};
+use super::{BoxedReward, RewardSpec};
 use crate::config::check;
-use crate::flatten::{segment_steps, Flat};
-use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
-use ipl_core::{Batch, IplError, Metrics, PreferenceBatch, Result};
-use rand::{Rng as _, SeedableRng};
+use ipl_core::nn::Rng;
+use ipl_core::Result;
 use serde::{Deserialize, Serialize};
 
 /// The Preference Transformer's hyper-parameters; the defaults are its code's
@@ -105,7 +103,7 @@ impl PtConfig {
 #[typetag::serde(name = "pt")]
 impl RewardSpec for PtConfig {
     fn label(&self) -> String {
-        "PT".into()
+        Self::LABEL.into()
     }
 
     fn build(&self, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<BoxedReward> {
@@ -118,127 +116,58 @@ impl RewardSpec for PtConfig {
     }
 }
 
-/// The Preference Transformer reward source.
-#[derive(Debug, Clone)]
-pub struct PtReward {
-    cfg: PtConfig,
-    net: PtNet,
-    opt: TensorAdam,
-    /// Dropout masks.
-    rng: Rng,
-}
+/// The transformer over the segment's tokens, scored by the mean of its per-step rewards
+/// (`train_type = 'mean'`) and trained by AdamW on the warm-up-cosine schedule.
+impl SequenceSpec for PtConfig {
+    type Net = PtNet;
+    const NAME: &'static str = "pt";
+    const LABEL: &'static str = "PT";
 
-impl PtReward {
-    /// The network for `obs_dim`/`act_dim` inputs, drawn from `rng` (which also seeds the
-    /// dropout masks' own RNG).
-    pub fn new(cfg: PtConfig, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<Self> {
-        cfg.validate()?;
+    fn validate(&self) -> Result<()> {
+        PtConfig::validate(self)
+    }
+
+    fn network(&self, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> PtNet {
         let dims = Dims {
             obs: obs_dim,
             act: act_dim,
-            width: cfg.width,
-            layers: cfg.layers,
-            heads: cfg.heads,
-            inner: cfg.inner,
-            head_hidden: cfg.head_hidden,
-            max_steps: cfg.max_steps,
+            width: self.width,
+            layers: self.layers,
+            heads: self.heads,
+            inner: self.inner,
+            head_hidden: self.head_hidden,
+            max_steps: self.max_steps,
         };
-        let net = PtNet::new(dims, rng);
-        let opt = TensorAdam::new(&net.params);
-        let own = Rng::seed_from_u64(rng.gen());
-        Ok(Self {
-            cfg,
-            net,
-            opt,
-            rng: own,
-        })
+        PtNet::new(dims, rng)
     }
 
-    /// The network.
-    pub fn net(&self) -> &PtNet {
-        &self.net
+    fn score_scale(&self, steps: usize) -> f32 {
+        1.0 / steps as f32
     }
 
-    fn check_len(&self, steps: usize) -> Result<()> {
-        if steps > self.cfg.max_steps {
-            return Err(IplError::shape(
-                "preference segments",
-                format!("at most reward.max_steps = {} steps", self.cfg.max_steps),
-                steps,
-            ));
-        }
-        Ok(())
+    fn lr_at(&self, t: u64) -> f64 {
+        PtConfig::lr_at(self, t)
     }
 
-    /// One AdamW step of the Bradley-Terry loss (mean BCE of the mean-reward logits, soft
-    /// labels) on `pairs`; returns the loss before the step.
-    pub fn train_step(&mut self, pairs: &PreferenceBatch) -> Result<f64> {
-        pairs.validate()?;
-        let (sa, layout) = segment_steps(pairs);
-        let (b, s) = (layout.queries, layout.steps);
-        self.check_len(s)?;
-        let dropout = (self.cfg.dropout > 0.0).then_some((self.cfg.dropout, &mut self.rng));
-        let (r, trace) = self.net.forward(&sa, 2 * b, s, dropout)?;
-        let (loss, dr) = sequence::bradley_terry(&r, pairs, s, 1.0 / s as f32);
-        let grads = self.net.backward(&trace, &dr)?;
-        let lr = self.cfg.lr_at(self.opt.steps());
-        self.opt
-            .update(&mut self.net.params, &grads, lr, self.cfg.weight_decay);
-        Ok(loss)
+    fn weight_decay(&self) -> f64 {
+        self.weight_decay
+    }
+
+    fn dropout(&self) -> f32 {
+        self.dropout
+    }
+
+    fn reward_steps(&self) -> u64 {
+        self.reward_steps
+    }
+
+    fn max_steps(&self) -> Option<usize> {
+        Some(self.max_steps)
     }
 }
 
-impl RewardSource for PtReward {
-    fn name(&self) -> &'static str {
-        "pt"
-    }
-
-    fn num_params(&self) -> usize {
-        self.net.num_params()
-    }
-
-    fn update(&mut self, batch: &Batch, step: u64) -> Result<Metrics> {
-        let mut m = Metrics::new();
-        let Some(pref) = super::training_pairs(batch, step, self.cfg.reward_steps, "PT")? else {
-            return Ok(m);
-        };
-        let lr = self.cfg.lr_at(self.opt.steps());
-        m.insert("reward_loss".into(), self.train_step(pref)?);
-        m.insert("reward_lr".into(), lr);
-        Ok(m)
-    }
-
-    /// The per-step reward of each TD transition through its segment's prefix (causal
-    /// attention: the whole segment's pass gives every prefix's last output); a replay
-    /// transition, which carries no segment, as a one-step segment.
-    fn rewards(&self, flat: &Flat, sa: &[f32]) -> Result<Vec<f32>> {
-        if flat.layout.pref_len() > 0 {
-            self.check_len(flat.layout.steps)?;
-        }
-        sequence::td_rewards(flat, sa, |rows, segments, steps| {
-            Ok(self.net.forward(rows, segments, steps, None)?.0)
-        })
-    }
-
-    fn save(&self, w: &mut CheckpointWriter) {
-        let shapes = self.net.dims.shapes();
-        sequence::save(w, &self.net.params, &shapes, &self.opt, &self.rng);
-    }
-
-    fn load(&mut self, r: &CheckpointReader) -> Result<()> {
-        (self.net.params, self.opt, self.rng) = sequence::load(r, &self.net.dims.shapes())?;
-        Ok(())
-    }
-
-    fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
-        pairs.validate()?;
-        let (sa, layout) = segment_steps(pairs);
-        let (b, s) = (layout.queries, layout.steps);
-        self.check_len(s)?;
-        let (r, _) = self.net.forward(&sa, 2 * b, s, None)?;
-        Ok((1, sequence::pair_scores(&r, b, s, 1.0 / s as f32)))
-    }
-}
+/// The Preference Transformer reward source.
+pub type PtReward = SequenceReward<PtConfig>;
 
 #[cfg(test)]
 mod tests;

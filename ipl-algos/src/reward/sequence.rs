@@ -1,9 +1,8 @@
 //! What the two sequence reward models (NMR's LSTM and the Preference Transformer) share: their
 //! parameters as plain row-major tensors stepped by Adam(W) from hand-written gradients, flax's
-//! initialisation, the Bradley-Terry step on segment scores, their checkpoint layout, and the
-//! TD step's reading of segments and replay rows.
+//! initialisation, the Bradley-Terry step on segment scores, and their checkpoint layout
+//! (the reward source itself: `sequence_model`).
 
-use crate::flatten::Flat;
 use ipl_core::nn::{sgemm, CheckpointReader, CheckpointWriter, MatRef, Rng};
 use ipl_core::{PreferenceBatch, Result};
 use rand::Rng as _;
@@ -125,27 +124,6 @@ pub(super) fn bradley_terry(
 pub(super) fn pair_scores(r: &[f32], pairs: usize, s: usize, scale: f32) -> Vec<f32> {
     let score = |seg: usize| -> f32 { scale * r[seg * s..(seg + 1) * s].iter().sum::<f32>() };
     (0..pairs).map(|b| score(pairs + b) - score(b)).collect()
-}
-
-/// The TD rewards of `flat` from `forward(rows, segments, steps)`: each segment's transitions
-/// through one pass over the segment (a causal model's last output over each prefix), then
-/// each replay transition, which carries no segment, as a one-step segment.
-pub(super) fn td_rewards(
-    flat: &Flat,
-    sa: &[f32],
-    forward: impl Fn(&[f32], usize, usize) -> Result<Vec<f32>>,
-) -> Result<Vec<f32>> {
-    let l = flat.layout;
-    let width = flat.obs_dim + flat.act_dim;
-    let (segments, replay) = sa.split_at(l.pref_len() * width);
-    let mut r = match l.pref_len() {
-        0 => Vec::new(),
-        _ => forward(segments, l.queries * l.segments, l.steps)?,
-    };
-    if l.replay > 0 {
-        r.extend(forward(replay, l.replay, 1)?);
-    }
-    Ok(r)
 }
 
 /// Writes the tensors as `reward.{i}`, Adam's moments as `optim.reward.m{1,2}.{i}` (the names

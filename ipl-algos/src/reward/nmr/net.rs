@@ -9,6 +9,7 @@
 //! carry `(c, h)` zero at the segment's first step.
 
 use super::super::sequence::{dense, lecun_normal};
+use super::super::sequence_model::SequenceNet;
 use ipl_core::nn::{orthogonal, sgemm, MatRef, Rng};
 use ipl_core::Result;
 use rand::Rng as _;
@@ -426,5 +427,35 @@ impl LstmNet {
             )?;
         }
         Ok(dxw)
+    }
+}
+
+impl SequenceNet for LstmNet {
+    type Trace = Trace;
+
+    fn forward(
+        &self,
+        x: &[f32],
+        segments: usize,
+        steps: usize,
+        dropout: Option<(f32, &mut Rng)>,
+    ) -> Result<(Vec<f32>, Trace)> {
+        LstmNet::forward(self, x, segments, steps, dropout)
+    }
+
+    fn backward(&self, trace: &Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>> {
+        LstmNet::backward(self, trace, dr)
+    }
+
+    fn params(&self) -> &[Vec<f32>] {
+        &self.params
+    }
+
+    fn params_mut(&mut self) -> &mut Vec<Vec<f32>> {
+        &mut self.params
+    }
+
+    fn shapes(&self) -> Vec<Vec<usize>> {
+        self.dims.shapes()
     }
 }

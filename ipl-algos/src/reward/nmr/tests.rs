@@ -2,9 +2,12 @@
 //! the forward pass of a numpy script written out plainly (tests/fixtures/make_nmr_fixture.py),
 //! causality (what the TD step's prefix reading relies on), and training.
 
-use super::sequence::test_pairs as pairs;
 use super::*;
+use crate::flatten::segment_steps;
+use crate::reward::sequence::{self, test_pairs as pairs};
+use crate::reward::RewardSource;
 use ndarray::Array1;
+use rand::SeedableRng;
 
 fn small() -> NmrConfig {
     NmrConfig {
@@ -61,7 +64,7 @@ fn central_differences_agree(dropout: Option<(f32, u64)>) {
         .collect();
     let c: Vec<f32> = (0..segs * steps).map(|k| (k as f32 * 0.91).sin()).collect();
     let (_, grads) = weighted_sum_and_grads(&net, &x, segs, steps, &c, dropout);
-    super::sequence::assert_central_differences(&net.params, &grads, |params| {
+    sequence::assert_central_differences(&net.params, &grads, |params| {
         let moved = LstmNet {
             dims: net.dims.clone(),
             params: params.to_vec(),
@@ -83,9 +86,7 @@ fn with_dropout_the_backward_pass_follows_the_masks_of_its_forward_pass() {
 #[test]
 fn a_reward_reads_only_its_step_and_the_steps_before_it() {
     let model = NmrReward::new(small(), 2, 1, &mut Rng::seed_from_u64(2)).unwrap();
-    super::sequence::assert_causal(|x, segs, steps| {
-        model.net.forward(x, segs, steps, None).unwrap().0
-    });
+    sequence::assert_causal(|x, segs, steps| model.net().forward(x, segs, steps, None).unwrap().0);
 }
 
 /// The numbers of tests/fixtures/nmr_forward.json, written by make_nmr_fixture.py.
@@ -172,7 +173,7 @@ fn td_rewards_read_segment_prefixes_and_replay_rows_alone() {
     let r = model.rewards(&flat, &sa).unwrap();
     // the S − 1 = 4 transitions of each segment get the rewards of the segment's first 4 steps
     let (all, _) = segment_steps(&data);
-    let (full, _) = model.net.forward(&all, 4, 5, None).unwrap();
+    let (full, _) = model.net().forward(&all, 4, 5, None).unwrap();
     for seg in 0..4 {
         for t in 0..4 {
             assert!((r[seg * 4 + t] - full[seg * 5 + t]).abs() < 1e-6);
@@ -188,7 +189,7 @@ fn td_rewards_read_segment_prefixes_and_replay_rows_alone() {
     // replay rows after the segments' rows: each the network on its one step alone
     let mixed = crate::flatten::flatten(Some(&data), Some(&replay));
     let r = model.rewards(&mixed, &mixed.obs_action()).unwrap();
-    let (alone, _) = model.net.forward(&[0.0; 3], 1, 1, None).unwrap();
+    let (alone, _) = model.net().forward(&[0.0; 3], 1, 1, None).unwrap();
     assert_eq!(r.len(), 16 + 3);
     assert!(r[16..].iter().all(|v| (v - alone[0]).abs() < 1e-7));
     assert_eq!(r[..16], model.rewards(&flat, &sa).unwrap()[..]);

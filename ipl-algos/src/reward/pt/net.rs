@@ -7,6 +7,7 @@
 //! Dense layers are `y = x·W + b`, `W` row-major `[in, out]`.
 
 use super::super::sequence::{dense, lecun_normal};
+use super::super::sequence_model::SequenceNet;
 use ipl_core::nn::{sgemm, MatRef, Rng};
 use ipl_core::Result;
 use rand::Rng as _;
@@ -645,5 +646,35 @@ impl PtNet {
             }
         }
         Ok(dqkv)
+    }
+}
+
+impl SequenceNet for PtNet {
+    type Trace = Trace;
+
+    fn forward(
+        &self,
+        x: &[f32],
+        segments: usize,
+        steps: usize,
+        dropout: Option<(f32, &mut Rng)>,
+    ) -> Result<(Vec<f32>, Trace)> {
+        PtNet::forward(self, x, segments, steps, dropout)
+    }
+
+    fn backward(&self, trace: &Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>> {
+        PtNet::backward(self, trace, dr)
+    }
+
+    fn params(&self) -> &[Vec<f32>] {
+        &self.params
+    }
+
+    fn params_mut(&mut self) -> &mut Vec<Vec<f32>> {
+        &mut self.params
+    }
+
+    fn shapes(&self) -> Vec<Vec<usize>> {
+        self.dims.shapes()
     }
 }

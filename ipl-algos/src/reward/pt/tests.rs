@@ -2,8 +2,12 @@
 //! every parameter (with and without dropout), causality, its schedule worked out by hand,
 //! and training.
 
-use super::sequence::test_pairs as pairs;
 use super::*;
+use crate::flatten::segment_steps;
+use crate::reward::sequence::{self, test_pairs as pairs};
+use crate::reward::RewardSource;
+use ipl_core::IplError;
+use rand::SeedableRng;
 
 fn tiny() -> PtConfig {
     PtConfig {
@@ -30,7 +34,7 @@ fn the_hopper_network_has_the_papers_2_663_681_parameters() {
 fn central_differences_agree(dropout: Option<(f32, u64)>) {
     let cfg = tiny();
     let model = PtReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(1)).unwrap();
-    let mut net = model.net.clone();
+    let mut net = model.net().clone();
     // off the defaults (γ = 1, biases 0), so every tensor's gradient is exercised
     for (t, p) in net.params.iter_mut().enumerate() {
         for (k, v) in p.iter_mut().enumerate() {
@@ -50,7 +54,7 @@ fn central_differences_agree(dropout: Option<(f32, u64)>) {
         (v, net.backward(&trace, &c).unwrap())
     };
     let (_, grads) = value(&net);
-    super::sequence::assert_central_differences(&net.params, &grads, |params| {
+    sequence::assert_central_differences(&net.params, &grads, |params| {
         let moved = PtNet {
             dims: net.dims.clone(),
             params: params.to_vec(),
@@ -72,9 +76,7 @@ fn with_dropout_the_backward_pass_follows_the_masks_of_its_forward_pass() {
 #[test]
 fn a_reward_reads_only_its_step_and_the_steps_before_it() {
     let model = PtReward::new(tiny(), 2, 1, &mut Rng::seed_from_u64(2)).unwrap();
-    super::sequence::assert_causal(|x, segs, steps| {
-        model.net.forward(x, segs, steps, None).unwrap().0
-    });
+    sequence::assert_causal(|x, segs, steps| model.net().forward(x, segs, steps, None).unwrap().0);
     // and the TD rewards of a segment's transitions are its prefix's last outputs
     let data = pairs(5, &[1.0, 0.0], 0.3);
     let flat = crate::flatten::flatten(Some(&data), None);
@@ -83,7 +85,7 @@ fn a_reward_reads_only_its_step_and_the_steps_before_it() {
     for seg in 0..4 {
         for t in 0..4 {
             let rows = &all[seg * 5 * 3..(seg * 5 + t + 1) * 3];
-            let (prefix, _) = model.net.forward(rows, 1, t + 1, None).unwrap();
+            let (prefix, _) = model.net().forward(rows, 1, t + 1, None).unwrap();
             assert!(
                 (td[seg * 4 + t] - prefix[t]).abs() < 1e-5,
                 "segment {seg} step {t}"

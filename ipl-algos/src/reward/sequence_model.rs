@@ -1,0 +1,338 @@
+//! The one reward source behind both sequence reward models (NMR's LSTM and the Preference
+//! Transformer): a config ([`SequenceSpec`]) names the network and how its segment score is
+//! scaled and optimised; [`SequenceReward`] fits it by Bradley-Terry during the first
+//! `reward_steps` updates and reads the TD step's rewards through each transition's segment
+//! prefix, from a cache of per-segment rewards once the network has stopped training.
+
+use super::sequence::{self, TensorAdam};
+use super::RewardSource;
+use crate::flatten::{segment_steps, Flat};
+use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
+use ipl_core::{Batch, IplError, Metrics, PreferenceBatch, Result};
+use rand::{Rng as _, SeedableRng};
+use std::collections::HashMap;
+use std::fmt;
+use std::sync::Mutex;
+
+/// A network over segments with a hand-written backward pass: per-step outputs `[B·T]` of `B`
+/// segments of `T` rows, where a step's output reads only that step and the ones before it.
+pub trait SequenceNet: fmt::Debug + Clone + Send + Sync + 'static {
+    /// What the forward pass keeps for the backward pass.
+    type Trace;
+    /// Per-step rewards of `segments` segments of `steps` `[s, a]` rows each (`x`,
+    /// segment-major); with `dropout` (rate, rng) the training pass.
+    fn forward(
+        &self,
+        x: &[f32],
+        segments: usize,
+        steps: usize,
+        dropout: Option<(f32, &mut Rng)>,
+    ) -> Result<(Vec<f32>, Self::Trace)>;
+    /// The gradient of `Σ dr·r` with respect to every tensor, from the trace of the pass that
+    /// gave `r`.
+    fn backward(&self, trace: &Self::Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>>;
+    /// The tensors, row-major, in the order of [`SequenceNet::shapes`].
+    fn params(&self) -> &[Vec<f32>];
+    /// The tensors, to step or replace.
+    fn params_mut(&mut self) -> &mut Vec<Vec<f32>>;
+    /// Each tensor's shape (the checkpoint's).
+    fn shapes(&self) -> Vec<Vec<usize>>;
+}
+
+/// A sequence reward model's config: its network and how it is trained.
+pub trait SequenceSpec: fmt::Debug + Clone + Send + Sync + 'static {
+    /// The network.
+    type Net: SequenceNet;
+    /// Short name for tables (`nmr`, `pt`).
+    const NAME: &'static str;
+    /// The method label's prefix (`NMR` in `NMR-IQL`).
+    const LABEL: &'static str;
+    /// Rejects fields the network cannot be built or trained with.
+    fn validate(&self) -> Result<()>;
+    /// The network for `obs_dim`/`act_dim` inputs, drawn from `rng`.
+    fn network(&self, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Self::Net;
+    /// A segment's score is `scale · Σ_t r_t` (1: NMR's sum; 1/T: PT's mean).
+    fn score_scale(&self, steps: usize) -> f32;
+    /// The learning rate of optimiser step `t` (from 0).
+    fn lr_at(&self, t: u64) -> f64;
+    /// Adam(W)'s decoupled weight decay (0: plain Adam).
+    fn weight_decay(&self) -> f64;
+    /// Dropout rate of the training passes (0: none).
+    fn dropout(&self) -> f32;
+    /// The network trains during the first `reward_steps` updates only.
+    fn reward_steps(&self) -> u64;
+    /// The longest segment the network reads, if it has one (PT's timestep table).
+    fn max_steps(&self) -> Option<usize> {
+        None
+    }
+}
+
+/// A sequence reward model as a [`RewardSource`]: NMR ([`super::NmrReward`]) and the Preference
+/// Transformer ([`super::PtReward`]).
+#[derive(Debug, Clone)]
+pub struct SequenceReward<C: SequenceSpec> {
+    cfg: C,
+    net: C::Net,
+    opt: TensorAdam,
+    /// Dropout masks.
+    rng: Rng,
+    /// Per-segment TD rewards once the network has stopped training.
+    frozen: FrozenRewards,
+}
+
+impl<C: SequenceSpec> SequenceReward<C> {
+    /// The network for `obs_dim`/`act_dim` inputs, drawn from `rng` (which also seeds the
+    /// dropout masks' own RNG), after `cfg` validates.
+    pub fn new(cfg: C, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<Self> {
+        cfg.validate()?;
+        let net = cfg.network(obs_dim, act_dim, rng);
+        let opt = TensorAdam::new(net.params());
+        let own = Rng::seed_from_u64(rng.gen());
+        Ok(Self {
+            cfg,
+            net,
+            opt,
+            rng: own,
+            frozen: FrozenRewards::default(),
+        })
+    }
+
+    /// The network.
+    pub fn net(&self) -> &C::Net {
+        &self.net
+    }
+
+    fn check_len(&self, steps: usize) -> Result<()> {
+        match self.cfg.max_steps() {
+            Some(max) if steps > max => Err(IplError::shape(
+                "preference segments",
+                format!("at most reward.max_steps = {max} steps"),
+                steps,
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// One Adam(W) step of the Bradley-Terry loss (the mean BCE of the scaled segment-sum
+    /// logits against the soft labels) on all steps of both segments of `pairs`; returns the
+    /// loss before the step.
+    pub fn train_step(&mut self, pairs: &PreferenceBatch) -> Result<f64> {
+        pairs.validate()?;
+        let (sa, layout) = segment_steps(pairs);
+        let (b, s) = (layout.queries, layout.steps);
+        self.check_len(s)?;
+        let rate = self.cfg.dropout();
+        let dropout = (rate > 0.0).then_some((rate, &mut self.rng));
+        let (r, trace) = self.net.forward(&sa, 2 * b, s, dropout)?;
+        let scale = self.cfg.score_scale(s);
+        let (loss, dr) = sequence::bradley_terry(&r, pairs, s, scale);
+        let grads = self.net.backward(&trace, &dr)?;
+        let lr = self.cfg.lr_at(self.opt.steps());
+        let decay = self.cfg.weight_decay();
+        self.opt.update(self.net.params_mut(), &grads, lr, decay);
+        Ok(loss)
+    }
+
+    /// Whether every training step has been taken: the network will not change again.
+    fn trained(&self) -> bool {
+        self.opt.steps() >= self.cfg.reward_steps()
+    }
+
+    fn pass(&self, rows: &[f32], segments: usize, steps: usize) -> Result<Vec<f32>> {
+        Ok(self.net.forward(rows, segments, steps, None)?.0)
+    }
+}
+
+impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
+    fn name(&self) -> &'static str {
+        C::NAME
+    }
+
+    fn num_params(&self) -> usize {
+        self.net.params().iter().map(Vec::len).sum()
+    }
+
+    fn update(&mut self, batch: &Batch, step: u64) -> Result<Metrics> {
+        let mut m = Metrics::new();
+        let reward_steps = self.cfg.reward_steps();
+        let Some(pref) = super::training_pairs(batch, step, reward_steps, C::LABEL)? else {
+            return Ok(m);
+        };
+        let lr = self.cfg.lr_at(self.opt.steps());
+        m.insert("reward_loss".into(), self.train_step(pref)?);
+        m.insert("reward_lr".into(), lr);
+        Ok(m)
+    }
+
+    /// The per-step reward of each TD transition through its segment's prefix (a causal
+    /// network: one pass over the segment gives every prefix's last output), which with
+    /// D_o = D_p is the data's start; a replay transition, which carries no segment, as a
+    /// one-step segment (from a zero state, without context).
+    fn rewards(&self, flat: &Flat, sa: &[f32]) -> Result<Vec<f32>> {
+        let l = flat.layout;
+        let width = flat.obs_dim + flat.act_dim;
+        let (segments, replay) = sa.split_at(l.pref_len() * width);
+        if l.pref_len() > 0 {
+            self.check_len(l.steps)?;
+        }
+        let mut r = match l.pref_len() {
+            0 => Vec::new(),
+            _ if self.trained() => {
+                let pass = |rows: &[f32]| self.pass(rows, 1, l.steps);
+                self.frozen.segments(segments, l.steps * width, pass)?
+            }
+            _ => self.pass(segments, l.queries * l.segments, l.steps)?,
+        };
+        if l.replay > 0 {
+            r.extend(self.pass(replay, l.replay, 1)?);
+        }
+        Ok(r)
+    }
+
+    fn save(&self, w: &mut CheckpointWriter) {
+        let shapes = self.net.shapes();
+        sequence::save(w, self.net.params(), &shapes, &self.opt, &self.rng);
+    }
+
+    fn load(&mut self, r: &CheckpointReader) -> Result<()> {
+        let (params, opt, rng) = sequence::load(r, &self.net.shapes())?;
+        (*self.net.params_mut(), self.opt, self.rng) = (params, opt, rng);
+        self.frozen = FrozenRewards::default();
+        Ok(())
+    }
+
+    fn pair_logits(&self, pairs: &PreferenceBatch) -> Result<(usize, Vec<f32>)> {
+        pairs.validate()?;
+        let (sa, layout) = segment_steps(pairs);
+        let (b, s) = (layout.queries, layout.steps);
+        self.check_len(s)?;
+        let r = self.pass(&sa, 2 * b, s)?;
+        Ok((1, sequence::pair_scores(&r, b, s, self.cfg.score_scale(s))))
+    }
+}
+
+/// The TD rewards of a network that no longer trains, one entry per distinct segment. Each is
+/// computed by a pass over its segment alone, so a reward does not depend on which batch first
+/// held the segment, and a resumed run, whose cache starts empty, reads the same bits.
+#[derive(Debug, Default)]
+struct FrozenRewards {
+    /// The segment's rows (their bits) → its per-step rewards.
+    map: Mutex<HashMap<Vec<u32>, Vec<f32>>>,
+}
+
+impl FrozenRewards {
+    /// Past this many stored floats (keys and rewards, 64 MiB), new segments are computed
+    /// but not kept: a data set of many distinct windows costs passes, not memory.
+    const CAPACITY: usize = 1 << 24;
+
+    /// The per-step rewards of the segments of `rows`, `seg_len` floats each, from the cache
+    /// or `pass(segment rows)`.
+    fn segments(
+        &self,
+        rows: &[f32],
+        seg_len: usize,
+        pass: impl Fn(&[f32]) -> Result<Vec<f32>>,
+    ) -> Result<Vec<f32>> {
+        // the map is only read and extended: a panic elsewhere cannot leave it half-written
+        let mut map = self.map.lock().unwrap_or_else(|e| e.into_inner());
+        let mut out = Vec::new();
+        for segment in rows.chunks_exact(seg_len) {
+            let key: Vec<u32> = segment.iter().map(|v| v.to_bits()).collect();
+            if let Some(r) = map.get(&key) {
+                out.extend_from_slice(r);
+                continue;
+            }
+            let r = pass(segment)?;
+            out.extend_from_slice(&r);
+            if (map.len() + 1) * (seg_len + r.len()) <= Self::CAPACITY {
+                map.insert(key, r);
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl Clone for FrozenRewards {
+    fn clone(&self) -> Self {
+        let map = self.map.lock().unwrap_or_else(|e| e.into_inner());
+        Self {
+            map: Mutex::new(map.clone()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flatten::flatten;
+    use crate::reward::sequence::test_pairs as pairs;
+    use crate::reward::{NmrConfig, NmrReward};
+
+    fn trained(seed: u64) -> NmrReward {
+        let cfg = NmrConfig {
+            embed: vec![5, 4],
+            hidden: 3,
+            head: vec![4],
+            dropout: 0.1,
+            lr: 1e-2,
+            reward_steps: 3,
+        };
+        let mut model = NmrReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(seed)).unwrap();
+        let data = pairs(5, &[1.0, 0.0, 0.5], 0.0);
+        for _ in 0..2 {
+            model.train_step(&data).unwrap();
+        }
+        model
+    }
+
+    fn cached(model: &NmrReward) -> usize {
+        model.frozen.map.lock().unwrap().len()
+    }
+
+    /// The TD rewards of `labels.len()` pairs: (from `rewards`, from one pass over the batch).
+    fn td(model: &NmrReward, labels: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let flat = flatten(Some(&pairs(5, labels, 0.3)), None);
+        let sa = flat.obs_action();
+        let l = flat.layout;
+        let batch = model.pass(&sa, l.queries * l.segments, l.steps).unwrap();
+        (model.rewards(&flat, &sa).unwrap(), batch)
+    }
+
+    #[test]
+    fn a_trained_network_reads_its_cache_with_the_bits_of_one_pass_over_the_batch() {
+        let mut model = trained(0);
+        // one step short: still training, nothing cached
+        let (r, batch) = td(&model, &[1.0, 0.0]);
+        assert_eq!(r, batch);
+        assert_eq!(cached(&model), 0);
+        model.train_step(&pairs(5, &[1.0, 0.0, 0.5], 0.0)).unwrap();
+        let (r, batch) = td(&model, &[1.0, 0.0]);
+        assert_eq!(r, batch);
+        assert_eq!(cached(&model), 4);
+        // a larger batch holding those segments: two new, the rest from the cache
+        let (r, batch) = td(&model, &[1.0, 0.0, 0.5]);
+        assert_eq!(r, batch);
+        assert_eq!(cached(&model), 6);
+        assert_eq!(td(&model, &[0.0, 1.0]).0, td(&model, &[1.0, 0.0]).1);
+    }
+
+    #[test]
+    fn loading_a_checkpoint_empties_the_cache() {
+        let (mut model, mut other) = (trained(1), trained(2));
+        for m in [&mut model, &mut other] {
+            m.train_step(&pairs(5, &[1.0, 0.0, 0.5], 0.0)).unwrap();
+        }
+        td(&model, &[1.0, 0.0]);
+        assert_eq!(cached(&model), 4);
+        let dir = std::env::temp_dir().join(format!("ipl-seq-cache-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("reward.safetensors");
+        let mut w = CheckpointWriter::new();
+        other.save(&mut w);
+        w.write(&path).unwrap();
+        model.load(&CheckpointReader::open(&path).unwrap()).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        assert_eq!(cached(&model), 0);
+        assert_eq!(td(&model, &[1.0, 0.0]).0, td(&other, &[1.0, 0.0]).0);
+    }
+}
