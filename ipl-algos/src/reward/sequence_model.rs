@@ -289,31 +289,46 @@ mod tests {
         model.frozen.map.lock().unwrap().len()
     }
 
-    /// The TD rewards of `labels.len()` pairs: (from `rewards`, from one pass over the batch).
-    fn td(model: &NmrReward, labels: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    /// The TD rewards of `labels.len()` pairs: (from `rewards`, from one pass over the batch,
+    /// from a pass over each segment alone).
+    fn td(model: &NmrReward, labels: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let flat = flatten(Some(&pairs(5, labels, 0.3)), None);
         let sa = flat.obs_action();
         let l = flat.layout;
         let batch = model.pass(&sa, l.queries * l.segments, l.steps).unwrap();
-        (model.rewards(&flat, &sa).unwrap(), batch)
+        let alone = sa
+            .chunks_exact(l.steps * 3)
+            .flat_map(|segment| model.pass(segment, 1, l.steps).unwrap())
+            .collect();
+        (model.rewards(&flat, &sa).unwrap(), batch, alone)
+    }
+
+    /// The matmul kernel may sum in another order for another number of rows: a pass over one
+    /// segment and one over a batch agree to rounding, not always to the bit.
+    fn assert_close(a: &[f32], b: &[f32]) {
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() <= 1e-6 * (1.0 + y.abs()), "{x} against {y}");
+        }
     }
 
     #[test]
-    fn a_trained_network_reads_its_cache_with_the_bits_of_one_pass_over_the_batch() {
+    fn a_trained_network_reads_each_segments_own_pass_from_its_cache() {
         let mut model = trained(0);
-        // one step short: still training, nothing cached
-        let (r, batch) = td(&model, &[1.0, 0.0]);
+        // one step short: still training, one pass over the batch, nothing cached
+        let (r, batch, _) = td(&model, &[1.0, 0.0]);
         assert_eq!(r, batch);
         assert_eq!(cached(&model), 0);
         model.train_step(&pairs(5, &[1.0, 0.0, 0.5], 0.0)).unwrap();
-        let (r, batch) = td(&model, &[1.0, 0.0]);
-        assert_eq!(r, batch);
+        let (r, batch, alone) = td(&model, &[1.0, 0.0]);
+        assert_eq!(r, alone);
+        assert_close(&r, &batch);
         assert_eq!(cached(&model), 4);
         // a larger batch holding those segments: two new, the rest from the cache
-        let (r, batch) = td(&model, &[1.0, 0.0, 0.5]);
-        assert_eq!(r, batch);
+        let (r, _, alone) = td(&model, &[1.0, 0.0, 0.5]);
+        assert_eq!(r, alone);
         assert_eq!(cached(&model), 6);
-        assert_eq!(td(&model, &[0.0, 1.0]).0, td(&model, &[1.0, 0.0]).1);
+        assert_eq!(td(&model, &[0.0, 1.0]).0, td(&model, &[1.0, 0.0]).2);
     }
 
     #[test]
