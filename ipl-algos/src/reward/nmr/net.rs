@@ -133,44 +133,6 @@ impl LstmNet {
         self.params.iter().map(Vec::len).sum()
     }
 
-    /// Per-step rewards `[B·T]` of `segments` segments of `steps` rows each (`x`: `[B·T, input]`,
-    /// segment-major); with `dropout` (rate, rng) the training pass. Returns the trace for
-    /// [`LstmNet::backward`].
-    pub fn forward(
-        &self,
-        x: &[f32],
-        segments: usize,
-        steps: usize,
-        mut dropout: Option<(f32, &mut Rng)>,
-    ) -> Result<(Vec<f32>, Trace)> {
-        let n = segments * steps;
-        let (embed, head) = self.dims.dense();
-        let mut trace = Trace {
-            segments,
-            steps,
-            ..Trace::default()
-        };
-        let mut v = x.to_vec();
-        for (l, d) in embed.iter().enumerate() {
-            v = self.layer(&mut trace, &mut dropout, v, 2 * l, *d, true)?;
-        }
-        let hs = self.lstm_forward(&v, segments, steps, &mut trace)?;
-        let (e, h) = (self.dims.embed_out(), self.dims.hidden);
-        let mut y: Vec<f32> = Vec::with_capacity(n * (e + h));
-        for row in 0..n {
-            let (b, t) = (row / steps, row % steps);
-            y.extend_from_slice(&v[row * e..(row + 1) * e]);
-            let at = (t * segments + b) * h;
-            y.extend_from_slice(&hs[at..at + h]);
-        }
-        let base = 2 * embed.len() + 3;
-        let last = head.len() - 1;
-        for (l, d) in head.iter().enumerate() {
-            y = self.layer(&mut trace, &mut dropout, y, base + 2 * l, *d, l != last)?;
-        }
-        Ok((y, trace))
-    }
-
     /// Dense layer `k` (its `W` and `b` are tensors `k`, `k + 1`) on `input`, then ReLU and
     /// dropout when `relu`; records its input and activation in `trace`.
     #[allow(clippy::too_many_arguments)]
@@ -315,59 +277,6 @@ impl LstmNet {
         Ok(trace.hiddens.clone())
     }
 
-    /// The gradient of `Σ dr·r` with respect to every parameter tensor, from the trace of the
-    /// forward pass that gave `r`.
-    pub fn backward(&self, trace: &Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>> {
-        let (embed, head) = self.dims.dense();
-        let (b, steps) = (trace.segments, trace.steps);
-        let n = b * steps;
-        let mut grads: Vec<Vec<f32>> = self.params.iter().map(|p| vec![0.0; p.len()]).collect();
-        let base = 2 * embed.len() + 3;
-        let mut dy = dr.to_vec();
-        for (l, d) in head.iter().enumerate().rev() {
-            dy = self.layer_back(trace, &mut grads, (embed.len() + l, base + 2 * l), *d, dy)?;
-        }
-        // dy: [N, E + H], the gradient of [x_t, h_t]
-        let (e, h) = (self.dims.embed_out(), self.dims.hidden);
-        let mut dx = vec![0f32; n * e];
-        let mut dh_out = vec![0f32; steps * b * h];
-        for row in 0..n {
-            let (s, t) = (row / steps, row % steps);
-            dx[row * e..(row + 1) * e].copy_from_slice(&dy[row * (e + h)..row * (e + h) + e]);
-            let at = (t * b + s) * h;
-            dh_out[at..at + h].copy_from_slice(&dy[row * (e + h) + e..(row + 1) * (e + h)]);
-        }
-        let k = 2 * embed.len();
-        let x_in = match embed.len() {
-            0 => None,
-            l => Some(&trace.layers[l - 1]),
-        };
-        // the LSTM's input: the last embedding layer's output after dropout
-        let x_lstm: Vec<f32> = match x_in {
-            Some((_, a, Some(m))) => a.iter().zip(m).map(|(a, m)| a * m).collect(),
-            Some((_, a, None)) => a.clone(),
-            None => Vec::new(),
-        };
-        let dxw = self.lstm_backward(trace, &dh_out, &mut grads, k)?;
-        sgemm(
-            &mut grads[k],
-            MatRef::new(&x_lstm, n, e).t(),
-            MatRef::new(&dxw, n, 4 * h),
-            false,
-        )?;
-        sgemm(
-            &mut dx,
-            MatRef::new(&dxw, n, 4 * h),
-            MatRef::new(&self.params[k], e, 4 * h).t(),
-            true,
-        )?;
-        let mut dy = dx;
-        for (l, d) in embed.iter().enumerate().rev() {
-            dy = self.layer_back(trace, &mut grads, (l, 2 * l), *d, dy)?;
-        }
-        Ok(grads)
-    }
-
     /// Back-propagation through time: fills `W_h`'s and `b_h`'s gradients (tensors `k + 1`,
     /// `k + 2`) and returns the gradient of `x·W_x`, `[B·T, 4H]` segment-major.
     fn lstm_backward(
@@ -433,18 +342,95 @@ impl LstmNet {
 impl SequenceNet for LstmNet {
     type Trace = Trace;
 
+    /// Per-step rewards `[B·T]` of `segments` segments of `steps` rows each (`x`: `[B·T, input]`,
+    /// segment-major); with `dropout` (rate, rng) the training pass. Returns the trace for
+    /// the backward pass.
     fn forward(
         &self,
         x: &[f32],
         segments: usize,
         steps: usize,
-        dropout: Option<(f32, &mut Rng)>,
+        mut dropout: Option<(f32, &mut Rng)>,
     ) -> Result<(Vec<f32>, Trace)> {
-        LstmNet::forward(self, x, segments, steps, dropout)
+        let n = segments * steps;
+        let (embed, head) = self.dims.dense();
+        let mut trace = Trace {
+            segments,
+            steps,
+            ..Trace::default()
+        };
+        let mut v = x.to_vec();
+        for (l, d) in embed.iter().enumerate() {
+            v = self.layer(&mut trace, &mut dropout, v, 2 * l, *d, true)?;
+        }
+        let hs = self.lstm_forward(&v, segments, steps, &mut trace)?;
+        let (e, h) = (self.dims.embed_out(), self.dims.hidden);
+        let mut y: Vec<f32> = Vec::with_capacity(n * (e + h));
+        for row in 0..n {
+            let (b, t) = (row / steps, row % steps);
+            y.extend_from_slice(&v[row * e..(row + 1) * e]);
+            let at = (t * segments + b) * h;
+            y.extend_from_slice(&hs[at..at + h]);
+        }
+        let base = 2 * embed.len() + 3;
+        let last = head.len() - 1;
+        for (l, d) in head.iter().enumerate() {
+            y = self.layer(&mut trace, &mut dropout, y, base + 2 * l, *d, l != last)?;
+        }
+        Ok((y, trace))
     }
 
+    /// The gradient of `Σ dr·r` with respect to every parameter tensor, from the trace of the
+    /// forward pass that gave `r`.
     fn backward(&self, trace: &Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>> {
-        LstmNet::backward(self, trace, dr)
+        let (embed, head) = self.dims.dense();
+        let (b, steps) = (trace.segments, trace.steps);
+        let n = b * steps;
+        let mut grads: Vec<Vec<f32>> = self.params.iter().map(|p| vec![0.0; p.len()]).collect();
+        let base = 2 * embed.len() + 3;
+        let mut dy = dr.to_vec();
+        for (l, d) in head.iter().enumerate().rev() {
+            dy = self.layer_back(trace, &mut grads, (embed.len() + l, base + 2 * l), *d, dy)?;
+        }
+        // dy: [N, E + H], the gradient of [x_t, h_t]
+        let (e, h) = (self.dims.embed_out(), self.dims.hidden);
+        let mut dx = vec![0f32; n * e];
+        let mut dh_out = vec![0f32; steps * b * h];
+        for row in 0..n {
+            let (s, t) = (row / steps, row % steps);
+            dx[row * e..(row + 1) * e].copy_from_slice(&dy[row * (e + h)..row * (e + h) + e]);
+            let at = (t * b + s) * h;
+            dh_out[at..at + h].copy_from_slice(&dy[row * (e + h) + e..(row + 1) * (e + h)]);
+        }
+        let k = 2 * embed.len();
+        let x_in = match embed.len() {
+            0 => None,
+            l => Some(&trace.layers[l - 1]),
+        };
+        // the LSTM's input: the last embedding layer's output after dropout
+        let x_lstm: Vec<f32> = match x_in {
+            Some((_, a, Some(m))) => a.iter().zip(m).map(|(a, m)| a * m).collect(),
+            Some((_, a, None)) => a.clone(),
+            None => Vec::new(),
+        };
+        let dxw = self.lstm_backward(trace, &dh_out, &mut grads, k)?;
+        sgemm(
+            &mut grads[k],
+            MatRef::new(&x_lstm, n, e).t(),
+            MatRef::new(&dxw, n, 4 * h),
+            false,
+        )?;
+        sgemm(
+            &mut dx,
+            MatRef::new(&dxw, n, 4 * h),
+            MatRef::new(&self.params[k], e, 4 * h).t(),
+            true,
+        )?;
+        let mut dy = dx;
+        for (l, d) in embed.iter().enumerate().rev() {
+            dy = self.layer_back(trace, &mut grads, (l, 2 * l), *d, dy)?;
+        }
+        Ok(grads)
     }
 
     fn params(&self) -> &[Vec<f32>] {

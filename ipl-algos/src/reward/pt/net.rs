@@ -261,68 +261,6 @@ impl PtNet {
         self.params.iter().map(Vec::len).sum()
     }
 
-    /// Per-step rewards `[B·T]` (read at the state tokens) of `segments` segments of `steps`
-    /// `[s, a]` rows each (`sa`, segment-major, timesteps 1..=T); with `dropout` the training
-    /// pass.
-    pub fn forward(
-        &self,
-        sa: &[f32],
-        segments: usize,
-        steps: usize,
-        mut dropout: Option<(f32, &mut Rng)>,
-    ) -> Result<(Vec<f32>, Trace)> {
-        let (o, a, d) = (self.dims.obs, self.dims.act, self.dims.width);
-        let n = segments * steps;
-        let p = &self.params;
-        let obs: Vec<f32> = sa
-            .chunks_exact(o + a)
-            .flat_map(|r| r[..o].to_vec())
-            .collect();
-        let act: Vec<f32> = sa
-            .chunks_exact(o + a)
-            .flat_map(|r| r[o..].to_vec())
-            .collect();
-        let es = dense(&obs, &p[0], &p[1], n, o, d)?;
-        let ea = dense(&act, &p[2], &p[3], n, a, d)?;
-        let mut tokens = vec![0f32; 2 * n * d];
-        for row in 0..n {
-            let t = row % steps + 1;
-            let time = &p[4][t * d..(t + 1) * d];
-            for j in 0..d {
-                tokens[2 * row * d + j] = ea[row * d + j] + time[j];
-                tokens[(2 * row + 1) * d + j] = es[row * d + j] + time[j];
-            }
-        }
-        let (mut h, ln_in) = layer_norm(&tokens, &p[5], &p[6], d);
-        let embd_mask = drop(&mut h, &mut dropout);
-        let mut trace = Trace {
-            segments,
-            steps,
-            sa: sa.to_vec(),
-            ln_in,
-            embd_mask,
-            ..Trace::default()
-        };
-        for l in 0..self.dims.layers {
-            let cache = self.block_forward(&mut h, PRE + BLOCK * l, segments, &mut dropout)?;
-            trace.blocks.push(cache);
-        }
-        let f = self.dims.last();
-        let (hf, ln_f) = layer_norm(&h, &p[f], &p[f + 1], d);
-        trace.ln_f = ln_f;
-        let states: Vec<f32> = (0..n)
-            .flat_map(|row| hf[(2 * row + 1) * d..(2 * row + 2) * d].to_vec())
-            .collect();
-        let hh = self.dims.head_hidden;
-        let hidden: Vec<f32> = dense(&states, &p[f + 2], &p[f + 3], n, d, hh)?
-            .into_iter()
-            .map(|v| v.max(0.0))
-            .collect();
-        let r = dense(&hidden, &p[f + 4], &p[f + 5], n, hh, 1)?;
-        (trace.states, trace.hidden) = (states, hidden);
-        Ok((r, trace))
-    }
-
     /// One pre-LN block on the tokens `h` (`[B·2T, D]`, in place), its tensors from `k`.
     fn block_forward(
         &self,
@@ -413,86 +351,6 @@ impl PtNet {
             f,
             out_mask,
         })
-    }
-
-    /// The gradient of `Σ dr·r` with respect to every tensor, from the trace of the forward
-    /// pass that gave `r`.
-    pub fn backward(&self, trace: &Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>> {
-        let (o, a, d, hh) = (
-            self.dims.obs,
-            self.dims.act,
-            self.dims.width,
-            self.dims.head_hidden,
-        );
-        let (n, steps) = (trace.segments * trace.steps, trace.steps);
-        let p = &self.params;
-        let mut g: Vec<Vec<f32>> = p.iter().map(|t| vec![0.0; t.len()]).collect();
-        let f = self.dims.last();
-        // the head
-        let (gw, rest) = g.split_at_mut(f + 5);
-        let mut dhidden = dense_back(
-            &trace.hidden,
-            &p[f + 4],
-            dr,
-            (n, hh, 1),
-            (&mut gw[f + 4], &mut rest[0]),
-        )?;
-        dhidden
-            .iter_mut()
-            .zip(&trace.hidden)
-            .for_each(|(dv, v)| *dv = if *v > 0.0 { *dv } else { 0.0 });
-        let (gw, rest) = g.split_at_mut(f + 3);
-        let dstates = dense_back(
-            &trace.states,
-            &p[f + 2],
-            &dhidden,
-            (n, d, hh),
-            (&mut gw[f + 2], &mut rest[0]),
-        )?;
-        let mut dhf = vec![0f32; 2 * n * d];
-        for row in 0..n {
-            dhf[(2 * row + 1) * d..(2 * row + 2) * d]
-                .copy_from_slice(&dstates[row * d..(row + 1) * d]);
-        }
-        let (gw, rest) = g.split_at_mut(f + 1);
-        let mut dh = layer_norm_back(&trace.ln_f, &p[f], &dhf, d, (&mut gw[f], &mut rest[0]));
-        for l in (0..self.dims.layers).rev() {
-            dh = self.block_backward(
-                &trace.blocks[l],
-                PRE + BLOCK * l,
-                trace.segments,
-                dh,
-                &mut g,
-            )?;
-        }
-        undrop(&mut dh, &trace.embd_mask);
-        let (gw, rest) = g.split_at_mut(6);
-        let dtokens = layer_norm_back(&trace.ln_in, &p[5], &dh, d, (&mut gw[5], &mut rest[0]));
-        let (mut des, mut dea) = (vec![0f32; n * d], vec![0f32; n * d]);
-        for row in 0..n {
-            let t = row % steps + 1;
-            for j in 0..d {
-                let (da, ds) = (dtokens[2 * row * d + j], dtokens[(2 * row + 1) * d + j]);
-                dea[row * d + j] = da;
-                des[row * d + j] = ds;
-                g[4][t * d + j] += da + ds;
-            }
-        }
-        let obs: Vec<f32> = trace
-            .sa
-            .chunks_exact(o + a)
-            .flat_map(|r| r[..o].to_vec())
-            .collect();
-        let act: Vec<f32> = trace
-            .sa
-            .chunks_exact(o + a)
-            .flat_map(|r| r[o..].to_vec())
-            .collect();
-        let (gw, rest) = g.split_at_mut(1);
-        dense_back(&obs, &p[0], &des, (n, o, d), (&mut gw[0], &mut rest[0]))?;
-        let (gw, rest) = g.split_at_mut(3);
-        dense_back(&act, &p[2], &dea, (n, a, d), (&mut gw[2], &mut rest[0]))?;
-        Ok(g)
     }
 
     /// The backward pass of the block whose tensors start at `k`, from the gradient `dh` of
@@ -652,18 +510,146 @@ impl PtNet {
 impl SequenceNet for PtNet {
     type Trace = Trace;
 
+    /// Per-step rewards `[B·T]` (read at the state tokens) of `segments` segments of `steps`
+    /// `[s, a]` rows each (`sa`, segment-major, timesteps 1..=T); with `dropout` the training
+    /// pass.
     fn forward(
         &self,
-        x: &[f32],
+        sa: &[f32],
         segments: usize,
         steps: usize,
-        dropout: Option<(f32, &mut Rng)>,
+        mut dropout: Option<(f32, &mut Rng)>,
     ) -> Result<(Vec<f32>, Trace)> {
-        PtNet::forward(self, x, segments, steps, dropout)
+        let (o, a, d) = (self.dims.obs, self.dims.act, self.dims.width);
+        let n = segments * steps;
+        let p = &self.params;
+        let obs: Vec<f32> = sa
+            .chunks_exact(o + a)
+            .flat_map(|r| r[..o].to_vec())
+            .collect();
+        let act: Vec<f32> = sa
+            .chunks_exact(o + a)
+            .flat_map(|r| r[o..].to_vec())
+            .collect();
+        let es = dense(&obs, &p[0], &p[1], n, o, d)?;
+        let ea = dense(&act, &p[2], &p[3], n, a, d)?;
+        let mut tokens = vec![0f32; 2 * n * d];
+        for row in 0..n {
+            let t = row % steps + 1;
+            let time = &p[4][t * d..(t + 1) * d];
+            for j in 0..d {
+                tokens[2 * row * d + j] = ea[row * d + j] + time[j];
+                tokens[(2 * row + 1) * d + j] = es[row * d + j] + time[j];
+            }
+        }
+        let (mut h, ln_in) = layer_norm(&tokens, &p[5], &p[6], d);
+        let embd_mask = drop(&mut h, &mut dropout);
+        let mut trace = Trace {
+            segments,
+            steps,
+            sa: sa.to_vec(),
+            ln_in,
+            embd_mask,
+            ..Trace::default()
+        };
+        for l in 0..self.dims.layers {
+            let cache = self.block_forward(&mut h, PRE + BLOCK * l, segments, &mut dropout)?;
+            trace.blocks.push(cache);
+        }
+        let f = self.dims.last();
+        let (hf, ln_f) = layer_norm(&h, &p[f], &p[f + 1], d);
+        trace.ln_f = ln_f;
+        let states: Vec<f32> = (0..n)
+            .flat_map(|row| hf[(2 * row + 1) * d..(2 * row + 2) * d].to_vec())
+            .collect();
+        let hh = self.dims.head_hidden;
+        let hidden: Vec<f32> = dense(&states, &p[f + 2], &p[f + 3], n, d, hh)?
+            .into_iter()
+            .map(|v| v.max(0.0))
+            .collect();
+        let r = dense(&hidden, &p[f + 4], &p[f + 5], n, hh, 1)?;
+        (trace.states, trace.hidden) = (states, hidden);
+        Ok((r, trace))
     }
 
+    /// The gradient of `Σ dr·r` with respect to every tensor, from the trace of the forward
+    /// pass that gave `r`.
     fn backward(&self, trace: &Trace, dr: &[f32]) -> Result<Vec<Vec<f32>>> {
-        PtNet::backward(self, trace, dr)
+        let (o, a, d, hh) = (
+            self.dims.obs,
+            self.dims.act,
+            self.dims.width,
+            self.dims.head_hidden,
+        );
+        let (n, steps) = (trace.segments * trace.steps, trace.steps);
+        let p = &self.params;
+        let mut g: Vec<Vec<f32>> = p.iter().map(|t| vec![0.0; t.len()]).collect();
+        let f = self.dims.last();
+        // the head
+        let (gw, rest) = g.split_at_mut(f + 5);
+        let mut dhidden = dense_back(
+            &trace.hidden,
+            &p[f + 4],
+            dr,
+            (n, hh, 1),
+            (&mut gw[f + 4], &mut rest[0]),
+        )?;
+        dhidden
+            .iter_mut()
+            .zip(&trace.hidden)
+            .for_each(|(dv, v)| *dv = if *v > 0.0 { *dv } else { 0.0 });
+        let (gw, rest) = g.split_at_mut(f + 3);
+        let dstates = dense_back(
+            &trace.states,
+            &p[f + 2],
+            &dhidden,
+            (n, d, hh),
+            (&mut gw[f + 2], &mut rest[0]),
+        )?;
+        let mut dhf = vec![0f32; 2 * n * d];
+        for row in 0..n {
+            dhf[(2 * row + 1) * d..(2 * row + 2) * d]
+                .copy_from_slice(&dstates[row * d..(row + 1) * d]);
+        }
+        let (gw, rest) = g.split_at_mut(f + 1);
+        let mut dh = layer_norm_back(&trace.ln_f, &p[f], &dhf, d, (&mut gw[f], &mut rest[0]));
+        for l in (0..self.dims.layers).rev() {
+            dh = self.block_backward(
+                &trace.blocks[l],
+                PRE + BLOCK * l,
+                trace.segments,
+                dh,
+                &mut g,
+            )?;
+        }
+        undrop(&mut dh, &trace.embd_mask);
+        let (gw, rest) = g.split_at_mut(6);
+        let dtokens = layer_norm_back(&trace.ln_in, &p[5], &dh, d, (&mut gw[5], &mut rest[0]));
+        let (mut des, mut dea) = (vec![0f32; n * d], vec![0f32; n * d]);
+        for row in 0..n {
+            let t = row % steps + 1;
+            for j in 0..d {
+                let (da, ds) = (dtokens[2 * row * d + j], dtokens[(2 * row + 1) * d + j]);
+                dea[row * d + j] = da;
+                des[row * d + j] = ds;
+                g[4][t * d + j] += da + ds;
+            }
+        }
+        let obs: Vec<f32> = trace
+            .sa
+            .chunks_exact(o + a)
+            .flat_map(|r| r[..o].to_vec())
+            .collect();
+        let act: Vec<f32> = trace
+            .sa
+            .chunks_exact(o + a)
+            .flat_map(|r| r[o..].to_vec())
+            .collect();
+        let (gw, rest) = g.split_at_mut(1);
+        dense_back(&obs, &p[0], &des, (n, o, d), (&mut gw[0], &mut rest[0]))?;
+        let (gw, rest) = g.split_at_mut(3);
+        dense_back(&act, &p[2], &dea, (n, a, d), (&mut gw[2], &mut rest[0]))?;
+        Ok(g)
     }
 
     fn params(&self) -> &[Vec<f32>] {

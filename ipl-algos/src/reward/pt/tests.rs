@@ -5,7 +5,7 @@
 use super::*;
 use crate::flatten::segment_steps;
 use crate::reward::sequence::{self, test_pairs as pairs};
-use crate::reward::RewardSource;
+use crate::reward::{RewardSource, SequenceNet};
 use ipl_core::IplError;
 use rand::SeedableRng;
 
