@@ -110,7 +110,8 @@ impl<L: ValueLoss> ValueUpdate for ValueNet<L> {
         self.values(step.next_obs, step.len())
     }
 
-    /// One forward of `V` on the distinct rows of `s` and `s'` (each row once: `s` and `s'` overlap along a segment).
+    /// One forward of `V` on the distinct rows of `s` and `s'` (each row once: along a
+    /// segment `s'` is the next transition's `s`).
     fn target_and_current_value(&mut self, call: &mut Call<'_>) -> Result<TargetAndCurrent> {
         let step = call.step;
         let n = step.len();
