@@ -171,6 +171,8 @@ fn bradley_terry_steps_raise_the_preferred_segments_mean_reward() {
     assert!(last < 0.6 * first, "loss {first} → {last}");
     let (_, z) = model.pair_logits(&data).unwrap();
     assert!(z[0] > 0.5 && z[1] < -0.5 && z[2] > 0.5, "{z:?}");
+    // max_steps = 8: segments of 8 steps are read, of 9 refused (the timestep table's end)
+    assert!(model.pair_logits(&pairs(8, &[1.0], 0.0)).is_ok());
     let long = pairs(9, &[1.0], 0.0);
     assert!(matches!(
         model.pair_logits(&long),
