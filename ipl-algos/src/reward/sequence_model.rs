@@ -332,6 +332,36 @@ mod tests {
     }
 
     #[test]
+    fn training_passes_drop_units_and_evaluation_passes_do_not() {
+        let data = pairs(5, &[1.0, 0.0, 0.5], 0.0);
+        let bce = |model: &NmrReward| -> f64 {
+            let (_, z) = model.pair_logits(&data).unwrap();
+            let terms = z.iter().zip(data.label.iter());
+            terms
+                .map(|(z, y)| f64::from(z.max(0.0) + (-z.abs()).exp().ln_1p() - y * z))
+                .sum::<f64>()
+                / 3.0
+        };
+        // dropout 0.1: the loss a step reports is that of a pass with dropped units
+        let mut model = trained(3);
+        let evaluated = bce(&model);
+        assert!((model.train_step(&data).unwrap() - evaluated).abs() > 1e-4);
+        // dropout 0: the same pass
+        let mut model = NmrReward::new(
+            NmrConfig {
+                dropout: 0.0,
+                ..model.cfg.clone()
+            },
+            2,
+            1,
+            &mut Rng::seed_from_u64(3),
+        )
+        .unwrap();
+        let evaluated = bce(&model);
+        assert!((model.train_step(&data).unwrap() - evaluated).abs() < 1e-6);
+    }
+
+    #[test]
     fn loading_a_checkpoint_empties_the_cache() {
         let (mut model, mut other) = (trained(1), trained(2));
         for m in [&mut model, &mut other] {
