@@ -207,6 +207,10 @@ fn train_step<V: ValueUpdate, R: Regularizer>(
     if let Some(c) = replay_reward_correlation(&r_values, e, n, flat) {
         m.insert("reward_correlation".into(), c);
     }
+    if let Some((last, rest)) = window_end_values(&v_next, &layout) {
+        m.insert("v_next_abs_last".into(), last);
+        m.insert("v_next_abs_rest".into(), rest);
+    }
     check_finite(&m, ac.steps)?;
     Ok(m)
 }
@@ -346,10 +350,46 @@ fn replay_reward_correlation(r: &[f32], e: usize, n: usize, flat: &Flat) -> Opti
     (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
 }
 
+/// Mean `|V_targ(s')|` (as the implicit rewards read it, after any clipping) over each
+/// preference window's last transition and over its other transitions: a drift diagnostic
+/// (docs/experiments.md). Inside a segment every `s'` is another transition's `s`, a state the
+/// value step regresses on; a segment's final `s'` is not, so a window that ends there reads
+/// `V` where nothing fits it. `None` without windows of two or more transitions.
+fn window_end_values(v_next: &[f32], layout: &Layout) -> Option<(f64, f64)> {
+    let (rows, t) = (layout.pref_len(), layout.steps);
+    if rows == 0 || t < 2 {
+        return None;
+    }
+    let (mut last, mut rest) = (0.0, 0.0);
+    for (row, v) in v_next[..rows].iter().enumerate() {
+        let v = f64::from(v.abs());
+        if row % t == t - 1 {
+            last += v;
+        } else {
+            rest += v;
+        }
+    }
+    let windows = rows / t;
+    Some((last / windows as f64, rest / (rows - windows) as f64))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use ipl_core::Layout;
+
+    #[test]
+    fn window_end_values_split_each_windows_last_transition_from_the_rest() {
+        // one pair of 3-transition windows, then one replay row (not counted)
+        let v = [1.0, -2.0, 3.0, 4.0, 5.0, -7.0, 100.0];
+        let (last, rest) = window_end_values(&v, &Layout::pairs(1, 3, 1)).unwrap();
+        assert_eq!(
+            (last, rest),
+            ((3.0 + 7.0) / 2.0, (1.0 + 2.0 + 4.0 + 5.0) / 4.0)
+        );
+        assert_eq!(window_end_values(&v[..2], &Layout::pairs(1, 1, 0)), None);
+        assert_eq!(window_end_values(&v, &Layout::pairs(0, 3, 7)), None);
+    }
 
     #[test]
     fn reward_correlation_reads_only_replay_rows_of_the_ensemble_mean() {
