@@ -172,17 +172,16 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
         let l = flat.layout;
         let width = flat.obs_dim + flat.act_dim;
         let (segments, replay) = sa.split_at(l.pref_len() * width);
+        let mut r = Vec::with_capacity(l.len());
         if l.pref_len() > 0 {
             self.check_len(l.steps)?;
-        }
-        let mut r = match l.pref_len() {
-            0 => Vec::new(),
-            _ if self.trained() => {
+            r = if self.trained() {
                 let pass = |rows: &[f32]| self.pass(rows, 1, l.steps);
                 self.frozen.segments(segments, l.steps * width, pass)?
-            }
-            _ => self.pass(segments, l.queries * l.segments, l.steps)?,
-        };
+            } else {
+                self.pass(segments, l.queries * l.segments, l.steps)?
+            };
+        }
         if l.replay > 0 {
             r.extend(self.pass(replay, l.replay, 1)?);
         }
@@ -316,7 +315,7 @@ mod tests {
     fn a_trained_network_reads_each_segments_own_pass_from_its_cache() {
         let mut model = trained(0);
         // one step short: still training, one pass over the batch, nothing cached
-        let (r, batch, _) = td(&model, &[1.0, 0.0]);
+        let (r, batch, _) = td(&model, &[1.0, 0.0, 0.5]);
         assert_eq!(r, batch);
         assert_eq!(cached(&model), 0);
         model.train_step(&pairs(5, &[1.0, 0.0, 0.5], 0.0)).unwrap();
@@ -329,6 +328,45 @@ mod tests {
         assert_eq!(r, alone);
         assert_eq!(cached(&model), 6);
         assert_eq!(td(&model, &[0.0, 1.0]).0, td(&model, &[1.0, 0.0]).2);
+    }
+
+    #[test]
+    fn updates_train_during_the_reward_steps_only_and_report_loss_and_rate() {
+        let mut model = trained(4);
+        assert_eq!(model.name(), "nmr");
+        let batch = Batch {
+            preference: Some(pairs(5, &[1.0, 0.0], 0.0)),
+            ..Batch::default()
+        };
+        let before = model.net().params().to_vec();
+        let m = model.update(&batch, 2).unwrap();
+        assert_eq!(m.keys().collect::<Vec<_>>(), ["reward_loss", "reward_lr"]);
+        assert_eq!(m["reward_lr"], 1e-2);
+        assert_ne!(model.net().params(), &before[..]);
+        let after = model.net().params().to_vec();
+        assert!(model.update(&batch, 3).unwrap().is_empty());
+        assert_eq!(model.net().params(), &after[..]);
+    }
+
+    #[test]
+    fn a_segment_past_the_longest_the_network_reads_is_refused_for_the_td_step() {
+        let cfg = crate::reward::PtConfig {
+            width: 4,
+            layers: 1,
+            heads: 1,
+            inner: 4,
+            head_hidden: 2,
+            max_steps: 3,
+            ..Default::default()
+        };
+        let model = crate::reward::PtReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(5)).unwrap();
+        assert_eq!(model.name(), "pt");
+        // segments of 5 steps give windows of 4 transitions
+        let flat = flatten(Some(&pairs(5, &[1.0], 0.0)), None);
+        let err = model.rewards(&flat, &flat.obs_action()).unwrap_err();
+        assert!(matches!(err, IplError::Shape { .. }), "{err}");
+        let flat = flatten(Some(&pairs(4, &[1.0], 0.0)), None);
+        assert_eq!(model.rewards(&flat, &flat.obs_action()).unwrap().len(), 6);
     }
 
     #[test]
