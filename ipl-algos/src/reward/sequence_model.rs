@@ -213,17 +213,26 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
 /// The TD rewards of a network that no longer trains, one entry per distinct segment. Each is
 /// computed by a pass over its segment alone, so a reward does not depend on which batch first
 /// held the segment, and a resumed run, whose cache starts empty, reads the same bits.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct FrozenRewards {
     /// The segment's rows (their bits) → its per-step rewards.
     map: Mutex<HashMap<Vec<u32>, Vec<f32>>>,
+    /// Past this many stored floats (keys and rewards), new segments are computed but not
+    /// kept: a data set of many distinct windows costs passes, not memory.
+    capacity: usize,
+}
+
+impl Default for FrozenRewards {
+    /// An empty cache of 64 MiB.
+    fn default() -> Self {
+        Self {
+            map: Mutex::default(),
+            capacity: 1 << 24,
+        }
+    }
 }
 
 impl FrozenRewards {
-    /// Past this many stored floats (keys and rewards, 64 MiB), new segments are computed
-    /// but not kept: a data set of many distinct windows costs passes, not memory.
-    const CAPACITY: usize = 1 << 24;
-
     /// The per-step rewards of the segments of `rows`, `seg_len` floats each, from the cache
     /// or `pass(segment rows)`.
     fn segments(
@@ -243,7 +252,7 @@ impl FrozenRewards {
             }
             let r = pass(segment)?;
             out.extend_from_slice(&r);
-            if (map.len() + 1) * (seg_len + r.len()) <= Self::CAPACITY {
+            if (map.len() + 1) * (seg_len + r.len()) <= self.capacity {
                 map.insert(key, r);
             }
         }
@@ -251,11 +260,13 @@ impl FrozenRewards {
     }
 }
 
+/// A clone keeps the entries (a learner cloned mid-run does not recompute them).
 impl Clone for FrozenRewards {
     fn clone(&self) -> Self {
         let map = self.map.lock().unwrap_or_else(|e| e.into_inner());
         Self {
             map: Mutex::new(map.clone()),
+            capacity: self.capacity,
         }
     }
 }
@@ -328,6 +339,20 @@ mod tests {
         assert_eq!(r, alone);
         assert_eq!(cached(&model), 6);
         assert_eq!(td(&model, &[0.0, 1.0]).0, td(&model, &[1.0, 0.0]).2);
+        assert_eq!(cached(&model.clone()), 6);
+    }
+
+    #[test]
+    fn a_full_cache_computes_new_segments_without_keeping_them() {
+        let mut model = trained(6);
+        model.train_step(&pairs(5, &[1.0, 0.0, 0.5], 0.0)).unwrap();
+        // a window of 4 transitions: 12 floats of rows and 4 rewards an entry; room for two
+        model.frozen.capacity = 32;
+        let (r, _, alone) = td(&model, &[1.0, 0.0]);
+        assert_eq!(r, alone);
+        assert_eq!(cached(&model), 2);
+        assert_eq!(td(&model, &[1.0, 0.0]).0, alone);
+        assert_eq!(cached(&model), 2);
     }
 
     #[test]
