@@ -173,7 +173,8 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
         let width = flat.obs_dim + flat.act_dim;
         let (segments, replay) = sa.split_at(l.pref_len() * width);
         let mut r = Vec::with_capacity(l.len());
-        if l.pref_len() > 0 {
+        // replay rows only: no segment to check or pass
+        if l.pref_len() != 0 {
             self.check_len(l.steps)?;
             r = if self.trained() {
                 let pass = |rows: &[f32]| self.pass(rows, 1, l.steps);
