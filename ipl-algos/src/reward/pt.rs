@@ -69,8 +69,9 @@ impl PtConfig {
         check(w.iter().all(|v| *v > 0), "reward.width", || {
             format!("width, inner, head_hidden and max_steps must be positive, got {w:?}")
         })?;
+        // only 0 is a multiple of 0 heads, and the width is positive: 0 heads is refused too
         check(
-            self.heads > 0 && self.width.is_multiple_of(self.heads),
+            self.width.is_multiple_of(self.heads),
             "reward.heads",
             || format!("must divide the width {}, got {}", self.width, self.heads),
         )?;

@@ -24,6 +24,21 @@ pub(super) fn lecun_normal(fan_in: usize, n: usize, rng: &mut Rng) -> Vec<f32> {
         .collect()
 }
 
+/// Inverted dropout's scales for `n` units at rate `p`, the PT code's (flax's `nn.Dropout`):
+/// `1/(1 − p)` where a uniform draw falls below the keep probability `1 − p`, else 0.
+pub(super) fn dropout_mask(n: usize, p: f32, rng: &mut Rng) -> Vec<f32> {
+    let keep = 1.0 - p;
+    (0..n)
+        .map(|_| {
+            if rng.gen::<f32>() < keep {
+                1.0 / keep
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
 /// `x·W + b` for `n` rows (`W` row-major `[i, o]`).
 pub(super) fn dense(
     x: &[f32],
@@ -248,5 +263,22 @@ pub(super) fn assert_causal(forward: impl Fn(&[f32], usize, usize) -> Vec<f32>) 
     for k in 0..segs * steps {
         let later = k >= steps + 3;
         assert_eq!(r[k] != r2[k], later, "row {k}: {} vs {}", r[k], r2[k]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn dropout_drops_the_rate_of_units_and_scales_the_rest_by_the_keep_probability() {
+        let mut rng = Rng::seed_from_u64(9);
+        let mask = dropout_mask(20_000, 0.25, &mut rng);
+        let dropped = mask.iter().filter(|&&m| m == 0.0).count() as f64 / 20_000.0;
+        // the dropped share's standard deviation is √(0.25·0.75/20 000) ≈ 0.003: 5 of them
+        assert!((dropped - 0.25).abs() < 0.015, "dropped {dropped}");
+        assert!(mask.iter().all(|&m| m == 0.0 || m == 1.0 / 0.75));
+        assert!(dropout_mask(100, 0.0, &mut rng).iter().all(|&m| m == 1.0));
     }
 }

@@ -445,3 +445,6 @@ mod tests {
         assert_eq!(td(&model, &[1.0, 0.0]).0, td(&other, &[1.0, 0.0]).0);
     }
 }
+
+#[cfg(test)]
+mod spec_tests;

@@ -8,11 +8,10 @@
 //! `z = x·W_x + h·W_h + b_h`, `c' = σ(z_f)⊙c + σ(z_i)⊙tanh(z_g)`, `h' = σ(z_o)⊙tanh(c')`,
 //! carry `(c, h)` zero at the segment's first step.
 
-use super::super::sequence::{dense, lecun_normal};
+use super::super::sequence::{dense, dropout_mask, lecun_normal};
 use super::super::sequence_model::SequenceNet;
 use ipl_core::nn::{orthogonal, sgemm, MatRef, Rng};
 use ipl_core::Result;
-use rand::Rng as _;
 
 /// `(in, out)` of a chain of dense layers.
 type Shapes = Vec<(usize, usize)>;
@@ -152,18 +151,9 @@ impl LstmNet {
             return Ok(y);
         }
         let a: Vec<f32> = y.into_iter().map(|v| v.max(0.0)).collect();
-        let mask = dropout.as_mut().map(|(p, rng)| {
-            let keep = 1.0 - *p;
-            (0..a.len())
-                .map(|_| {
-                    if rng.gen::<f32>() < keep {
-                        1.0 / keep
-                    } else {
-                        0.0
-                    }
-                })
-                .collect::<Vec<f32>>()
-        });
+        let mask = dropout
+            .as_mut()
+            .map(|(p, rng)| dropout_mask(a.len(), *p, rng));
         let out = match &mask {
             Some(m) => a.iter().zip(m).map(|(v, m)| v * m).collect(),
             None => a.clone(),

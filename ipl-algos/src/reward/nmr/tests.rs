@@ -24,7 +24,10 @@ fn small() -> NmrConfig {
 fn the_hopper_network_has_the_papers_230_209_parameters() {
     let model = NmrReward::new(NmrConfig::default(), 11, 3, &mut Rng::seed_from_u64(0)).unwrap();
     // 508 746 (the paper's NMR) − 278 537 (IQL's networks, tests/presets.rs)
-    assert_eq!(model.num_params(), 230_209);
+    assert_eq!(
+        (model.num_params(), model.net().num_params()),
+        (230_209, 230_209)
+    );
 }
 
 /// `Σ_k c_k·r_k` over every step of every segment, and its gradient by the backward pass.
@@ -230,5 +233,8 @@ fn a_config_without_widths_or_with_a_bad_rate_is_refused_by_field() {
         },
         "reward.dropout",
     );
-    refused(NmrConfig { lr: -1.0, ..base() }, "reward.lr");
+    // positive and finite: 0 and ∞ fail one test each
+    for lr in [-1.0, 0.0, f64::INFINITY] {
+        refused(NmrConfig { lr, ..base() }, "reward.lr");
+    }
 }

@@ -6,7 +6,7 @@
 //! Shapes: `B` segments of `T` steps make `2T` tokens each, `[a_1, s_1, …, a_T, s_T]`, width `D`.
 //! Dense layers are `y = x·W + b`, `W` row-major `[in, out]`.
 
-use super::super::sequence::{dense, lecun_normal};
+use super::super::sequence::{dense, dropout_mask, lecun_normal};
 use super::super::sequence_model::SequenceNet;
 use ipl_core::nn::{sgemm, MatRef, Rng};
 use ipl_core::Result;
@@ -206,16 +206,7 @@ fn layer_norm_back(
 /// Inverted dropout of rate `p` on `x` (in place); returns the scales, `None` without dropout.
 fn drop(x: &mut [f32], dropout: &mut Option<(f32, &mut Rng)>) -> Option<Vec<f32>> {
     let (p, rng) = dropout.as_mut()?;
-    let keep = 1.0 - *p;
-    let mask: Vec<f32> = (0..x.len())
-        .map(|_| {
-            if rng.gen::<f32>() < keep {
-                1.0 / keep
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let mask = dropout_mask(x.len(), *p, rng);
     x.iter_mut().zip(&mask).for_each(|(v, m)| *v *= m);
     Some(mask)
 }

@@ -28,7 +28,10 @@ fn tiny() -> PtConfig {
 fn the_hopper_network_has_the_papers_2_663_681_parameters() {
     let model = PtReward::new(PtConfig::default(), 11, 3, &mut Rng::seed_from_u64(0)).unwrap();
     // 2 942 218 (the paper's PT) − 278 537 (IQL's networks, tests/presets.rs)
-    assert_eq!(model.num_params(), 2_663_681);
+    assert_eq!(
+        (model.num_params(), model.net().num_params()),
+        (2_663_681, 2_663_681)
+    );
 }
 
 fn central_differences_agree(dropout: Option<(f32, u64)>) {
@@ -92,6 +95,19 @@ fn a_reward_reads_only_its_step_and_the_steps_before_it() {
             );
         }
     }
+}
+
+#[test]
+fn the_softmax_is_shifted_by_its_rows_maximum_so_huge_scores_stay_finite() {
+    let mut net = tiny().network(2, 1, &mut Rng::seed_from_u64(6));
+    let x: Vec<f32> = (0..2 * 5 * 3).map(|k| (k as f32 * 0.37).sin()).collect();
+    let (before, _) = net.forward(&x, 2, 5, None).unwrap();
+    // the first block's query/key/value kernel ×1 000: attention scores in the thousands,
+    // whose exp overflows f32 unless the row's maximum is taken off first
+    net.params[9].iter_mut().for_each(|w| *w *= 1e3);
+    let (after, _) = net.forward(&x, 2, 5, None).unwrap();
+    assert!(after.iter().all(|r| r.is_finite()), "{after:?}");
+    assert_ne!(before, after);
 }
 
 /// The numbers of tests/fixtures/transformer_forward.json, written by
@@ -197,11 +213,18 @@ fn a_config_with_zero_widths_or_indivisible_heads_is_refused_by_field() {
         "reward.dropout",
     );
     refused(PtConfig { lr: 0.0, ..base() }, "reward.lr");
-    refused(
-        PtConfig {
-            weight_decay: f64::NAN,
-            ..base()
-        },
-        "reward.weight_decay",
-    );
+    // a rate must pass both tests: positive (or non-negative) and finite
+    for weight_decay in [f64::NAN, -1e-4, f64::INFINITY] {
+        refused(
+            PtConfig {
+                weight_decay,
+                ..base()
+            },
+            "reward.weight_decay",
+        );
+    }
+    for lr in [-1e-4, f64::INFINITY] {
+        refused(PtConfig { lr, ..base() }, "reward.lr");
+    }
+    refused(PtConfig { heads: 0, ..base() }, "reward.heads");
 }
