@@ -30,6 +30,21 @@ fn the_hopper_network_has_the_papers_230_209_parameters() {
     );
 }
 
+#[test]
+fn without_head_layers_the_reward_is_linear_in_the_embedding_and_the_lstm_state() {
+    let cfg = NmrConfig {
+        head: vec![],
+        ..small()
+    };
+    let model = NmrReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(1)).unwrap();
+    // embedding 3→5→4: 20 + 24; LSTM on 4 inputs, width 3: 4·12 + 3·12 + 12; [x_t, h_t] → 1: 7 + 1
+    assert_eq!(model.num_params(), 44 + 96 + 8);
+    let shapes = model.net().shapes();
+    assert_eq!(shapes[shapes.len() - 2..], [vec![7, 1], vec![1]]);
+    let (r, _) = model.net().forward(&[0.5; 2 * 4 * 3], 2, 4, None).unwrap();
+    assert!(r.len() == 8 && r.iter().all(|v| v.is_finite()));
+}
+
 /// `Σ_k c_k·r_k` over every step of every segment, and its gradient by the backward pass.
 fn weighted_sum_and_grads(
     net: &LstmNet,
