@@ -61,12 +61,12 @@ fn weighted_sum_and_grads(
     (value, net.backward(&trace, c).unwrap())
 }
 
-fn central_differences_agree(dropout: Option<(f32, u64)>) {
+fn central_differences_agree(embed: Vec<usize>, head: Vec<usize>, dropout: Option<(f32, u64)>) {
     let dims = Dims {
         input: 3,
-        embed: vec![5, 4],
+        embed,
         hidden: 3,
-        head: vec![4],
+        head,
     };
     let mut net = LstmNet::new(dims, &mut Rng::seed_from_u64(1));
     // non-zero biases (a row whose inputs are all dropped then sits off the kink at 0), so
@@ -93,12 +93,19 @@ fn central_differences_agree(dropout: Option<(f32, u64)>) {
 
 #[test]
 fn the_backward_pass_is_the_central_difference_of_every_parameter() {
-    central_differences_agree(None);
+    central_differences_agree(vec![5, 4], vec![4], None);
+}
+
+#[test]
+fn so_it_is_for_one_embedding_layer_and_two_head_layers() {
+    // the head's tensors start after 2 per embedding layer and the LSTM's 3: a depth other
+    // than 2 tells 2·layers from 2 + layers
+    central_differences_agree(vec![4], vec![3, 2], None);
 }
 
 #[test]
 fn with_dropout_the_backward_pass_follows_the_masks_of_its_forward_pass() {
-    central_differences_agree(Some((0.3, 9)));
+    central_differences_agree(vec![5, 4], vec![4], Some((0.3, 9)));
 }
 
 #[test]
