@@ -106,7 +106,13 @@ fn the_softmax_is_shifted_by_its_rows_maximum_so_huge_scores_stay_finite() {
     // whose exp overflows f32 unless the row's maximum is taken off first
     net.params[9].iter_mut().for_each(|w| *w *= 1e3);
     let (after, _) = net.forward(&x, 2, 5, None).unwrap();
+    // finite and still a function of the steps: a NaN from an overflowed softmax would reach
+    // the head, whose ReLU (f32::max) turns it into 0, leaving every reward the output bias
     assert!(after.iter().all(|r| r.is_finite()), "{after:?}");
+    assert!(
+        after.iter().any(|r| (r - after[0]).abs() > 1e-4),
+        "{after:?}"
+    );
     assert_ne!(before, after);
 }
 
