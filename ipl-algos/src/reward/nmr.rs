@@ -133,4 +133,4 @@ impl SequenceSpec for NmrConfig {
 pub type NmrReward = SequenceReward<NmrConfig>;
 
 #[cfg(test)]
-mod tests;
+pub(super) mod tests;

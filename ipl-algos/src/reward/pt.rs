@@ -171,4 +171,4 @@ impl SequenceSpec for PtConfig {
 pub type PtReward = SequenceReward<PtConfig>;
 
 #[cfg(test)]
-mod tests;
+pub(super) mod tests;

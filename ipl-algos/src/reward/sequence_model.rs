@@ -281,12 +281,9 @@ mod tests {
 
     fn trained(seed: u64) -> NmrReward {
         let cfg = NmrConfig {
-            embed: vec![5, 4],
-            hidden: 3,
-            head: vec![4],
             dropout: 0.1,
-            lr: 1e-2,
             reward_steps: 3,
+            ..crate::reward::nmr::tests::small()
         };
         let mut model = NmrReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(seed)).unwrap();
         let data = pairs(5, &[1.0, 0.0, 0.5], 0.0);

@@ -9,7 +9,8 @@ use crate::reward::{RewardSource, SequenceNet};
 use ndarray::Array1;
 use rand::SeedableRng;
 
-fn small() -> NmrConfig {
+/// A small NMR (also the config tests' model).
+pub(in crate::reward) fn small() -> NmrConfig {
     NmrConfig {
         embed: vec![5, 4],
         hidden: 3,

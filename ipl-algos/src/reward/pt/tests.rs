@@ -9,7 +9,8 @@ use crate::reward::{RewardSource, SequenceNet};
 use ipl_core::IplError;
 use rand::SeedableRng;
 
-fn tiny() -> PtConfig {
+/// A tiny transformer (also the config tests' model).
+pub(in crate::reward) fn tiny() -> PtConfig {
     PtConfig {
         width: 4,
         layers: 2,

@@ -7,29 +7,18 @@ use super::*;
 use crate::reward::sequence::test_pairs as pairs;
 use crate::reward::{NmrConfig, PtConfig, RewardSpec};
 
+/// The models' small test configs, trained for 2 updates.
 fn nmr() -> NmrConfig {
     NmrConfig {
-        embed: vec![5, 4],
-        hidden: 3,
-        head: vec![4],
-        dropout: 0.0,
-        lr: 1e-2,
         reward_steps: 2,
+        ..crate::reward::nmr::tests::small()
     }
 }
 
 fn pt() -> PtConfig {
     PtConfig {
-        width: 4,
-        layers: 1,
-        heads: 2,
-        inner: 6,
-        head_hidden: 3,
-        max_steps: 8,
-        dropout: 0.0,
-        lr: 1e-2,
-        weight_decay: 1e-4,
         reward_steps: 2,
+        ..crate::reward::pt::tests::tiny()
     }
 }
 
