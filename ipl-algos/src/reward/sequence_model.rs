@@ -37,6 +37,10 @@ pub trait SequenceNet: fmt::Debug + Clone + Send + Sync + 'static {
     fn params_mut(&mut self) -> &mut Vec<Vec<f32>>;
     /// Each tensor's shape (the checkpoint's).
     fn shapes(&self) -> Vec<Vec<usize>>;
+    /// Number of scalar parameters.
+    fn num_params(&self) -> usize {
+        self.params().iter().map(Vec::len).sum()
+    }
 }
 
 /// A sequence reward model's config: its network and how it is trained.
@@ -149,7 +153,7 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
     }
 
     fn num_params(&self) -> usize {
-        self.net.params().iter().map(Vec::len).sum()
+        self.net.num_params()
     }
 
     fn update(&mut self, batch: &Batch, step: u64) -> Result<Metrics> {

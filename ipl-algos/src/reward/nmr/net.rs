@@ -127,11 +127,6 @@ impl LstmNet {
         Self { dims, params }
     }
 
-    /// Number of scalar parameters.
-    pub fn num_params(&self) -> usize {
-        self.params.iter().map(Vec::len).sum()
-    }
-
     /// Dense layer `k` (its `W` and `b` are tensors `k`, `k + 1`) on `input`, then ReLU and
     /// dropout when `relu`; records its input and activation in `trace`.
     #[allow(clippy::too_many_arguments)]

@@ -247,11 +247,6 @@ impl PtNet {
         Self { dims, params }
     }
 
-    /// Number of scalar parameters.
-    pub fn num_params(&self) -> usize {
-        self.params.iter().map(Vec::len).sum()
-    }
-
     /// One pre-LN block on the tokens `h` (`[B·2T, D]`, in place), its tensors from `k`.
     fn block_forward(
         &self,
