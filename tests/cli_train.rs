@@ -438,6 +438,47 @@ fn a_failed_atomic_write_keeps_the_old_file_and_leaves_no_temporary() {
 }
 
 #[test]
+fn a_checkpoint_between_evaluations_stops_and_resumes_a_run_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
+    let (full, cut) = (tmp.path().join("full"), tmp.path().join("cut"));
+    run::train(&cfg, &opts(&full)).unwrap();
+    let every_7 = |o: TrainOptions| TrainOptions {
+        checkpoint_every: Some(7),
+        ..o
+    };
+    let stopped = every_7(TrainOptions {
+        stop_after: Some(25),
+        ..opts(&cut)
+    });
+    // the first checkpoint past 25 updates: the one at 28 (evaluations come after 21 and 41),
+    // in the middle of a metrics row of 10 updates
+    let s = run::train(&cfg, &stopped).unwrap();
+    assert_eq!((s.finished, s.updates), (false, 28));
+    let meta = run::checkpoint_meta(&cut.join("last.safetensors")).unwrap();
+    assert_eq!(meta["updates"], "28");
+    let resume = every_7(TrainOptions {
+        resume: true,
+        ..opts(&cut)
+    });
+    assert!(run::train(&cfg, &resume).unwrap().finished);
+    for ckpt in ["last.safetensors", "best.safetensors"] {
+        assert_eq!(
+            tensors(&full.join(ckpt)),
+            tensors(&cut.join(ckpt)),
+            "{ckpt}"
+        );
+    }
+    for f in ["eval.csv", "metrics.csv"] {
+        assert_eq!(
+            std::fs::read_to_string(full.join(f)).unwrap(),
+            std::fs::read_to_string(cut.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}
+
+#[test]
 fn a_run_recorded_before_new_defaulted_fields_resumes_and_a_changed_one_does_not() {
     let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
     let tmp = tempfile::tempdir().unwrap();

@@ -45,18 +45,31 @@ fn read(dir: &Path, file: &str) -> String {
 }
 
 fn stopped_and_resumed_equals_uninterrupted(cfg: &config::RunConfig) {
+    // stopped at the first episode end after the evaluation at 170: step 200 (50-step episodes)
+    stopped_at_and_resumed_equals_uninterrupted(cfg, 160, None, "200");
+}
+
+/// `cfg` stopped at the first checkpoint after `stop_after` steps (at step `stopped_at`, with
+/// checkpoints every `checkpoint_every` steps as well as at evaluations), then resumed, gives
+/// what the run uninterrupted gives.
+fn stopped_at_and_resumed_equals_uninterrupted(
+    cfg: &config::RunConfig,
+    stop_after: u64,
+    checkpoint_every: Option<u64>,
+    stopped_at: &str,
+) {
     let tmp = tempfile::tempdir().unwrap();
     let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
     let done = run::train(cfg, &opts(whole.clone())).unwrap();
     assert!(done.finished, "{}", cfg.label());
     let stopped = TrainOptions {
-        stop_after: Some(160),
+        stop_after: Some(stop_after),
+        checkpoint_every,
         ..opts(split.clone())
     };
     assert!(!run::train(cfg, &stopped).unwrap().finished);
-    // stopped at the first episode end after the evaluation at 170: step 200 (50-step episodes)
     let ckpt = run::checkpoint_meta(&split.join(run::LAST_CKPT)).unwrap();
-    assert_eq!(ckpt["steps"], "200", "{}", cfg.label());
+    assert_eq!(ckpt["steps"], stopped_at, "{}", cfg.label());
     let resumed = TrainOptions {
         resume: true,
         ..opts(split.clone())
@@ -94,6 +107,13 @@ fn online_ipl_sac_trains_checkpoints_and_resumes_bit_identically() {
     let cfg = tiny("configs/builtin/online/ipl_sac.toml", "ipl");
     assert_eq!(cfg.label(), "IPL-SAC");
     stopped_and_resumed_equals_uninterrupted(&cfg);
+}
+
+#[test]
+fn a_checkpoint_between_evaluations_waits_for_an_episode_end_and_resumes_bit_identically() {
+    let cfg = tiny("configs/builtin/online/ipl_sac.toml", "ipl");
+    // due at step 120, written at the episode end at 150, before the evaluation at 170
+    stopped_at_and_resumed_equals_uninterrupted(&cfg, 100, Some(120), "150");
 }
 
 #[test]

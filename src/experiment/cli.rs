@@ -32,6 +32,10 @@ pub struct TrainArgs {
     /// Stop at the first checkpoint after this many updates (simulates preemption).
     #[arg(long, hide = true)]
     pub stop_after: Option<u64>,
+    /// Also checkpoint every N updates between evaluations (environment steps for an online
+    /// run), for machines that may stop a run; the results do not depend on N.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: Option<u64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -61,6 +65,7 @@ impl TrainArgs {
             out,
             resume: self.resume,
             stop_after: self.stop_after,
+            checkpoint_every: self.checkpoint_every,
             progress: !self.quiet,
         };
         if !self.seeds.is_empty() {

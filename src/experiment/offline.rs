@@ -161,8 +161,8 @@ struct OfflineRun<'a> {
 
 impl OfflineRun<'_> {
     /// Updates from `start` to `train.steps`: a metrics row every `log_every` updates, an
-    /// evaluation and checkpoint every `eval_every` (and at the end), a stop at the first
-    /// checkpoint after `opts.stop_after` updates.
+    /// evaluation and checkpoint every `eval_every` (and at the end), a checkpoint alone every
+    /// `opts.checkpoint_every`, a stop at the first checkpoint after `opts.stop_after` updates.
     fn train(&mut self, cfg: &RunConfig, opts: &TrainOptions, start: u64) -> Result<RunSummary> {
         let t = &cfg.train;
         let bar = progress_bar(opts.progress, t.steps, start);
@@ -173,8 +173,12 @@ impl OfflineRun<'_> {
             if updates % t.log_every == 0 || updates == t.steps {
                 self.window.log(self.dir, &mut self.tb, i)?;
             }
-            if i % t.eval_every == 0 || updates == t.steps {
-                self.evaluate_and_checkpoint(i, &bar)?;
+            let evaluate = i % t.eval_every == 0 || updates == t.steps;
+            if evaluate {
+                self.evaluate(i, &bar)?;
+            }
+            if evaluate || opts.checkpoint_every.is_some_and(|k| updates % k == 0) {
+                self.write_last(updates)?;
                 if opts.stop_after.is_some_and(|k| updates >= k) && updates < t.steps {
                     bar.abandon();
                     return Ok(self.summary(updates, false));
@@ -225,9 +229,8 @@ impl OfflineRun<'_> {
         }
     }
 
-    /// After update `i`: an evaluation (keeping `best.safetensors`) when the run has a task,
-    /// then `last.safetensors` with the run's metadata and log row counts.
-    fn evaluate_and_checkpoint(&mut self, i: u64, bar: &indicatif::ProgressBar) -> Result<()> {
+    /// After update `i`: an evaluation (keeping `best.safetensors`) when the run has a task.
+    fn evaluate(&mut self, i: u64, bar: &indicatif::ProgressBar) -> Result<()> {
         let updates = i + 1;
         if let Some(evaluator) = self.evaluator.as_mut() {
             let e = evaluator.run(self.agent.as_mut(), i)?;
@@ -240,6 +243,11 @@ impl OfflineRun<'_> {
             }
             self.last_eval = Some(e);
         }
+        Ok(())
+    }
+
+    /// `last.safetensors` after `updates` updates, with the run's metadata and log row counts.
+    fn write_last(&mut self, updates: u64) -> Result<()> {
         self.tb.flush()?;
         let mut m = self.meta(updates);
         m.extend(rows_meta(self.dir)?);

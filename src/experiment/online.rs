@@ -20,7 +20,7 @@ use ipl_core::nn::CheckpointReader;
 use ipl_core::{AgentInit, Env, OfflineRL};
 
 /// Runs (or resumes) the online run `cfg` into `opts.out` with the agent `make` builds;
-/// `opts.stop_after` counts environment steps here.
+/// `opts.stop_after` and `opts.checkpoint_every` count environment steps here.
 pub(super) fn train_online(
     cfg: &RunConfig,
     opts: &TrainOptions,
@@ -126,6 +126,12 @@ pub(super) fn train_online(
         }
         if step.is_multiple_of(t.eval_every) || step == t.steps {
             last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
+            due = step < t.steps;
+        }
+        if opts
+            .checkpoint_every
+            .is_some_and(|k| step.is_multiple_of(k))
+        {
             due = step < t.steps;
         }
     }

@@ -22,7 +22,8 @@ pub const GIT_FILE: &str = "git_rev.txt";
 pub const METRICS_FILE: &str = "metrics.csv";
 /// One row per evaluation.
 pub const EVAL_FILE: &str = "eval.csv";
-/// The latest checkpoint (agent, sampler, step), written at every evaluation.
+/// The latest checkpoint (agent, sampler, step), written at every evaluation (and every
+/// [`TrainOptions::checkpoint_every`] updates).
 pub const LAST_CKPT: &str = "last.safetensors";
 /// The checkpoint with the best evaluation score (the paper's metric, [`EvalRow::score_mean`]).
 pub const BEST_CKPT: &str = "best.safetensors";
@@ -39,6 +40,9 @@ pub struct TrainOptions {
     pub resume: bool,
     /// Stop at the first checkpoint written after this many updates (simulates preemption).
     pub stop_after: Option<u64>,
+    /// Also write `last.safetensors` every this many updates (environment steps online)
+    /// between evaluations, so that a preempted run loses less; the results do not depend on it.
+    pub checkpoint_every: Option<u64>,
     /// Draw a progress bar.
     pub progress: bool,
 }

@@ -256,8 +256,8 @@ pub fn run_index(manifest: &Manifest, index: usize, progress: bool) -> Result<bo
         &TrainOptions {
             out: r.out.clone(),
             resume: true,
-            stop_after: None,
             progress,
+            ..TrainOptions::default()
         },
     )?;
     Ok(true)
