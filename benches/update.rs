@@ -74,6 +74,7 @@ fn sampling(c: &mut Criterion) {
         replay_batch: 256,
         subsample: Some(64),
         discount: 0.99,
+        replay_window: None,
     };
     let mut sampler = Sampler::new(Some(prefs), Some(replay), cfg, 1).expect("sampler");
     c.bench_function("sample/hopper", |b| {

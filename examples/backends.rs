@@ -72,6 +72,7 @@ fn main() -> Result<()> {
         replay_batch: 256,
         subsample: Some(16),
         discount: recipe.gamma,
+        replay_window: None,
     };
     println!("{steps} updates per method, seed 0, 50 evaluation episodes\n");
     println!("| method | parameters | return (mean ± std) | success | train wall time |");

@@ -81,6 +81,7 @@ fn parse_args() -> Result<Args> {
                 pref_batch: 32,
                 subsample: None,
                 discount: 0.9,
+                replay_window: None,
             },
             eval_every: Some(2_000),
             eval_episodes: 50,

@@ -68,6 +68,7 @@ fn run(
         replay_batch: 256,
         subsample: Some(16),
         discount: 0.99,
+        replay_window: None,
     };
     let mut s = sampler(data, cfg, true, args.seed)?;
     let bar = ProgressBar::new(args.steps).with_style(

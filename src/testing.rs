@@ -27,7 +27,7 @@ pub mod fuzz;
 
 use crate::algos::{LearnerConfig, MethodConfig};
 use crate::core::nn::{CheckpointReader, CheckpointWriter};
-use crate::core::{AgentInit, Batch, IplError, OfflineRL, PreferenceBatch, Transitions};
+use crate::core::{AgentInit, Batch, IplError, OfflineRL, PreferenceBatch, Transitions, Windows};
 use ndarray::{Array1, Array2, Array3};
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeMap;
@@ -56,8 +56,27 @@ pub fn conformance_without_descent(method: &MethodConfig) {
     steps_follow_the_gradient_of_their_reported_losses(method);
 }
 
+/// Windows of `w` steps ending at each transition `(obs, action)`: the even ones inside their
+/// trajectory (earlier steps drawn from a sine), the odd ones at its start (zero padding).
+fn windows_ending_at(obs: &Array2<f32>, action: &Array2<f32>, w: usize) -> Windows {
+    let n = obs.nrows();
+    let valid: Vec<usize> = (0..n).map(|i| if i % 2 == 0 { w } else { 1 }).collect();
+    let fill = |last: &Array2<f32>| {
+        Array3::from_shape_fn((n, w, last.ncols()), |(i, t, k)| match t + valid[i] {
+            _ if t == w - 1 => last[[i, k]],
+            v if v >= w => ((i * 7 + t * 3 + k) as f32 * 0.53).sin(),
+            _ => 0.0,
+        })
+    };
+    Windows {
+        obs: fill(obs),
+        action: fill(action),
+        valid,
+    }
+}
+
 /// A random batch: `pairs` segment pairs of `seg` steps with labels 0, ½, 1 in turn, and
-/// `replay` transitions with a reward.
+/// `replay` transitions with a reward and windows of 3 steps.
 pub fn random_batch(rng: &mut impl Rng, pairs: usize, seg: usize, replay: usize) -> Batch {
     random_batch_shaped(rng, OBS, ACT, pairs, seg, replay)
 }
@@ -77,6 +96,7 @@ pub fn random_batch_shaped(
     let mut r2 = |d: usize| Array2::from_shape_fn((replay, d), |_| rng.gen_range(-1.0..1.0));
     let (obs, action, next_obs) = (r2(obs), r2(act), r2(obs));
     let reward = Some(Array1::from_shape_fn(replay, |i| (i as f32 * 0.37).sin()));
+    let window = Some(windows_ending_at(&obs, &action, 3));
     Batch {
         replay: (replay > 0).then_some(Transitions {
             obs,
@@ -84,6 +104,7 @@ pub fn random_batch_shaped(
             next_obs,
             discount: Array1::from_elem(replay, 0.99),
             reward,
+            window,
         }),
         preference: Some(PreferenceBatch {
             obs_1: o1,

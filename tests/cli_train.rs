@@ -438,6 +438,55 @@ fn a_failed_atomic_write_keeps_the_old_file_and_leaves_no_temporary() {
 }
 
 #[test]
+fn nmr_reading_replay_windows_trains_and_resumes_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut sets = tiny(&[
+        "method.learner.td.network.hidden=[16]",
+        "method.learner.reward={ name = \"nmr\", embed = [8], hidden = 4, head = [4], reward_steps = 30 }",
+        "sampler.replay_window=6",
+    ]);
+    sets.remove(0);
+    let cfg = config::load(Path::new("configs/builtin/mr_iql.toml"), &sets).unwrap();
+    assert_eq!(cfg.method.label(), "NMR-IQL");
+    let (full, cut) = (tmp.path().join("full"), tmp.path().join("cut"));
+    run::train(&cfg, &opts(&full)).unwrap();
+    // stopped after 41 updates, with the network trained (30 steps) and its window rewards
+    // cached; the resumed run starts with an empty cache and computes the same bits
+    let stopped = TrainOptions {
+        stop_after: Some(35),
+        ..opts(&cut)
+    };
+    assert_eq!(run::train(&cfg, &stopped).unwrap().updates, 41);
+    let resume = TrainOptions {
+        resume: true,
+        ..opts(&cut)
+    };
+    assert!(run::train(&cfg, &resume).unwrap().finished);
+    assert_eq!(
+        tensors(&full.join("last.safetensors")),
+        tensors(&cut.join("last.safetensors"))
+    );
+    let metrics = std::fs::read_to_string(full.join("metrics.csv")).unwrap();
+    assert_eq!(
+        metrics,
+        std::fs::read_to_string(cut.join("metrics.csv")).unwrap()
+    );
+    // the windows reach the TD step: without them the run is another
+    let plain: Vec<String> = sets
+        .iter()
+        .filter(|s| !s.starts_with("sampler.replay_window"))
+        .cloned()
+        .collect();
+    let cfg = config::load(Path::new("configs/builtin/mr_iql.toml"), &plain).unwrap();
+    let other = tmp.path().join("plain");
+    run::train(&cfg, &opts(&other)).unwrap();
+    assert_ne!(
+        tensors(&full.join("last.safetensors")),
+        tensors(&other.join("last.safetensors"))
+    );
+}
+
+#[test]
 fn a_checkpoint_between_evaluations_stops_and_resumes_a_run_bit_for_bit() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = config::load(Path::new(PRESET), &tiny(&[])).unwrap();
@@ -457,6 +506,12 @@ fn a_checkpoint_between_evaluations_stops_and_resumes_a_run_bit_for_bit() {
     assert_eq!((s.finished, s.updates), (false, 28));
     let meta = run::checkpoint_meta(&cut.join("last.safetensors")).unwrap();
     assert_eq!(meta["updates"], "28");
+    let never = TrainOptions {
+        checkpoint_every: Some(0),
+        ..opts(&tmp.path().join("never"))
+    };
+    let err = format!("{:#}", run::train(&cfg, &never).unwrap_err());
+    assert!(err.contains("checkpoint_every must be at least 1"), "{err}");
     let resume = every_7(TrainOptions {
         resume: true,
         ..opts(&cut)

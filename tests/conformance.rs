@@ -133,6 +133,7 @@ fn every_method_beats_random_on_the_built_in_task() {
         replay_batch: 128,
         subsample: Some(16),
         discount: recipe.gamma,
+        replay_window: None,
     };
     let mut env = PointReach::new(recipe.env.clone()).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);

@@ -73,6 +73,7 @@ fn batch(b: &Value) -> Batch {
             next_obs: array2(&b["replay_next_obs"]),
             discount: Array1::from(flat(&b["replay_discount"])),
             reward: None,
+            window: None,
         }),
         rankings: None,
     }

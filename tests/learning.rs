@@ -35,6 +35,7 @@ fn ipl_learns_point_reach_from_preferences() {
         replay_batch: 256,
         subsample: Some(16),
         discount: recipe.gamma,
+        replay_window: None,
     };
     let network = NetworkConfig {
         hidden: vec![64, 64],

@@ -129,10 +129,33 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         );
         checked += 1;
     }
-    // 12 D4RL (+ 4 B-REX, 5 labels-only with NMR and PT, 2 IPL-XQL, 3 labels-only ablations,
-    // 1 logit L2) + 12 robomimic (+ 4 B-REX, 5 labels-only with NMR and PT, 2 IPL-XQL, 3 lift
-    // labels-only ablations, 1 logit L2) + 40 MetaWorld + 20 parameter-efficiency presets.
-    assert_eq!(checked, 114);
+    // 12 D4RL (+ 4 B-REX, 8 NMR and PT, 5 labels-only with NMR and PT, 2 IPL-XQL, 3
+    // labels-only ablations, 1 logit L2) + 12 robomimic (+ 4 B-REX, 8 NMR and PT, 5 labels-only
+    // with NMR and PT, 2 IPL-XQL, 3 lift labels-only ablations, 1 logit L2) + 40 MetaWorld + 20
+    // parameter-efficiency presets.
+    assert_eq!(checked, 130);
+}
+
+#[test]
+fn sequence_reward_presets_read_d_o_through_windows_of_the_query_length() {
+    let mut checked = 0;
+    for (path, cfg) in presets() {
+        let label = cfg.label();
+        if !(label.starts_with("NMR") || label.starts_with("PT")) {
+            continue;
+        }
+        let s = &cfg.sampler;
+        // whole segments (the window of the query length), and D_o read through it
+        match s.replay_batch {
+            0 => assert_eq!(s.replay_window, None, "{}", path.display()),
+            _ => {
+                assert_eq!(s.replay_window, s.subsample, "{}", path.display());
+                assert!(s.subsample.is_some_and(|w| w == 50 || w == 100));
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 16);
 }
 
 /// A field of the backend's table, as written in the config (`name`, `beta`, …).

@@ -88,6 +88,7 @@ fn two_way_ranking_update_equals_the_pairwise_update_with_hard_labels() {
         next_obs: rand2(obs),
         discount: Array1::from_elem(replay, 0.99),
         reward: None,
+        window: None,
     };
     let pair_batch = Batch {
         replay: Some(transitions.clone()),

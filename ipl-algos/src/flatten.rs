@@ -17,12 +17,25 @@ pub struct Flat {
     pub discount: Vec<f32>,
     /// Rewards of the replay transitions `[R]`, when they carry them.
     pub replay_reward: Option<Vec<f32>>,
+    /// The replay transitions' windows, when they carry them ([`ipl_core::Windows`]).
+    pub replay_window: Option<WindowRows>,
     /// Column layout.
     pub layout: Layout,
     /// Observation width.
     pub obs_dim: usize,
     /// Action width.
     pub act_dim: usize,
+}
+
+/// The windows of the replay transitions as `[s, a]` rows.
+#[derive(Debug, Clone, Default)]
+pub struct WindowRows {
+    /// `[R·W, obs_dim + act_dim]`, window-major; each window's last row is its transition.
+    pub sa: Vec<f32>,
+    /// Steps per window `W`.
+    pub steps: usize,
+    /// The trajectory's steps in each window (its last ones; the rest zero padding), `[R]`.
+    pub valid: Vec<usize>,
 }
 
 impl Flat {
@@ -111,6 +124,16 @@ fn append_replay(f: &mut Flat, replay: Option<&Transitions>) {
         f.next_obs.extend(r.next_obs.iter().copied());
         f.discount.extend(r.discount.iter().copied());
         f.replay_reward = r.reward.as_ref().map(|v| v.to_vec());
+        f.replay_window = r.window.as_ref().map(|w| {
+            // `iter` walks the arrays in logical (window, step, column) order
+            let obs: Vec<f32> = w.obs.iter().copied().collect();
+            let action: Vec<f32> = w.action.iter().copied().collect();
+            WindowRows {
+                sa: concat_rows(&obs, r.obs_dim(), &action, r.act_dim()),
+                steps: w.len(),
+                valid: w.valid.clone(),
+            }
+        });
         f.layout.replay = r.len();
     }
 }
@@ -176,6 +199,7 @@ mod tests {
             next_obs: Array2::from_elem((1, 1), 8.0),
             discount: Array1::from(vec![0.0]),
             reward: Some(Array1::from(vec![1.5])),
+            window: None,
         };
         let f = flatten(Some(&p), Some(&r));
         assert_eq!(

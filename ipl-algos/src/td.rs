@@ -335,6 +335,7 @@ mod tests {
                 next_obs: next_obs.clone(),
                 discount: discount.clone(),
                 reward: Some(reward.clone()),
+                window: None,
             }),
             ..Batch::default()
         };

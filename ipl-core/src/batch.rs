@@ -19,6 +19,84 @@ pub struct Transitions {
     pub discount: Array1<f32>,
     /// Rewards `[N]`, when the data has them (oracle baselines); IPL never reads them.
     pub reward: Option<Array1<f32>>,
+    /// Each transition's history in its trajectory, when the sampler is asked for it
+    /// (`sampler.replay_window`): what a sequence reward model reads the transition through.
+    pub window: Option<Windows>,
+}
+
+/// The `[s, a]` steps of a window of `W` ending at each transition (step `W − 1` is the
+/// transition's own `(s, a)`), left-padded with zero rows where its trajectory began less than
+/// `W − 1` steps before it (the Preference Transformer code's relabelling windows).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Windows {
+    /// Observations `[N, W, obs_dim]`.
+    pub obs: Array3<f32>,
+    /// Actions `[N, W, act_dim]`.
+    pub action: Array3<f32>,
+    /// The trajectory's steps in each window (its last `valid[i]`, the rest padding), `[N]`,
+    /// each in `1..=W`.
+    pub valid: Vec<usize>,
+}
+
+impl Windows {
+    /// Window length `W`.
+    pub fn len(&self) -> usize {
+        self.obs.shape()[1]
+    }
+
+    /// True when the windows hold no step.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Checks `[n, W, obs_dim]` / `[n, W, act_dim]` with `W ≥ 1`, `valid` `[n]` in `1..=W`,
+    /// zero padding, and finite values.
+    fn validate(&self, n: usize, obs_dim: usize, act_dim: usize) -> Result<()> {
+        let w = self.len();
+        for (what, got, want) in [
+            ("obs", self.obs.shape(), [n, w, obs_dim]),
+            ("action", self.action.shape(), [n, w, act_dim]),
+        ] {
+            if got != want || w == 0 {
+                return Err(IplError::shape(
+                    format!("transitions window {what}"),
+                    format!("{want:?} with W ≥ 1"),
+                    got,
+                ));
+            }
+        }
+        if self.valid.len() != n {
+            return Err(IplError::shape(
+                "transitions window valid",
+                format!("[{n}]"),
+                self.valid.len(),
+            ));
+        }
+        if let Some(index) = self.valid.iter().position(|v| !(1..=w).contains(v)) {
+            return Err(IplError::InvalidValue {
+                what: "transitions window valid".into(),
+                index,
+                reason: format!(
+                    "expected a step count in 1..={w}, got {}",
+                    self.valid[index]
+                ),
+            });
+        }
+        for (i, &v) in self.valid.iter().enumerate() {
+            let pad = ndarray::s![i, ..w - v, ..];
+            let zero = |a: &Array3<f32>| a.slice(pad).iter().all(|&x| x == 0.0);
+            if !zero(&self.obs) || !zero(&self.action) {
+                return Err(IplError::InvalidValue {
+                    what: "transitions window padding".into(),
+                    index: i,
+                    reason: format!("expected zeros before the last {v} of {w} steps"),
+                });
+            }
+        }
+        check_finite("transitions window obs", &self.obs)?;
+        check_finite("transitions window action", &self.action)?;
+        Ok(())
+    }
 }
 
 /// A batch of segment pairs with soft labels `y = P(segment 2 preferred)`.
@@ -117,6 +195,9 @@ impl Transitions {
         if let Some(r) = &self.reward {
             rows("reward", r.len(), n)?;
             check_finite("transitions reward", r)?;
+        }
+        if let Some(w) = &self.window {
+            w.validate(n, self.obs_dim(), self.act_dim())?;
         }
         Ok(())
     }
@@ -292,5 +373,62 @@ impl RankingBatch {
             check_finite(&format!("ranking batch {what}"), a)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::s;
+
+    /// `n` transitions (obs width 2, action width 1) with windows of `w` steps, `valid[i]` of
+    /// them the trajectory's (numbered from 1) and the rest zero.
+    fn with_windows(n: usize, w: usize, valid: Vec<usize>) -> Transitions {
+        let mut obs = Array3::from_shape_fn((n, w, 2), |(i, t, k)| (10 * i + t + k + 1) as f32);
+        let mut action = Array3::from_shape_fn((n, w, 1), |(i, t, _)| -((10 * i + t + 1) as f32));
+        for (i, &v) in valid.iter().enumerate() {
+            obs.slice_mut(s![i, ..w - v, ..]).fill(0.0);
+            action.slice_mut(s![i, ..w - v, ..]).fill(0.0);
+        }
+        Transitions {
+            obs: Array2::zeros((n, 2)),
+            action: Array2::zeros((n, 1)),
+            next_obs: Array2::zeros((n, 2)),
+            discount: Array1::zeros(n),
+            reward: None,
+            window: Some(Windows { obs, action, valid }),
+        }
+    }
+
+    fn what(t: &Transitions) -> String {
+        match t.validate() {
+            Err(IplError::Shape { what, .. }) | Err(IplError::InvalidValue { what, .. }) => what,
+            other => panic!("expected a shape or value error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn windows_are_checked_against_their_transitions() {
+        assert!(with_windows(2, 3, vec![3, 1]).validate().is_ok());
+        let mut t = with_windows(2, 3, vec![3, 1]);
+        t.window.as_mut().unwrap().valid = vec![0, 1];
+        assert_eq!(what(&t), "transitions window valid");
+        t.window.as_mut().unwrap().valid = vec![3, 4];
+        assert_eq!(what(&t), "transitions window valid");
+        t.window.as_mut().unwrap().valid = vec![3];
+        assert_eq!(what(&t), "transitions window valid");
+        // the second window's padding (its first two steps) must be zero
+        let mut t = with_windows(2, 3, vec![3, 1]);
+        t.window.as_mut().unwrap().action[[1, 1, 0]] = 0.5;
+        assert_eq!(what(&t), "transitions window padding");
+        let mut t = with_windows(2, 3, vec![3, 1]);
+        t.window.as_mut().unwrap().action = Array3::zeros((2, 3, 2));
+        assert_eq!(what(&t), "transitions window action");
+        let mut t = with_windows(2, 3, vec![3, 1]);
+        t.window.as_mut().unwrap().obs = Array3::zeros((3, 3, 2));
+        assert_eq!(what(&t), "transitions window obs");
+        let mut t = with_windows(2, 3, vec![3, 1]);
+        t.window.as_mut().unwrap().obs[[0, 2, 1]] = f32::NAN;
+        assert_eq!(what(&t), "transitions window obs");
     }
 }

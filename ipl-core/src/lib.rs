@@ -31,7 +31,7 @@ pub use backend::{
     reduce_ensemble, AdvantageWeighted, Call, Known, Nets, PolicyExtraction, Reduction,
     Reparameterized, StepData, TargetAndCurrent, ValueStep, ValueUpdate,
 };
-pub use batch::{Batch, PreferenceBatch, Transitions};
+pub use batch::{Batch, PreferenceBatch, Transitions, Windows};
 pub use env::{BoxSpace, Env, Step};
 pub use error::{IplError, Result};
 pub use evaluate::{evaluate, evaluate_lockstep, EvalStats};

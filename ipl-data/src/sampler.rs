@@ -26,6 +26,11 @@ pub struct SamplerConfig {
     pub subsample: Option<usize>,
     /// Constant discount γ inside preference segments, in `[0, 1]`.
     pub discount: f32,
+    /// With `W`, every replay transition comes with the window of `W` steps of its trajectory
+    /// that ends at it ([`ipl_core::Windows`]), for sequence reward models (NMR, PT) to read it
+    /// through; `None`: no windows.
+    #[serde(default)]
+    pub replay_window: Option<usize>,
 }
 
 /// The position of a [`Sampler`]'s random streams and epoch, for checkpoints: a sampler rebuilt
@@ -114,6 +119,8 @@ struct ReplayStream {
     data: TransitionDataset,
     indices: Vec<usize>,
     rng: ChaCha8Rng,
+    /// `sampler.replay_window` and each row's steps into its trajectory.
+    window: Option<(usize, Vec<usize>)>,
 }
 
 /// Draws batches from D_p and/or D_o, deterministically from a seed.
@@ -144,7 +151,7 @@ impl Sampler {
     /// the segment transitions only.
     ///
     /// Errors: [`IplError::InvalidConfig`] naming the field (`sampler.pref_batch`,
-    /// `sampler.replay_batch`, `sampler.subsample`, `sampler.discount`, or `sampler` when no
+    /// `sampler.replay_batch`, `sampler.subsample`, `sampler.discount`, `sampler.replay_window`, or `sampler` when no
     /// data source is given); [`IplError::Shape`] when the two sources' observation or action
     /// widths differ.
     pub fn new(
@@ -201,6 +208,21 @@ impl Sampler {
                 ));
             }
         }
+        match (cfg.replay_window, &replay) {
+            (Some(0), _) => {
+                return Err(IplError::config(
+                    "sampler.replay_window",
+                    "must be at least 1 (steps), got 0",
+                ))
+            }
+            (Some(_), None) => {
+                return Err(IplError::config(
+                    "sampler.replay_window",
+                    "needs replay data (D_o) to cut windows from; there is none",
+                ))
+            }
+            _ => {}
+        }
         if let (Some(p), Some(r)) = (&preferences, &replay) {
             let (o, a) = p.dims();
             if (o, a) != (r.obs_dim(), r.act_dim()) {
@@ -225,6 +247,7 @@ impl Sampler {
             }
         });
         let replay = replay.map(|data| ReplayStream {
+            window: cfg.replay_window.map(|w| (w, data.steps_into_trajectory())),
             data,
             indices: Vec::with_capacity(cfg.replay_batch),
             rng: rng_for(seed, REPLAY_STREAM),
@@ -274,7 +297,11 @@ impl Sampler {
             r.indices.clear();
             r.indices
                 .extend((0..replay_batch).map(|_| r.rng.gen_range(0..n)));
-            r.data.gather_unchecked(&r.indices)
+            let mut t = r.data.gather_unchecked(&r.indices);
+            if let Some((w, before)) = &r.window {
+                t.window = Some(r.data.windows_unchecked(&r.indices, before, *w));
+            }
+            t
         });
         Batch {
             replay,

@@ -1,8 +1,8 @@
 //! The unlabelled transition dataset D_o, built from whole episodes.
 
 use ipl_core::batch::check_finite;
-use ipl_core::{IplError, Result, Transitions};
-use ndarray::{s, Array1, Array2};
+use ipl_core::{IplError, Result, Transitions, Windows};
+use ndarray::{s, Array1, Array2, Array3};
 
 /// One recorded episode of `T ≥ 1` steps.
 #[derive(Debug, Clone, PartialEq)]
@@ -126,6 +126,7 @@ impl TransitionDataset {
             next_obs,
             discount,
             reward: Some(reward),
+            window: None,
         };
         t.validate()?;
         if let Some(index) = t.discount.iter().position(|d| !(0.0..=1.0).contains(d)) {
@@ -144,6 +145,7 @@ impl TransitionDataset {
             next_obs,
             discount,
             reward,
+            ..
         } = t;
         Ok(Self {
             obs,
@@ -301,6 +303,48 @@ impl TransitionDataset {
     }
 
     /// [`Self::gather`] for indices the caller knows are in range.
+    /// For each row, the rows of its trajectory before it. As the Preference Transformer
+    /// code's `split_into_trajectories`, a trajectory ends at a terminal row (discount 0) and
+    /// where a row's next observation is not the next row's observation (an L2 distance over
+    /// 1e-6: a time-limit end, or another episode's start).
+    pub fn steps_into_trajectory(&self) -> Vec<usize> {
+        let mut k = vec![0; self.len()];
+        for i in 1..self.len() {
+            let gap = (&self.obs.row(i) - &self.next_obs.row(i - 1))
+                .mapv(|d| d * d)
+                .sum();
+            if self.discount[i - 1] > 0.0 && gap.sqrt() <= 1e-6 {
+                k[i] = k[i - 1] + 1;
+            }
+        }
+        k
+    }
+
+    /// The windows of `w` steps ending at the rows `indices` (left-padded with zeros where a
+    /// trajectory began later), given each row's [`Self::steps_into_trajectory`] `before`.
+    pub(crate) fn windows_unchecked(
+        &self,
+        indices: &[usize],
+        before: &[usize],
+        w: usize,
+    ) -> Windows {
+        let n = indices.len();
+        let mut obs = Array3::zeros((n, w, self.obs_dim()));
+        let mut action = Array3::zeros((n, w, self.act_dim()));
+        let mut valid = Vec::with_capacity(n);
+        for (r, &i) in indices.iter().enumerate() {
+            let v = (before[i] + 1).min(w);
+            let rows = i + 1 - v..=i;
+            obs.slice_mut(s![r, w - v.., ..])
+                .assign(&self.obs.slice(s![rows.clone(), ..]));
+            action
+                .slice_mut(s![r, w - v.., ..])
+                .assign(&self.action.slice(s![rows, ..]));
+            valid.push(v);
+        }
+        Windows { obs, action, valid }
+    }
+
     pub(crate) fn gather_unchecked(&self, indices: &[usize]) -> Transitions {
         let rows = |a: &Array2<f32>| {
             let mut out = Array2::zeros((indices.len(), a.ncols()));
@@ -315,6 +359,7 @@ impl TransitionDataset {
             next_obs: rows(&self.next_obs),
             discount: indices.iter().map(|&i| self.discount[i]).collect(),
             reward: Some(indices.iter().map(|&i| self.reward[i]).collect()),
+            window: None,
         }
     }
 }
@@ -347,6 +392,46 @@ mod tests {
         assert_eq!(d.next_obs().row(4), eps[1].obs.row(2));
         assert_eq!(d.reward(), &array![0.0, 10.0, 20.0, 100.0, 110.0]);
         assert_eq!(d.action()[[3, 0]], -100.0);
+    }
+
+    #[test]
+    fn trajectories_end_at_terminals_and_where_the_next_row_does_not_continue() {
+        // a truncated episode, a terminal one, one that starts where that one ended
+        let eps = [
+            episode(3, 0.0, false),
+            episode(2, 100.0, true),
+            episode(2, 102.0, false),
+        ];
+        let d = TransitionDataset::from_episodes(&eps, 0.99).unwrap();
+        assert_eq!(d.steps_into_trajectory(), [0, 1, 2, 0, 1, 0, 1]);
+        // without the terminal the third episode continues the second
+        let eps = [eps[0].clone(), episode(2, 100.0, false), eps[2].clone()];
+        let d = TransitionDataset::from_episodes(&eps, 0.99).unwrap();
+        assert_eq!(d.steps_into_trajectory(), [0, 1, 2, 0, 1, 2, 3]);
+        // a time-limit end whose next row starts elsewhere by more than 1e-6
+        let mut nudged = eps.clone();
+        nudged[2].obs[[0, 1]] += 1e-5;
+        let d = TransitionDataset::from_episodes(&nudged, 0.99).unwrap();
+        assert_eq!(d.steps_into_trajectory(), [0, 1, 2, 0, 1, 0, 1]);
+    }
+
+    #[test]
+    fn windows_end_at_their_row_and_are_left_padded_at_a_trajectory_start() {
+        let eps = [episode(3, 0.0, true), episode(2, 100.0, true)];
+        let d = TransitionDataset::from_episodes(&eps, 0.99).unwrap();
+        let before = d.steps_into_trajectory();
+        let w = d.windows_unchecked(&[0, 2, 4, 2], &before, 3);
+        assert_eq!(w.valid, [1, 3, 2, 3]);
+        assert_eq!(w.len(), 3);
+        // row 4 (the second step of episode 1): a zero row, then rows 3 and 4
+        assert_eq!(w.obs.slice(s![2, .., 0]), array![0.0, 100.0, 101.0]);
+        assert_eq!(w.action.slice(s![2, .., 0]), array![0.0, -100.0, -101.0]);
+        assert_eq!(w.obs.slice(s![0, .., 1]), array![0.0, 0.0, 0.1]);
+        assert_eq!(w.obs.slice(s![1, .., 0]), array![0.0, 1.0, 2.0]);
+        assert_eq!(w.obs.slice(s![3, .., ..]), w.obs.slice(s![1, .., ..]));
+        // a window of one step is the row itself
+        let one = d.windows_unchecked(&[4], &before, 1);
+        assert_eq!((one.valid[0], one.obs[[0, 0, 0]]), (1, 101.0));
     }
 
     #[test]

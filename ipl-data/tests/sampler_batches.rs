@@ -41,6 +41,7 @@ fn cfg(pref_batch: usize, replay_batch: usize, subsample: Option<usize>) -> Samp
         replay_batch,
         subsample,
         discount: 0.99,
+        replay_window: None,
     }
 }
 
@@ -344,4 +345,61 @@ fn restored_state_continues_the_exact_batch_sequence() {
     assert!(matches!(err, IplError::InvalidConfig { .. }), "{err:?}");
     let mut d = Sampler::new(Some(prefs(10, 6)), None, cfg(3, 5, Some(4)), 7).unwrap();
     assert!(d.restore(&st).is_err());
+}
+
+#[test]
+fn replay_windows_end_at_each_sampled_transition() {
+    let c = SamplerConfig {
+        replay_window: Some(4),
+        ..cfg(2, 16, None)
+    };
+    let mut sampler = Sampler::new(Some(prefs(6, 5)), Some(replay(10)), c, 3).unwrap();
+    for b in draw(&mut sampler, 5) {
+        let r = b.replay.as_ref().unwrap();
+        r.validate().unwrap();
+        let w = r.window.as_ref().unwrap();
+        for i in 0..r.len() {
+            // row r of the one episode: obs [r, r, r]; its window holds rows r − v + 1 ..= r
+            let row = r.obs[[i, 0]] as usize;
+            assert_eq!(w.valid[i], (row + 1).min(4));
+            assert_eq!(w.obs.slice(s![i, 3, ..]), r.obs.row(i));
+            assert_eq!(w.action.slice(s![i, 3, ..]), r.action.row(i));
+            for t in 4 - w.valid[i]..4 {
+                assert_eq!(w.obs[[i, t, 0]] as usize, row + t - 3);
+            }
+        }
+    }
+    // the same seed gives the same windows; without the field, none
+    let c = SamplerConfig {
+        replay_window: Some(4),
+        ..cfg(2, 16, None)
+    };
+    let again = draw(
+        &mut Sampler::new(Some(prefs(6, 5)), Some(replay(10)), c, 3).unwrap(),
+        5,
+    );
+    let plain = draw(
+        &mut Sampler::new(Some(prefs(6, 5)), Some(replay(10)), cfg(2, 16, None), 3).unwrap(),
+        5,
+    );
+    for (a, p) in again.iter().zip(&plain) {
+        let (ra, rp) = (a.replay.as_ref().unwrap(), p.replay.as_ref().unwrap());
+        assert_eq!(ra.obs, rp.obs);
+        assert!(ra.window.is_some() && rp.window.is_none());
+    }
+}
+
+#[test]
+fn a_replay_window_of_zero_steps_or_without_replay_data_is_refused() {
+    for (replay_data, window) in [(Some(replay(10)), 0), (None, 4)] {
+        let c = SamplerConfig {
+            replay_window: Some(window),
+            ..cfg(2, 16, None)
+        };
+        let err = Sampler::new(Some(prefs(6, 5)), replay_data, c, 3).unwrap_err();
+        assert!(
+            matches!(&err, IplError::InvalidConfig { field, .. } if field == "sampler.replay_window"),
+            "{err}"
+        );
+    }
 }

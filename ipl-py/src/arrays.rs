@@ -3,7 +3,7 @@
 //! converted once; anything else is refused naming the key, the dtype and the shape expected.
 
 use crate::errors::{raise, Kind};
-use ipl_core::{PreferenceBatch, Transitions};
+use ipl_core::{PreferenceBatch, Transitions, Windows};
 use ndarray::{Array, Array1, Array2, Array3, Dimension};
 use numpy::prelude::*;
 use numpy::{IntoPyArray, PyArrayDescrMethods, PyReadonlyArray, PyUntypedArray};
@@ -120,8 +120,8 @@ pub fn pair_arrays(
 }
 
 /// The replay part of `dict` (`obs`, `action`, `next_obs`: `[N, dim]`; `discount` `[N]`, or
-/// `done` `[N]` with `discount = gamma · (1 − done)`; optional `reward` `[N]`); `None` when it
-/// has no `obs`.
+/// `done` `[N]` with `discount = gamma · (1 − done)`; optional `reward` `[N]` and windows, as
+/// [`put_transitions`] writes them); `None` when it has no `obs`.
 pub fn transitions(
     dict: &Bound<'_, PyDict>,
     what: &str,
@@ -160,6 +160,7 @@ pub fn transitions(
         next_obs: required(dict, what, "next_obs", "[N, obs_dim]")?,
         discount,
         reward,
+        window: windows(dict, what)?,
     }))
 }
 
@@ -197,5 +198,35 @@ pub fn put_transitions(d: &Bound<'_, PyDict>, t: &Transitions) -> PyResult<()> {
     if let Some(r) = &t.reward {
         d.set_item("reward", r.clone().into_pyarray(py))?;
     }
+    if let Some(w) = &t.window {
+        d.set_item("window_obs", w.obs.clone().into_pyarray(py))?;
+        d.set_item("window_action", w.action.clone().into_pyarray(py))?;
+        let valid: Vec<i64> = w.valid.iter().map(|&v| v as i64).collect();
+        d.set_item("window_valid", valid.into_pyarray(py))?;
+    }
     Ok(())
+}
+
+/// The replay windows of `dict` (`window_obs` `[N, W, obs_dim]`, `window_action`
+/// `[N, W, act_dim]`, `window_valid` `[N]` integers in 1..=W), when it has `window_obs`.
+fn windows(dict: &Bound<'_, PyDict>, what: &str) -> PyResult<Option<Windows>> {
+    if dict.get_item("window_obs")?.is_none() {
+        return Ok(None);
+    }
+    let valid: Array1<f32> = required(dict, what, "window_valid", "[N] (steps in 1..=W)")?;
+    let valid = valid
+        .iter()
+        .map(|&v| match v >= 0.0 && v.fract() == 0.0 {
+            true => Ok(v as usize),
+            false => Err(raise(
+                Kind::Data,
+                format!("{what}['window_valid']: expected step counts in 1..=W, got {v}"),
+            )),
+        })
+        .collect::<PyResult<_>>()?;
+    Ok(Some(Windows {
+        obs: required(dict, what, "window_obs", "[N, W, obs_dim]")?,
+        action: required(dict, what, "window_action", "[N, W, act_dim]")?,
+        valid,
+    }))
 }

@@ -44,7 +44,7 @@ impl Sampler {
     /// A sampler over segment pairs `prefs` (the Preference Transformer layout) and/or replay
     /// transitions `replay` (`obs`, `action`, `next_obs`, `done` or `discount`).
     #[new]
-    #[pyo3(signature = (prefs, replay=None, *, pref_batch=8, replay_batch=256, subsample=None, discount=0.99, seed=0))]
+    #[pyo3(signature = (prefs, replay=None, *, pref_batch=8, replay_batch=256, subsample=None, discount=0.99, seed=0, replay_window=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         prefs: Option<&Bound<'_, PyDict>>,
@@ -54,6 +54,7 @@ impl Sampler {
         subsample: Option<usize>,
         discount: f32,
         seed: u64,
+        replay_window: Option<usize>,
     ) -> PyResult<Self> {
         let prefs = prefs.map(preference_dataset).transpose()?;
         let replay = replay
@@ -64,6 +65,7 @@ impl Sampler {
             replay_batch,
             subsample,
             discount,
+            replay_window,
         };
         let s = ipl_data::Sampler::new(prefs, replay, cfg, seed).or_raise()?;
         Ok(Self {

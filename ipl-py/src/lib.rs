@@ -18,7 +18,8 @@ use std::path::PathBuf;
 /// `ipl train` as a call: runs (or resumes) a config into the run directory `out` (logs,
 /// evaluations, checkpoints), and returns the run's summary.
 #[pyfunction]
-#[pyo3(signature = (config, out, *, seed=None, overrides=Vec::new(), resume=false, stop_after=None))]
+#[pyo3(signature = (config, out, *, seed=None, overrides=Vec::new(), resume=false, stop_after=None, checkpoint_every=None))]
+#[allow(clippy::too_many_arguments)] // the keyword arguments of `ipl train`
 fn train<'py>(
     py: Python<'py>,
     config: &Bound<'py, PyAny>,
@@ -27,6 +28,7 @@ fn train<'py>(
     overrides: Vec<String>,
     resume: bool,
     stop_after: Option<u64>,
+    checkpoint_every: Option<u64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut cfg = match config.cast::<PyDict>() {
         Ok(d) => config::from_dict(d, &overrides)?,
@@ -39,6 +41,7 @@ fn train<'py>(
         out,
         resume,
         stop_after,
+        checkpoint_every,
         progress: false,
     };
     let s = py

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import ipl
 from conftest import BUILTIN, ROOT, SHORT, cli_train, run_cli, tensors
@@ -168,3 +169,36 @@ def test_brex_samples_its_posterior_on_the_pairs_train_hands_it() -> None:
     # handing pairs over again samples the chain anew, from where its stream is
     again = learner.feedback_added(linear_pairs(300, seed=3))
     assert 0.0 < again["brex_acceptance"] < 1.0
+
+
+def test_replay_windows_reach_python_and_go_back_into_an_update() -> None:
+    # one trajectory of 12 steps whose observation row r is [r, r, r, r]
+    t = 12
+    obs = np.repeat(np.arange(t + 1, dtype=np.float32)[:, None], 4, axis=1)
+    replay = {
+        "obs": obs[:-1],
+        "next_obs": obs[1:],
+        "action": np.full((t, 2), 0.5, dtype=np.float32),
+        "done": np.zeros(t, dtype=np.float32),
+    }
+    sampler = ipl.Sampler(linear_pairs(40, seed=1), replay, replay_batch=32, replay_window=5, seed=2)
+    batch = sampler.next()
+    rows = batch["obs"][:, 0].astype(int)
+    assert np.array_equal(batch["window_valid"], np.minimum(rows + 1, 5))
+    assert np.array_equal(batch["window_obs"][:, -1], batch["obs"])
+    assert np.all(batch["window_obs"][rows == 0, :4] == 0.0)
+    cfg = {
+        "method": {
+            "learner": {"name": "mr", "reward": {"name": "nmr", "embed": [8], "hidden": 4, "head": [4]}},
+            "backend": {"name": "iql"},
+        },
+        "data": {"source": "builtin"},
+        "sampler": {"pref_batch": 8, "replay_batch": 32, "discount": 0.99},
+    }
+    learner = ipl.Learner.from_config(cfg, obs_dim=4, act_dim=2, seed=1)
+    learner.update(batch)
+    # a window whose padding is not zero is refused, naming it
+    bad = dict(batch)
+    bad["window_obs"] = batch["window_obs"] + 1.0
+    with pytest.raises(ipl.DataError, match="window padding"):
+        learner.update(bad)

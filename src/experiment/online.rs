@@ -97,8 +97,9 @@ pub(super) fn train_online(
     if !resuming {
         last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
     }
-    // a checkpoint is due from the last evaluation until the next episode boundary
-    let mut due = !resuming;
+    // a checkpoint is due from the last evaluation (or `checkpoint_every` step) until the next
+    // episode boundary
+    let (mut due, checkpoint_every) = (!resuming, opts.checkpoint_every.unwrap_or(u64::MAX));
     loop {
         if due && run.at_episode_boundary() {
             tb.flush()?;
@@ -127,12 +128,8 @@ pub(super) fn train_online(
         if step.is_multiple_of(t.eval_every) || step == t.steps {
             last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
             due = step < t.steps;
-        }
-        if opts
-            .checkpoint_every
-            .is_some_and(|k| step.is_multiple_of(k))
-        {
-            due = step < t.steps;
+        } else if step.is_multiple_of(checkpoint_every) {
+            due = true;
         }
     }
     tb.flush()?;

@@ -35,6 +35,9 @@ pub fn train_with(
     opts: &TrainOptions,
     make: impl FnOnce(AgentInit) -> Result<Box<dyn OfflineRL + Send>>,
 ) -> Result<RunSummary> {
+    if opts.checkpoint_every == Some(0) {
+        bail!("checkpoint_every must be at least 1 (updates), got 0");
+    }
     match cfg.data.online() {
         Some(_) => super::online::train_online(cfg, opts, make),
         None => super::offline::train_offline(cfg, opts, make),

@@ -82,6 +82,7 @@ impl Default for OnlineConfig {
                 replay_batch: 256,
                 subsample: Some(13),
                 discount: 0.99,
+                replay_window: None,
             },
             eval_every: None,
             eval_episodes: 50,

@@ -166,6 +166,7 @@ impl ReplayBuffer {
             next_obs: gather(&self.next_obs, self.obs_dim)?,
             discount: idx.iter().map(|&i| self.discount[i]).collect(),
             reward: Some(idx.iter().map(|&i| self.reward[i]).collect()),
+            window: None,
         })
     }
 

@@ -92,6 +92,7 @@ impl SequenceSpec for NmrConfig {
     type Net = LstmNet;
     const NAME: &'static str = "nmr";
     const LABEL: &'static str = "NMR";
+    const MASKS_PADDING: bool = false;
 
     fn validate(&self) -> Result<()> {
         NmrConfig::validate(self)

@@ -123,6 +123,7 @@ impl SequenceSpec for PtConfig {
     type Net = PtNet;
     const NAME: &'static str = "pt";
     const LABEL: &'static str = "PT";
+    const MASKS_PADDING: bool = true;
 
     fn validate(&self) -> Result<()> {
         PtConfig::validate(self)

@@ -6,7 +6,7 @@
 
 use super::sequence::{self, TensorAdam};
 use super::RewardSource;
-use crate::flatten::{segment_steps, Flat};
+use crate::flatten::{segment_steps, Flat, WindowRows};
 use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{Batch, IplError, Metrics, PreferenceBatch, Result};
 use rand::{Rng as _, SeedableRng};
@@ -51,6 +51,10 @@ pub trait SequenceSpec: fmt::Debug + Clone + Send + Sync + 'static {
     const NAME: &'static str;
     /// The method label's prefix (`NMR` in `NMR-IQL`).
     const LABEL: &'static str;
+    /// Whether a replay window's zero padding is masked out (PT: the padded steps are masked
+    /// out of the attention, which gives the output of the trajectory's steps alone) rather
+    /// than read as steps (NMR: the PT code's relabelling feeds the zeros to the LSTM first).
+    const MASKS_PADDING: bool;
     /// Rejects fields the network cannot be built or trained with.
     fn validate(&self) -> Result<()>;
     /// The network for `obs_dim`/`act_dim` inputs, drawn from `rng`.
@@ -145,6 +149,36 @@ impl<C: SequenceSpec> SequenceReward<C> {
     fn pass(&self, rows: &[f32], segments: usize, steps: usize) -> Result<Vec<f32>> {
         Ok(self.net.forward(rows, segments, steps, None)?.0)
     }
+
+    /// The output at the last step of `rows` read as one segment.
+    fn last(&self, rows: &[f32], width: usize) -> Result<f32> {
+        let r = self.pass(rows, 1, rows.len() / width)?;
+        Ok(r[r.len() - 1])
+    }
+
+    /// Each replay transition's reward, read through its window: the last output of a pass
+    /// over the whole padded window (NMR) or over the window's trajectory steps (PT). One pass
+    /// over the full windows together while the network trains; once it is trained, a pass
+    /// over each window alone, cached.
+    fn window_rewards(&self, w: &WindowRows, width: usize) -> Result<Vec<f32>> {
+        self.check_len(w.steps)?;
+        let windows = w.sa.chunks_exact(w.steps * width).zip(&w.valid);
+        let read: Vec<&[f32]> = windows
+            .map(|(rows, &v)| match C::MASKS_PADDING {
+                true => &rows[(w.steps - v) * width..],
+                false => rows,
+            })
+            .collect();
+        if self.trained() {
+            return self.frozen.windows(&read, |rows| self.last(rows, width));
+        }
+        let full = read.iter().all(|rows| rows.len() == w.steps * width);
+        if full {
+            let r = self.pass(&w.sa, read.len(), w.steps)?;
+            return Ok(r.chunks_exact(w.steps).map(|r| r[w.steps - 1]).collect());
+        }
+        read.iter().map(|rows| self.last(rows, width)).collect()
+    }
 }
 
 impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
@@ -170,8 +204,9 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
 
     /// The per-step reward of each TD transition through its segment's prefix (a causal
     /// network: one pass over the segment gives every prefix's last output), which with
-    /// D_o = D_p is the data's start; a replay transition, which carries no segment, as a
-    /// one-step segment (from a zero state, without context).
+    /// D_o = D_p is the data's start; a replay transition through its window when it carries
+    /// one (`sampler.replay_window`), else as a one-step segment (from a zero state, without
+    /// context).
     fn rewards(&self, flat: &Flat, sa: &[f32]) -> Result<Vec<f32>> {
         let l = flat.layout;
         let width = flat.obs_dim + flat.act_dim;
@@ -187,8 +222,10 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
                 self.pass(segments, l.queries * l.segments, l.steps)?
             };
         }
-        if l.replay > 0 {
-            r.extend(self.pass(replay, l.replay, 1)?);
+        match (&flat.replay_window, l.replay) {
+            (_, 0) => {}
+            (Some(w), _) => r.extend(self.window_rewards(w, width)?),
+            (None, n) => r.extend(self.pass(replay, n, 1)?),
         }
         Ok(r)
     }
@@ -215,26 +252,45 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
     }
 }
 
-/// The TD rewards of a network that no longer trains, one entry per distinct segment. Each is
-/// computed by a pass over its segment alone, so a reward does not depend on which batch first
-/// held the segment, and a resumed run, whose cache starts empty, reads the same bits.
+/// The TD rewards of a network that no longer trains, one entry per distinct segment or
+/// replay window. Each is computed by a pass over its segment (window) alone, so a reward does
+/// not depend on which batch first held it, and a resumed run, whose cache starts empty, reads
+/// the same bits.
 #[derive(Debug)]
 struct FrozenRewards {
     /// The segment's rows (their bits) → its per-step rewards.
     map: Mutex<HashMap<Vec<u32>, Vec<f32>>>,
-    /// Past this many stored floats (keys and rewards), new segments are computed but not
-    /// kept: a data set of many distinct windows costs passes, not memory.
+    /// A 128-bit hash of a window's rows → its last output (a window's rows would cost a
+    /// hundred times the memory; two distinct windows share a key with probability 2⁻¹²⁸).
+    windows: Mutex<HashMap<u128, f32>>,
+    /// Past this many stored floats (keys and rewards; a window's entry counts 5), new
+    /// segments are computed but not kept: a data set of many distinct windows costs passes,
+    /// not memory.
     capacity: usize,
 }
 
 impl Default for FrozenRewards {
-    /// An empty cache of 64 MiB.
+    /// An empty cache of 64 MiB for segments and 64 MiB for windows.
     fn default() -> Self {
         Self {
             map: Mutex::default(),
+            windows: Mutex::default(),
             capacity: 1 << 24,
         }
     }
+}
+
+/// Two 64-bit SipHashes of `rows`' bits under different prefixes.
+fn window_key(rows: &[f32]) -> u128 {
+    use std::hash::{DefaultHasher, Hash, Hasher};
+    let half = |prefix: u8| {
+        let mut h = DefaultHasher::new();
+        prefix.hash(&mut h);
+        rows.iter().for_each(|v| v.to_bits().hash(&mut h));
+        rows.len().hash(&mut h);
+        u128::from(h.finish())
+    };
+    half(0) << 64 | half(1)
 }
 
 impl FrozenRewards {
@@ -265,12 +321,41 @@ impl FrozenRewards {
     }
 }
 
+impl FrozenRewards {
+    /// The last output of each window of `windows`, from the cache or `last(window rows)`.
+    fn windows(
+        &self,
+        windows: &[&[f32]],
+        last: impl Fn(&[f32]) -> Result<f32>,
+    ) -> Result<Vec<f32>> {
+        let mut map = self.windows.lock().unwrap_or_else(|e| e.into_inner());
+        let mut out = Vec::with_capacity(windows.len());
+        for rows in windows {
+            let key = window_key(rows);
+            let r = match map.get(&key) {
+                Some(&r) => r,
+                None => {
+                    let r = last(rows)?;
+                    if (map.len() + 1) * 5 <= self.capacity {
+                        map.insert(key, r);
+                    }
+                    r
+                }
+            };
+            out.push(r);
+        }
+        Ok(out)
+    }
+}
+
 /// A clone keeps the entries (a learner cloned mid-run does not recompute them).
 impl Clone for FrozenRewards {
     fn clone(&self) -> Self {
         let map = self.map.lock().unwrap_or_else(|e| e.into_inner());
+        let windows = self.windows.lock().unwrap_or_else(|e| e.into_inner());
         Self {
             map: Mutex::new(map.clone()),
+            windows: Mutex::new(windows.clone()),
             capacity: self.capacity,
         }
     }
@@ -449,3 +534,6 @@ mod tests {
 
 #[cfg(test)]
 mod spec_tests;
+
+#[cfg(test)]
+mod window_tests;

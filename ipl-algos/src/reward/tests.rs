@@ -169,6 +169,7 @@ fn td_rewards_are_the_networks_and_the_ensembles_members_mean() {
         next_obs: rows(OBS, 2.0),
         discount: Array1::from_elem(n, 0.99),
         reward: None,
+        window: None,
     };
     let flat = flatten(None, Some(&replay));
     let sa = flat.obs_action();
@@ -207,6 +208,7 @@ fn the_oracle_reads_the_replay_reward_and_refuses_batches_without_one() {
         next_obs: Array2::zeros((n, OBS)),
         discount: Array1::from_elem(n, 0.99),
         reward: Some(Array1::from(vec![1.5, -2.0, 0.25])),
+        window: None,
     };
     let oracle = OracleReward;
     let flat = flatten(None, Some(&replay));

@@ -7,7 +7,11 @@ Batches and data sets are dicts of numpy arrays in the Preference Transformer la
   ``[B, S, act_dim]``; ``label`` ``[B]`` = P(segment 2 preferred), 0.5 for a tie; optional
   ``segment_discount`` (a float, default the config's ``sampler.discount``);
 * replay transitions: ``obs``, ``next_obs`` ``[N, obs_dim]``; ``action`` ``[N, act_dim]``;
-  ``done`` ``[N]`` (or ``discount`` ``[N]`` = γ·(1 − done)); optional ``reward`` ``[N]``.
+  ``done`` ``[N]`` (or ``discount`` ``[N]`` = γ·(1 − done)); optional ``reward`` ``[N]``;
+  optional windows for sequence reward models (a sampler with ``replay_window`` gives them):
+  ``window_obs`` ``[N, W, obs_dim]``, ``window_action`` ``[N, W, act_dim]`` (the ``W`` steps
+  ending at each transition, left-padded with zeros) and ``window_valid`` ``[N]`` (how many of
+  them are the trajectory's, 1..W).
 
 float32 arrays are read in place; float64, integer and boolean arrays are converted once;
 anything else raises :class:`ipl.DataError` naming the key and the shape expected.
@@ -167,10 +171,13 @@ class Sampler:
         subsample: Optional[int] = None,
         discount: float = 0.99,
         seed: int = 0,
+        replay_window: Optional[int] = None,
     ) -> None:
         """A sampler over segment pairs ``prefs`` and/or replay transitions ``replay``
         (module docstring); actions of ``prefs`` are clipped to ±(1 − 1e-5) as the file reader
-        does. Raises DataError, ConfigError (naming ``sampler.*``)."""
+        does. With ``replay_window`` each replay transition comes with the window of that many
+        steps of its trajectory ending at it (``sampler.replay_window``). Raises DataError,
+        ConfigError (naming ``sampler.*``)."""
 
     @staticmethod
     def from_config(
@@ -197,9 +204,11 @@ def train(
     overrides: List[str] = ...,
     resume: bool = False,
     stop_after: Optional[int] = None,
+    checkpoint_every: Optional[int] = None,
 ) -> Dict[str, Any]:
     """``ipl train`` as a call: runs (or, with ``resume``, continues) ``config`` into the run
-    directory ``out`` (metrics.csv, eval.csv, TensorBoard, ``last``/``best`` checkpoints);
+    directory ``out`` (metrics.csv, eval.csv, TensorBoard, ``last``/``best`` checkpoints, and
+    ``last`` every ``checkpoint_every`` updates too, as ``--checkpoint-every``);
     returns ``updates``, ``finished``, ``best_score``, ``last_score``. Releases the GIL."""
 
 def d4rl_score(task: str, ret: float) -> float:

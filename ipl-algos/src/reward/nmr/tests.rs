@@ -211,6 +211,7 @@ fn td_rewards_read_segment_prefixes_and_replay_rows_alone() {
         next_obs: ndarray::Array2::zeros((3, 2)),
         discount: Array1::from_elem(3, 0.99),
         reward: None,
+        window: None,
     };
     // replay rows after the segments' rows: each the network on its one step alone
     let mixed = crate::flatten::flatten(Some(&data), Some(&replay));
