@@ -114,6 +114,8 @@ fn a_checkpoint_between_evaluations_waits_for_an_episode_end_and_resumes_bit_ide
     let cfg = tiny("configs/builtin/online/ipl_sac.toml", "ipl");
     // due at step 120, written at the episode end at 150, before the evaluation at 170
     stopped_at_and_resumed_equals_uninterrupted(&cfg, 100, Some(120), "150");
+    // a fresh run's first checkpoint: after the evaluation at step 0, at the episode start
+    stopped_at_and_resumed_equals_uninterrupted(&cfg, 0, None, "0");
 }
 
 #[test]

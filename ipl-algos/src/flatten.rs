@@ -130,7 +130,7 @@ fn append_replay(f: &mut Flat, replay: Option<&Transitions>) {
             let action: Vec<f32> = w.action.iter().copied().collect();
             WindowRows {
                 sa: concat_rows(&obs, r.obs_dim(), &action, r.act_dim()),
-                steps: w.len(),
+                steps: w.steps(),
                 valid: w.valid.clone(),
             }
         });

@@ -39,20 +39,15 @@ pub struct Windows {
 }
 
 impl Windows {
-    /// Window length `W`.
-    pub fn len(&self) -> usize {
+    /// Window length `W` (steps per window).
+    pub fn steps(&self) -> usize {
         self.obs.shape()[1]
-    }
-
-    /// True when the windows hold no step.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
     }
 
     /// Checks `[n, W, obs_dim]` / `[n, W, act_dim]` with `W ≥ 1`, `valid` `[n]` in `1..=W`,
     /// zero padding, and finite values.
     fn validate(&self, n: usize, obs_dim: usize, act_dim: usize) -> Result<()> {
-        let w = self.len();
+        let w = self.steps();
         for (what, got, want) in [
             ("obs", self.obs.shape(), [n, w, obs_dim]),
             ("action", self.action.shape(), [n, w, act_dim]),

@@ -413,6 +413,12 @@ mod tests {
         nudged[2].obs[[0, 1]] += 1e-5;
         let d = TransitionDataset::from_episodes(&nudged, 0.99).unwrap();
         assert_eq!(d.steps_into_trajectory(), [0, 1, 2, 0, 1, 0, 1]);
+        // a distance, not a sum of differences: +½ and −½ do not cancel
+        let mut moved = eps;
+        moved[2].obs[[0, 0]] += 0.5;
+        moved[2].obs[[0, 1]] -= 0.5;
+        let d = TransitionDataset::from_episodes(&moved, 0.99).unwrap();
+        assert_eq!(d.steps_into_trajectory(), [0, 1, 2, 0, 1, 0, 1]);
     }
 
     #[test]
@@ -422,7 +428,7 @@ mod tests {
         let before = d.steps_into_trajectory();
         let w = d.windows_unchecked(&[0, 2, 4, 2], &before, 3);
         assert_eq!(w.valid, [1, 3, 2, 3]);
-        assert_eq!(w.len(), 3);
+        assert_eq!(w.steps(), 3);
         // row 4 (the second step of episode 1): a zero row, then rows 3 and 4
         assert_eq!(w.obs.slice(s![2, .., 0]), array![0.0, 100.0, 101.0]);
         assert_eq!(w.action.slice(s![2, .., 0]), array![0.0, -100.0, -101.0]);

@@ -10,7 +10,7 @@ use crate::flatten::{segment_steps, Flat, WindowRows};
 use ipl_core::nn::{CheckpointReader, CheckpointWriter, Rng};
 use ipl_core::{Batch, IplError, Metrics, PreferenceBatch, Result};
 use rand::{Rng as _, SeedableRng};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::sync::Mutex;
 
@@ -157,8 +157,8 @@ impl<C: SequenceSpec> SequenceReward<C> {
     }
 
     /// Each replay transition's reward, read through its window: the last output of a pass
-    /// over the whole padded window (NMR) or over the window's trajectory steps (PT). One pass
-    /// over the full windows together while the network trains; once it is trained, a pass
+    /// over the whole padded window (NMR) or over the window's trajectory steps (PT). While the
+    /// network trains, one pass over the windows of each length; once it is trained, a pass
     /// over each window alone, cached.
     fn window_rewards(&self, w: &WindowRows, width: usize) -> Result<Vec<f32>> {
         self.check_len(w.steps)?;
@@ -172,12 +172,23 @@ impl<C: SequenceSpec> SequenceReward<C> {
         if self.trained() {
             return self.frozen.windows(&read, |rows| self.last(rows, width));
         }
-        let full = read.iter().all(|rows| rows.len() == w.steps * width);
-        if full {
-            let r = self.pass(&w.sa, read.len(), w.steps)?;
-            return Ok(r.chunks_exact(w.steps).map(|r| r[w.steps - 1]).collect());
+        // the windows of each length, in one pass (NMR's are all W long)
+        let mut by_len: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (i, rows) in read.iter().enumerate() {
+            by_len.entry(rows.len() / width).or_default().push(i);
         }
-        read.iter().map(|rows| self.last(rows, width)).collect()
+        let mut out = vec![0.0; read.len()];
+        for (steps, group) in by_len {
+            let rows: Vec<f32> = group
+                .iter()
+                .flat_map(|&i| read[i].iter().copied())
+                .collect();
+            let r = self.pass(&rows, group.len(), steps)?;
+            for (&i, r) in group.iter().zip(r.chunks_exact(steps)) {
+                out[i] = r[steps - 1];
+            }
+        }
+        Ok(out)
     }
 }
 
@@ -260,9 +271,9 @@ impl<C: SequenceSpec> RewardSource for SequenceReward<C> {
 struct FrozenRewards {
     /// The segment's rows (their bits) → its per-step rewards.
     map: Mutex<HashMap<Vec<u32>, Vec<f32>>>,
-    /// A 128-bit hash of a window's rows → its last output (a window's rows would cost a
+    /// Two 64-bit hashes of a window's rows → its last output (a window's rows would cost a
     /// hundred times the memory; two distinct windows share a key with probability 2⁻¹²⁸).
-    windows: Mutex<HashMap<u128, f32>>,
+    windows: Mutex<HashMap<(u64, u64), f32>>,
     /// Past this many stored floats (keys and rewards; a window's entry counts 5), new
     /// segments are computed but not kept: a data set of many distinct windows costs passes,
     /// not memory.
@@ -281,16 +292,16 @@ impl Default for FrozenRewards {
 }
 
 /// Two 64-bit SipHashes of `rows`' bits under different prefixes.
-fn window_key(rows: &[f32]) -> u128 {
+fn window_key(rows: &[f32]) -> (u64, u64) {
     use std::hash::{DefaultHasher, Hash, Hasher};
     let half = |prefix: u8| {
         let mut h = DefaultHasher::new();
         prefix.hash(&mut h);
         rows.iter().for_each(|v| v.to_bits().hash(&mut h));
         rows.len().hash(&mut h);
-        u128::from(h.finish())
+        h.finish()
     };
-    half(0) << 64 | half(1)
+    (half(0), half(1))
 }
 
 impl FrozenRewards {

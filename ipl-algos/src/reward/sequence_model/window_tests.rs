@@ -164,3 +164,32 @@ fn a_window_past_the_longest_segment_pt_reads_is_refused() {
     let err = model.rewards(&flat, &flat.obs_action()).unwrap_err();
     assert!(matches!(err, IplError::Shape { .. }), "{err}");
 }
+
+#[test]
+fn a_full_window_cache_computes_new_windows_without_keeping_them() {
+    let mut model = pt(2);
+    // 5 floats an entry: room for three of the six windows
+    model.frozen.capacity = 15;
+    let (got, alone) = read(&model, 4, |window, v| window[(4 - v) * 3..].to_vec());
+    assert_eq!(got, alone);
+    assert_eq!(model.frozen.windows.lock().unwrap().len(), 3);
+    assert_eq!(read(&model, 4, |w, _| w.to_vec()).0, got);
+    assert_eq!(model.frozen.windows.lock().unwrap().len(), 3);
+}
+
+#[test]
+fn windows_of_one_length_are_read_in_one_pass_while_the_network_trains() {
+    // NMR reads every window whole: one pass over all six, bit for bit
+    let model = nmr(100);
+    let flat = windows(4);
+    let win = flat.replay_window.as_ref().unwrap();
+    let batch = model.pass(&win.sa, 6, 4).unwrap();
+    let last: Vec<f32> = batch.chunks_exact(4).map(|r| r[3]).collect();
+    assert_eq!(model.rewards(&flat, &flat.obs_action()).unwrap(), last);
+    // PT's full windows (the last three) in one pass too, the shorter ones each in its own
+    let model = pt(100);
+    let got = model.rewards(&flat, &flat.obs_action()).unwrap();
+    let full = model.pass(&win.sa[3 * 12..], 3, 4).unwrap();
+    let last: Vec<f32> = full.chunks_exact(4).map(|r| r[3]).collect();
+    assert_eq!(got[3..], last[..]);
+}
