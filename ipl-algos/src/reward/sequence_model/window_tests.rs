@@ -54,29 +54,28 @@ fn assert_close(a: &[f32], b: &[f32]) {
     }
 }
 
-fn nmr(reward_steps: u64) -> NmrReward {
-    let cfg = NmrConfig {
-        reward_steps,
-        ..crate::reward::nmr::tests::small()
-    };
-    let mut model = NmrReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(7)).unwrap();
-    // trained a little, so that its biases are not zero and a zero row moves the LSTM
+/// `cfg`'s model for 2-wide observations and 1-wide actions, trained for two steps (so that
+/// its biases are not zero and a zero row moves NMR's LSTM).
+fn trained<C: SequenceSpec>(cfg: C) -> SequenceReward<C> {
+    let mut model = SequenceReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(7)).unwrap();
     for _ in 0..2 {
         model.train_step(&pairs(5, &[1.0, 0.0], 0.0)).unwrap();
     }
     model
 }
 
+fn nmr(reward_steps: u64) -> NmrReward {
+    trained(NmrConfig {
+        reward_steps,
+        ..crate::reward::nmr::tests::small()
+    })
+}
+
 fn pt(reward_steps: u64) -> PtReward {
-    let cfg = PtConfig {
+    trained(PtConfig {
         reward_steps,
         ..crate::reward::pt::tests::tiny()
-    };
-    let mut model = PtReward::new(cfg, 2, 1, &mut Rng::seed_from_u64(7)).unwrap();
-    for _ in 0..2 {
-        model.train_step(&pairs(5, &[1.0, 0.0], 0.0)).unwrap();
-    }
-    model
+    })
 }
 
 /// Rewards of the transitions of [`windows`]`(w)`, and the last output of a pass over each
