@@ -151,9 +151,9 @@ impl Sampler {
     /// the segment transitions only.
     ///
     /// Errors: [`IplError::InvalidConfig`] naming the field (`sampler.pref_batch`,
-    /// `sampler.replay_batch`, `sampler.subsample`, `sampler.discount`, `sampler.replay_window`, or `sampler` when no
-    /// data source is given); [`IplError::Shape`] when the two sources' observation or action
-    /// widths differ.
+    /// `sampler.replay_batch`, `sampler.subsample`, `sampler.discount`,
+    /// `sampler.replay_window`, or `sampler` when no data source is given); [`IplError::Shape`]
+    /// when the two sources' observation or action widths differ.
     pub fn new(
         preferences: Option<PreferenceDataset>,
         replay: Option<TransitionDataset>,

@@ -302,7 +302,6 @@ impl TransitionDataset {
         Ok(self.gather_unchecked(indices))
     }
 
-    /// [`Self::gather`] for indices the caller knows are in range.
     /// For each row, the rows of its trajectory before it. As the Preference Transformer
     /// code's `split_into_trajectories`, a trajectory ends at a terminal row (discount 0) and
     /// where a row's next observation is not the next row's observation (an L2 distance over
@@ -310,9 +309,8 @@ impl TransitionDataset {
     pub fn steps_into_trajectory(&self) -> Vec<usize> {
         let mut k = vec![0; self.len()];
         for i in 1..self.len() {
-            let gap = (&self.obs.row(i) - &self.next_obs.row(i - 1))
-                .mapv(|d| d * d)
-                .sum();
+            let pairs = self.obs.row(i).into_iter().zip(self.next_obs.row(i - 1));
+            let gap: f32 = pairs.map(|(a, b)| (a - b) * (a - b)).sum();
             if self.discount[i - 1] > 0.0 && gap.sqrt() <= 1e-6 {
                 k[i] = k[i - 1] + 1;
             }
@@ -345,6 +343,7 @@ impl TransitionDataset {
         Windows { obs, action, valid }
     }
 
+    /// [`Self::gather`] for indices the caller knows are in range.
     pub(crate) fn gather_unchecked(&self, indices: &[usize]) -> Transitions {
         let rows = |a: &Array2<f32>| {
             let mut out = Array2::zeros((indices.len(), a.ncols()));

@@ -330,9 +330,7 @@ impl FrozenRewards {
         }
         Ok(out)
     }
-}
 
-impl FrozenRewards {
     /// The last output of each window of `windows`, from the cache or `last(window rows)`.
     fn windows(
         &self,
