@@ -132,10 +132,11 @@ fn a_run_writes_config_git_logs_evals_and_checkpoints() {
     ] {
         assert!(out.join(f).exists(), "{f}");
     }
-    assert!(!std::fs::read_to_string(out.join("git_rev.txt"))
-        .unwrap()
-        .trim()
-        .is_empty());
+    // the commit the program was built from (build.rs): a full hash in a git checkout
+    let rev = std::fs::read_to_string(out.join("git_rev.txt")).unwrap();
+    let rev = rev.trim();
+    let hash = rev.len() == 40 && rev.chars().all(|c| c.is_ascii_hexdigit());
+    assert!(hash || rev == "unknown", "git_rev.txt: {rev:?}");
     assert_eq!(config::load(&out.join("config.toml"), &[]).unwrap(), cfg);
     // docs/algorithm.md D3: eval after step 0, every multiple of eval_every, and after the last step.
     let eval = std::fs::read_to_string(out.join("eval.csv")).unwrap();

@@ -170,14 +170,14 @@ impl OfflineRun<'_> {
             let m = self.update(i, &bar)?;
             self.window.add(&m);
             let updates = i + 1;
-            if updates % t.log_every == 0 || updates == t.steps {
+            if updates.is_multiple_of(t.log_every) || updates == t.steps {
                 self.window.log(self.dir, &mut self.tb, i)?;
             }
-            let evaluate = i % t.eval_every == 0 || updates == t.steps;
+            let evaluate = i.is_multiple_of(t.eval_every) || updates == t.steps;
             if evaluate {
                 self.evaluate(i, &bar)?;
             }
-            if evaluate || opts.checkpoint_every.is_some_and(|k| updates % k == 0) {
+            if evaluate || opts.checkpoint_due(updates) {
                 self.write_last(updates)?;
                 if opts.stop_after.is_some_and(|k| updates >= k) && updates < t.steps {
                     bar.abandon();

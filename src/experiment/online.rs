@@ -99,7 +99,7 @@ pub(super) fn train_online(
     }
     // a checkpoint is due from the last evaluation (or `checkpoint_every` step) until the next
     // episode boundary
-    let (mut due, checkpoint_every) = (!resuming, opts.checkpoint_every.unwrap_or(u64::MAX));
+    let mut due = !resuming;
     loop {
         if due && run.at_episode_boundary() {
             tb.flush()?;
@@ -128,7 +128,7 @@ pub(super) fn train_online(
         if step.is_multiple_of(t.eval_every) || step == t.steps {
             last_eval = scored.evaluate(&mut agent, &run, &mut tb)?.or(last_eval);
             due = step < t.steps;
-        } else if step.is_multiple_of(checkpoint_every) {
+        } else if opts.checkpoint_due(step) {
             due = true;
         }
     }

@@ -47,6 +47,13 @@ pub struct TrainOptions {
     pub progress: bool,
 }
 
+impl TrainOptions {
+    /// Whether [`Self::checkpoint_every`] asks for a checkpoint after `n` updates (steps online).
+    pub fn checkpoint_due(&self, n: u64) -> bool {
+        self.checkpoint_every.is_some_and(|k| n.is_multiple_of(k))
+    }
+}
+
 /// What a finished (or stopped) run reports.
 #[derive(Debug, Clone)]
 pub struct RunSummary {
@@ -60,17 +67,10 @@ pub struct RunSummary {
     pub best_score: Option<f64>,
 }
 
-/// The git revision of the working directory, or `unknown`.
+/// The commit this program was built from (`build.rs`), or `unknown` when built without git.
+/// Uncommitted changes in the tree it was built from are not recorded.
 pub fn git_revision() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_string())
-        .filter(|s| !s.is_empty())
-        .unwrap_or_else(|| "unknown".into())
+    env!("IPL_GIT_REV").to_string()
 }
 
 /// Saves the agent plus run metadata (`run.*` keys) to `path` atomically ([`write_atomic`]).

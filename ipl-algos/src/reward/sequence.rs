@@ -56,6 +56,16 @@ pub(super) fn dense(
     Ok(y)
 }
 
+/// `max(v, 0)`, except that a NaN stays NaN (`f32::max` would turn it into 0 and hide a
+/// diverged layer from the finiteness check on the loss).
+pub(super) fn relu(v: f32) -> f32 {
+    if v.is_nan() {
+        v
+    } else {
+        v.max(0.0)
+    }
+}
+
 /// Adam(W) on plain tensors: β = (0.9, 0.999), ε = 1e-8, bias-corrected (the formula of
 /// [`ipl_core::nn::Adam`]), with optax's decoupled weight decay
 /// `p ← p − lr·(m̂/(√v̂ + ε) + wd·p)`.
@@ -280,5 +290,11 @@ mod tests {
         assert!((dropped - 0.25).abs() < 0.015, "dropped {dropped}");
         assert!(mask.iter().all(|&m| m == 0.0 || m == 1.0 / 0.75));
         assert!(dropout_mask(100, 0.0, &mut rng).iter().all(|&m| m == 1.0));
+    }
+
+    #[test]
+    fn relu_keeps_positives_zeroes_negatives_and_passes_nan_on() {
+        assert_eq!((relu(2.5), relu(-1.5), relu(0.0)), (2.5, 0.0, 0.0));
+        assert!(relu(f32::NAN).is_nan());
     }
 }

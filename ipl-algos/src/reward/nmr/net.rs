@@ -8,7 +8,7 @@
 //! `z = x·W_x + h·W_h + b_h`, `c' = σ(z_f)⊙c + σ(z_i)⊙tanh(z_g)`, `h' = σ(z_o)⊙tanh(c')`,
 //! carry `(c, h)` zero at the segment's first step.
 
-use super::super::sequence::{dense, dropout_mask, lecun_normal};
+use super::super::sequence::{dense, dropout_mask, lecun_normal, relu};
 use super::super::sequence_model::SequenceNet;
 use ipl_core::nn::{orthogonal, sgemm, MatRef, Rng};
 use ipl_core::Result;
@@ -128,7 +128,7 @@ impl LstmNet {
     }
 
     /// Dense layer `k` (its `W` and `b` are tensors `k`, `k + 1`) on `input`, then ReLU and
-    /// dropout when `relu`; records its input and activation in `trace`.
+    /// dropout when `hidden`; records its input and activation in `trace`.
     #[allow(clippy::too_many_arguments)]
     fn layer(
         &self,
@@ -137,15 +137,15 @@ impl LstmNet {
         input: Vec<f32>,
         k: usize,
         (i, o): (usize, usize),
-        relu: bool,
+        hidden: bool,
     ) -> Result<Vec<f32>> {
         let n = input.len() / i;
         let y = dense(&input, &self.params[k], &self.params[k + 1], n, i, o)?;
-        if !relu {
+        if !hidden {
             trace.layers.push((input, y.clone(), None));
             return Ok(y);
         }
-        let a: Vec<f32> = y.into_iter().map(|v| v.max(0.0)).collect();
+        let a: Vec<f32> = y.into_iter().map(relu).collect();
         let mask = dropout
             .as_mut()
             .map(|(p, rng)| dropout_mask(a.len(), *p, rng));

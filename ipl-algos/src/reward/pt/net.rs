@@ -6,7 +6,7 @@
 //! Shapes: `B` segments of `T` steps make `2T` tokens each, `[a_1, s_1, …, a_T, s_T]`, width `D`.
 //! Dense layers are `y = x·W + b`, `W` row-major `[in, out]`.
 
-use super::super::sequence::{dense, dropout_mask, lecun_normal};
+use super::super::sequence::{dense, dropout_mask, lecun_normal, relu};
 use super::super::sequence_model::SequenceNet;
 use ipl_core::nn::{sgemm, MatRef, Rng};
 use ipl_core::Result;
@@ -319,7 +319,7 @@ impl PtNet {
         let (m, ln2) = layer_norm(h, &p[k + 6], &p[k + 7], d);
         let f: Vec<f32> = dense(&m, &p[k + 8], &p[k + 9], rows, d, inner)?
             .into_iter()
-            .map(|v| v.max(0.0))
+            .map(relu)
             .collect();
         let mut out = dense(&f, &p[k + 10], &p[k + 11], rows, inner, d)?;
         let out_mask = drop(&mut out, dropout);
@@ -551,7 +551,7 @@ impl SequenceNet for PtNet {
         let hh = self.dims.head_hidden;
         let hidden: Vec<f32> = dense(&states, &p[f + 2], &p[f + 3], n, d, hh)?
             .into_iter()
-            .map(|v| v.max(0.0))
+            .map(relu)
             .collect();
         let r = dense(&hidden, &p[f + 4], &p[f + 5], n, hh, 1)?;
         (trace.states, trace.hidden) = (states, hidden);
