@@ -61,9 +61,9 @@ fn every_preset_parses_and_paper_presets_name_their_missing_data() {
             );
         }
     }
-    // 3 built-in + 35 D4RL + 35 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
+    // 3 built-in + 36 D4RL + 36 robomimic + 40 MetaWorld + 20 parameter-efficiency presets, and
     // 2 built-in + 4 MetaWorld online ones.
-    assert_eq!(presets, 139);
+    assert_eq!(presets, 141);
     assert_eq!(sweeps, 13);
     let ablations = Path::new("configs/sweeps/ablations_hopper_labels.toml");
     assert_eq!(expand(ablations, None).unwrap().runs.len(), 3 * 3);

@@ -111,6 +111,7 @@ fn every_paper_preset_has_the_papers_parameter_count() {
             .replace("_no_aug", "")
             .replace("_lambda0", "")
             .replace("_logit_l2", "")
+            .replace("_slow_target", "")
             .replace("ipl_xql", "ipl_iql");
         let (obs, act) = dims(env);
         let agent = cfg
@@ -130,10 +131,10 @@ fn every_paper_preset_has_the_papers_parameter_count() {
         checked += 1;
     }
     // 12 D4RL (+ 4 B-REX, 8 NMR and PT, 5 labels-only with NMR and PT, 2 IPL-XQL, 3
-    // labels-only ablations, 1 logit L2) + 12 robomimic (+ 4 B-REX, 8 NMR and PT, 5 labels-only
-    // with NMR and PT, 2 IPL-XQL, 3 lift labels-only ablations, 1 logit L2) + 40 MetaWorld + 20
-    // parameter-efficiency presets.
-    assert_eq!(checked, 130);
+    // labels-only ablations, 1 logit L2, 1 slow target) + 12 robomimic (+ 4 B-REX, 8 NMR and PT,
+    // 5 labels-only with NMR and PT, 2 IPL-XQL, 3 lift labels-only ablations, 1 logit L2, 1 slow
+    // target) + 40 MetaWorld + 20 parameter-efficiency presets.
+    assert_eq!(checked, 132);
 }
 
 #[test]
