@@ -293,6 +293,105 @@ mod tests {
     }
 
     #[test]
+    fn lecun_normal_has_variance_one_over_fan_in_and_stays_within_two_of_its_std() {
+        let mut rng = Rng::seed_from_u64(3);
+        for fan_in in [1usize, 16] {
+            let w = lecun_normal(fan_in, 40_000, &mut rng);
+            let n = w.len() as f64;
+            let mean = w.iter().map(|&x| x as f64).sum::<f64>() / n;
+            let var = w.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n;
+            let want = 1.0 / fan_in as f64;
+            // the sample variance's relative standard error is about √(2/n) ≈ 0.007 here
+            assert!(
+                (var / want - 1.0).abs() < 0.03,
+                "fan_in {fan_in}: variance {var}"
+            );
+            assert!(
+                mean.abs() < 0.02 * want.sqrt(),
+                "fan_in {fan_in}: mean {mean}"
+            );
+            // truncated at ±2 of the underlying normal's std, √(1/fan_in)/0.8796
+            let bound = 2.0 * want.sqrt() / 0.879_625_661_034_239_8;
+            let max = w.iter().fold(0f64, |m, &x| m.max((x as f64).abs()));
+            assert!(
+                max <= bound * (1.0 + 1e-6) && max > 0.97 * bound,
+                "max |w| {max}"
+            );
+        }
+    }
+
+    #[test]
+    fn tensor_adam_takes_bias_corrected_steps_with_decoupled_weight_decay() {
+        // a small Python script of the formula in f64 (p ← p − lr·(m̂/(√v̂ + ε) + wd·p),
+        // β = (0.9, 0.999), ε = 1e-8), lr 0.1, wd 0.01; step 1 by hand: m̂ = g, v̂ = g², so
+        // 1 − 0.1·(g/(|g| + ε) + 0.01) = 0.899 for p = 1, g = 0.5, and 0.5 − 0.1·(½ + 0.005)
+        // = 0.4495 for p = 0.5, g = 1e-8, where ε is half the denominator
+        let mut params = vec![vec![1.0f32, -2.0], vec![0.5]];
+        let mut adam = TensorAdam::new(&params);
+        let steps = [
+            (
+                vec![vec![0.5f32, -0.2], vec![1e-8]],
+                [0.899, -1.898_000_005, 0.4495],
+            ),
+            (
+                vec![vec![-0.3f32, 0.4], vec![1e-8]],
+                [0.878_951_198_9, -1.932_712_356_5, 0.399_050_5],
+            ),
+        ];
+        for (grads, want) in steps {
+            adam.update(&mut params, &grads, 0.1, 0.01);
+            let got = [params[0][0], params[0][1], params[1][0]];
+            for (g, w) in got.iter().zip(want) {
+                assert!((*g as f64 - w).abs() < 1e-6, "{got:?} against {want:?}");
+            }
+        }
+        assert_eq!(adam.steps(), 2);
+    }
+
+    #[test]
+    fn bradley_terry_is_the_mean_bce_of_the_scaled_segment_sums_and_its_slope() {
+        let (s, labels) = (4, [1.0f32, 0.0, 0.5]);
+        let pairs = test_pairs(s, &labels, 0.0);
+        let r: Vec<f32> = (0..2 * labels.len() * s)
+            .map(|k| (k as f32 * 0.73).cos() * 0.8)
+            .collect();
+        for scale in [1.0f32, 0.25] {
+            // −(y·ln σ(z) + (1 − y)·ln(1 − σ(z))), z = scale·(Σ seg 2 − Σ seg 1), in f64
+            let loss_of = |r: &[f32]| -> f64 {
+                let sum = |seg: usize| {
+                    r[seg * s..(seg + 1) * s]
+                        .iter()
+                        .map(|&v| v as f64)
+                        .sum::<f64>()
+                };
+                let b = labels.len();
+                let bce = |q: usize| {
+                    let z = scale as f64 * (sum(b + q) - sum(q));
+                    let p = 1.0 / (1.0 + (-z).exp());
+                    let y = labels[q] as f64;
+                    -(y * p.ln() + (1.0 - y) * (1.0 - p).ln())
+                };
+                (0..b).map(bce).sum::<f64>() / b as f64
+            };
+            let (loss, dr) = bradley_terry(&r, &pairs, s, scale);
+            assert!((loss - loss_of(&r)).abs() < 1e-5, "scale {scale}: {loss}");
+            for k in 0..r.len() {
+                let at = |d: f32| {
+                    let mut moved = r.clone();
+                    moved[k] += d;
+                    loss_of(&moved)
+                };
+                let fd = (at(1e-3) - at(-1e-3)) / 2e-3;
+                assert!(
+                    (fd - dr[k] as f64).abs() < 1e-4,
+                    "scale {scale}, row {k}: {} vs {fd}",
+                    dr[k]
+                );
+            }
+        }
+    }
+
+    #[test]
     fn relu_keeps_positives_zeroes_negatives_and_passes_nan_on() {
         assert_eq!((relu(2.5), relu(-1.5), relu(0.0)), (2.5, 0.0, 0.0));
         assert!(relu(f32::NAN).is_nan());
