@@ -322,10 +322,17 @@ mod tests {
 
     #[test]
     fn tensor_adam_takes_bias_corrected_steps_with_decoupled_weight_decay() {
-        // a small Python script of the formula in f64 (p ← p − lr·(m̂/(√v̂ + ε) + wd·p),
-        // β = (0.9, 0.999), ε = 1e-8), lr 0.1, wd 0.01; step 1 by hand: m̂ = g, v̂ = g², so
-        // 1 − 0.1·(g/(|g| + ε) + 0.01) = 0.899 for p = 1, g = 0.5, and 0.5 − 0.1·(½ + 0.005)
-        // = 0.4495 for p = 0.5, g = 1e-8, where ε is half the denominator
+        // the formula in f64, lr 0.1, wd 0.01, written out in Python:
+        //   p, m, v = [1.0, -2.0, 0.5], [0.0] * 3, [0.0] * 3
+        //   for t, g in enumerate([[0.5, -0.2, 1e-8], [-0.3, 0.4, 1e-8]], 1):
+        //       for k in range(3):
+        //           m[k] = 0.9 * m[k] + 0.1 * g[k]; v[k] = 0.999 * v[k] + 0.001 * g[k] ** 2
+        //           mh, vh = m[k] / (1 - 0.9 ** t), v[k] / (1 - 0.999 ** t)
+        //           p[k] -= 0.1 * (mh / (math.sqrt(vh) + 1e-8) + 0.01 * p[k])
+        //       print(p)
+        // Step 1 by hand: m̂ = g, v̂ = g², so 1 − 0.1·(g/(|g| + ε) + 0.01) = 0.899 for p = 1,
+        // g = 0.5, and 0.5 − 0.1·(½ + 0.005) = 0.4495 for p = 0.5, g = 1e-8, where ε is half
+        // the denominator
         let mut params = vec![vec![1.0f32, -2.0], vec![0.5]];
         let mut adam = TensorAdam::new(&params);
         let steps = [
