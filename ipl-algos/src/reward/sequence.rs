@@ -322,7 +322,7 @@ mod tests {
 
     #[test]
     fn tensor_adam_takes_bias_corrected_steps_with_decoupled_weight_decay() {
-        // the formula in f64, lr 0.1, wd 0.01, written out in Python:
+        // the formula in f64, lr 0.1, wd 0.01, written out in Python (after `import math`):
         //   p, m, v = [1.0, -2.0, 0.5], [0.0] * 3, [0.0] * 3
         //   for t, g in enumerate([[0.5, -0.2, 1e-8], [-0.3, 0.4, 1e-8]], 1):
         //       for k in range(3):
